@@ -1,0 +1,14 @@
+add_library(trig_test_support STATIC support/shared_data.cpp)
+target_include_directories(trig_test_support PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(trig_test_support PUBLIC trig_core GTest::gtest)
+target_compile_definitions(trig_test_support PRIVATE TRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+trig_add_test_binary(trig_core_tests
+  SOURCES core/error_test.cpp core/config_test.cpp core/runtime_test.cpp
+  LIBS trig_core)
+trig_add_test_binary(trig_geometry_tests
+  SOURCES geometry/transform_test.cpp geometry/pose_encoding_test.cpp geometry/camera_test.cpp geometry/umeyama_test.cpp
+  LIBS trig_geometry)
+trig_add_test_binary(trig_io_tests
+  SOURCES io/safetensors_test.cpp io/pickle_test.cpp io/torch_checkpoint_test.cpp io/image_test.cpp
+  LIBS trig_io)

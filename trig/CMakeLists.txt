@@ -1,0 +1,23 @@
+# One static library per folder; dependency direction core <- geometry <- io <- model <- data <- train/eval.
+function(trig_library name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_LIBS;PRIVATE_LIBS" ${ARGN})
+  add_library(${name} STATIC ${ARG_SOURCES})
+  target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR})
+  target_link_libraries(${name} PUBLIC ${ARG_PUBLIC_LIBS} PRIVATE ${ARG_PRIVATE_LIBS})
+endfunction()
+
+trig_library(trig_core
+  SOURCES core/error.cpp core/log.cpp core/runtime.cpp core/config.cpp
+  PUBLIC_LIBS ${TORCH_LIBRARIES} spdlog::spdlog yaml-cpp Threads::Threads)
+target_compile_options(trig_core PUBLIC ${TORCH_CXX_FLAGS})
+# Debian's yaml-cpp config exports the include dir through a variable, not the target.
+target_include_directories(trig_core PUBLIC ${YAML_CPP_INCLUDE_DIR})
+
+trig_library(trig_geometry
+  SOURCES geometry/transform.cpp geometry/pose_encoding.cpp geometry/camera.cpp geometry/umeyama.cpp
+  PUBLIC_LIBS trig_core Eigen3::Eigen)
+
+trig_library(trig_io
+  SOURCES io/file.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp
+  PUBLIC_LIBS trig_geometry nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})

@@ -1,0 +1,50 @@
+#include "trig/core/runtime.h"
+
+#include <ATen/Parallel.h>
+#include <ATen/Context.h>
+#include <ATen/detail/CUDAHooksInterface.h>
+#include <torch/version.h>
+
+#include <thread>
+
+#include "trig/core/error.h"
+
+namespace trig {
+
+int hardware_threads() {
+  const unsigned n = std::thread::hardware_concurrency();
+  return n == 0 ? 1 : static_cast<int>(n);
+}
+
+c10::Device parse_device(const std::string& name) {
+  c10::Device device(c10::kCPU);
+  try {
+    device = c10::Device(name);
+  } catch (const c10::Error&) {
+    TRIG_FAIL("", "device", "cannot parse '", name, "' (use cpu, cuda or cuda:N)");
+  }
+  TRIG_CHECK(device.is_cpu() || device.is_cuda(), "", "device", "'", name, "' is not supported (use cpu or cuda)");
+  if (device.is_cuda()) {
+    TRIG_CHECK(at::hasCUDA(), "", "device", "'", name, "' requested but this LibTorch (", TORCH_VERSION,
+               ") has no CUDA or no GPU is visible; build against a CUDA LibTorch (Torch_DIR) or use --device cpu");
+    const int count = at::detail::getCUDAHooks().getNumGPUs();
+    TRIG_CHECK(!device.has_index() || device.index() < count, "", "device", "'", name, "' requested but only ",
+               count, " GPU(s) are visible");
+  }
+  return device;
+}
+
+c10::Device init_runtime(const RuntimeOptions& options) {
+  TRIG_CHECK(options.threads >= 0, "", "threads", "must be >= 0 (0 = all cores), got ", options.threads);
+  const int threads = options.threads == 0 ? hardware_threads() : options.threads;
+  at::set_num_threads(threads);
+  return parse_device(options.device);
+}
+
+std::string runtime_summary() {
+  std::string s = std::string("LibTorch ") + TORCH_VERSION + ", " + std::to_string(at::get_num_threads()) +
+                  " intra-op thread(s), CUDA " + (at::hasCUDA() ? "available" : "not available");
+  return s;
+}
+
+}  // namespace trig

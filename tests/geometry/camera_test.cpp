@@ -1,0 +1,65 @@
+#include <gtest/gtest.h>
+
+#include "trig/geometry/camera.h"
+#include "trig/geometry/transform.h"
+
+namespace trig::geometry {
+namespace {
+at::Tensor intrinsics(double fx, double fy, double cx, double cy) {
+  return at::tensor({fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0}, at::kDouble).view({3, 3});
+}
+}  // namespace
+
+TEST(Camera, DepthToPointsHandComputed) {
+  const auto k = intrinsics(2.0, 4.0, 1.0, 0.5);
+  auto depth = at::full({2, 3}, 2.0, at::kDouble);
+  depth[0][0] = 0.0;
+  const auto pts = points_in_cam_from_depth(depth, k);
+  ASSERT_EQ(pts.sizes(), (at::IntArrayRef{2, 3, 3}));
+  // Pixel (u=2, v=1), d=2: x = (2−1)·2/2 = 1, y = (1−0.5)·2/4 = 0.25, z = 2.
+  EXPECT_TRUE(at::allclose(pts[1][2], at::tensor({1.0, 0.25, 2.0}, at::kDouble)));
+  EXPECT_TRUE(at::allclose(pts[0][0], at::zeros({3}, at::kDouble)));  // depth 0 stays at the origin
+  EXPECT_NEAR(ray_depth(pts)[1][2].item<double>(), std::sqrt(1 + 0.0625 + 4), 1e-12);
+}
+
+TEST(Camera, UnprojectThenProjectRecoversPixels) {
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(9);
+  const auto depth = 1 + 50 * at::rand({2, 5, 7}, gen, at::kDouble);
+  const auto k = intrinsics(300, 310, 3.5, 2.2).expand({2, 3, 3});
+  const auto pts = points_in_cam_from_depth(depth, k);
+  const auto uv = project_points(k.unsqueeze(1), pts.reshape({2, 35, 3}));
+  const auto u = at::arange(7, at::kDouble).repeat({5});
+  const auto v = at::arange(5, at::kDouble).repeat_interleave(7);
+  EXPECT_LT((uv.select(-1, 0) - u).abs().max().item<double>(), 1e-9);
+  EXPECT_LT((uv.select(-1, 1) - v).abs().max().item<double>(), 1e-9);
+}
+
+TEST(Camera, PointsInReferenceFrame) {
+  const auto k = intrinsics(1, 1, 0, 0);
+  const auto depth = at::ones({1, 1}, at::kDouble);
+  // ref_from_cam: camera 10 m ahead of the reference along z, rotated 90° about y.
+  const auto r = at::tensor({0.0, 0.0, 1.0, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0}, at::kDouble).view({3, 3});
+  const auto ref_from_cam = make_transform(r, at::tensor({0.0, 0.0, 10.0}, at::kDouble));
+  const auto p = points_in_ref_from_depth(depth, k, ref_from_cam);
+  // Point (0,0,1) in the camera -> R·(0,0,1) + t = (1, 0, 10).
+  EXPECT_TRUE(at::allclose(p.view({3}), at::tensor({1.0, 0.0, 10.0}, at::kDouble)));
+}
+
+TEST(Camera, ClipScale) {
+  const auto eye = at::eye(4, at::kDouble);
+  EXPECT_DOUBLE_EQ(clip_scale(eye.view({1, 4, 4})).item<double>(), 1.0);  // a single view
+  // Views: the reference, a camera centred at (3,4,0) (rotated), one centred at (0,0,1).
+  const auto r = rotation_from_axis_angle(at::tensor({0.0, 1.0, 0.0}, at::kDouble), at::scalar_tensor(0.7, at::kDouble));
+  const auto ref_from_cam1 = make_transform(r, at::tensor({3.0, 4.0, 0.0}, at::kDouble));
+  const auto ref_from_cam2 = make_transform(at::eye(3, at::kDouble), at::tensor({0.0, 0.0, 1.0}, at::kDouble));
+  const auto cam_from_ref = at::stack({eye, invert_rigid(ref_from_cam1), invert_rigid(ref_from_cam2)});
+  EXPECT_NEAR(clip_scale(cam_from_ref).item<double>(), (5.0 + 1.0) / 2, 1e-12);
+  EXPECT_TRUE(at::allclose(camera_centers(cam_from_ref)[1], at::tensor({3.0, 4.0, 0.0}, at::kDouble)));
+  // Batched, and clamped when every camera sits at the origin.
+  const auto batch = at::stack({cam_from_ref, eye.expand({3, 4, 4})});
+  const auto s = clip_scale(batch);
+  EXPECT_NEAR(s[0].item<double>(), 3.0, 1e-12);
+  EXPECT_DOUBLE_EQ(s[1].item<double>(), kMinClipScale);
+}
+
+}  // namespace trig::geometry

@@ -1,0 +1,61 @@
+#include "trig/geometry/camera.h"
+
+#include "trig/geometry/transform.h"
+
+namespace trig::geometry {
+
+at::Tensor points_in_cam_from_depth(const at::Tensor& depth, const at::Tensor& intrinsics) {
+  TORCH_CHECK(depth.dim() >= 2, "points_in_cam_from_depth: depth must be [...,H,W], got ", depth.sizes());
+  TORCH_CHECK(intrinsics.size(-1) == 3 && intrinsics.size(-2) == 3,
+              "points_in_cam_from_depth: intrinsics must be [...,3,3], got ", intrinsics.sizes());
+  const int64_t h = depth.size(-2), w = depth.size(-1);
+  const auto opts = depth.options();
+  const auto u = at::arange(w, opts).view({1, w});
+  const auto v = at::arange(h, opts).view({h, 1});
+  const auto k = intrinsics.to(depth.scalar_type());
+  // [...,1,1] so that they broadcast over H, W.
+  const auto fx = k.select(-2, 0).select(-1, 0).unsqueeze(-1).unsqueeze(-1);
+  const auto fy = k.select(-2, 1).select(-1, 1).unsqueeze(-1).unsqueeze(-1);
+  const auto cx = k.select(-2, 0).select(-1, 2).unsqueeze(-1).unsqueeze(-1);
+  const auto cy = k.select(-2, 1).select(-1, 2).unsqueeze(-1).unsqueeze(-1);
+  const auto x = (u - cx) * depth / fx;
+  const auto y = (v - cy) * depth / fy;
+  return at::stack({x, y, depth.expand_as(x)}, -1);
+}
+
+at::Tensor points_in_ref_from_depth(const at::Tensor& depth, const at::Tensor& intrinsics,
+                                    const at::Tensor& ref_from_cam) {
+  const auto pts = points_in_cam_from_depth(depth, intrinsics);
+  auto shape = pts.sizes().vec();
+  const int64_t h = depth.size(-2), w = depth.size(-1);
+  const auto flat = pts.reshape({-1, h * w, 3});
+  auto t = ref_from_cam.to(pts.scalar_type());
+  std::vector<int64_t> tshape = {-1, 4, 4};
+  t = t.expand({flat.size(0), 4, 4}).reshape(tshape);
+  return transform_points(t, flat).reshape(shape);
+}
+
+at::Tensor ray_depth(const at::Tensor& points_in_cam) { return points_in_cam.norm(2, -1); }
+
+at::Tensor project_points(const at::Tensor& intrinsics, const at::Tensor& points_in_cam) {
+  const auto k = intrinsics.to(points_in_cam.scalar_type());
+  const auto uvw = at::matmul(points_in_cam, k.transpose(-1, -2));
+  return uvw.narrow(-1, 0, 2) / uvw.narrow(-1, 2, 1);
+}
+
+at::Tensor camera_centers(const at::Tensor& cam_from_ref) {
+  return translation_of(invert_rigid(to_homogeneous(cam_from_ref)));
+}
+
+at::Tensor clip_scale(const at::Tensor& cam_from_ref) {
+  TORCH_CHECK(cam_from_ref.dim() >= 3 && cam_from_ref.size(-1) == 4,
+              "clip_scale: expected cam_from_ref [...,S,4,4] or [...,S,3,4], got ", cam_from_ref.sizes());
+  const int64_t s = cam_from_ref.size(-3);
+  auto batch = cam_from_ref.sizes().vec();
+  batch.resize(batch.size() - 3);
+  if (s <= 1) return at::ones(batch, cam_from_ref.options());
+  const auto centres = camera_centers(cam_from_ref.narrow(-3, 1, s - 1));  // [...,S-1,3]
+  return centres.norm(2, -1).mean(-1).clamp_min(kMinClipScale);
+}
+
+}  // namespace trig::geometry

@@ -1,0 +1,30 @@
+#pragma once
+// Pinhole cameras: depth maps to points, projection, ray depth, and the clip scale.
+//
+// Pixel convention (VGGT's depth_to_cam_coords_points): the pixel at column u, row v (integer
+// indices, no +0.5) back-projects to x = (u − c_x)·d/f_x, y = (v − c_y)·d/f_y, z = d, in OpenCV camera
+// axes. `depth` is the camera z (not the ray length); 0 marks "no value".
+
+#include <ATen/ATen.h>
+
+namespace trig::geometry {
+
+// depth [...,H,W], intrinsics [...,3,3] -> points_in_cam [...,H,W,3].
+at::Tensor points_in_cam_from_depth(const at::Tensor& depth, const at::Tensor& intrinsics);
+// depth [...,H,W], intrinsics [...,3,3], ref_from_cam [...,4,4] -> points_in_ref [...,H,W,3].
+at::Tensor points_in_ref_from_depth(const at::Tensor& depth, const at::Tensor& intrinsics,
+                                    const at::Tensor& ref_from_cam);
+// Length of the viewing ray to each point: ‖points_in_cam‖ over the last dim.
+at::Tensor ray_depth(const at::Tensor& points_in_cam);
+// points_in_cam [...,N,3] -> pixels [...,N,2] (u, v); z must be > 0 for a meaningful result.
+at::Tensor project_points(const at::Tensor& intrinsics, const at::Tensor& points_in_cam);
+// Centres of the cameras in the reference frame: −Rᵀt of cam_from_ref [...,4,4] -> [...,3].
+at::Tensor camera_centers(const at::Tensor& cam_from_ref);
+
+// The metric scale s of a clip (DESIGN §4.3): cam_from_ref [...,S,4,4] with view 0 the reference
+// (t=0,c=0); s = mean over views 1..S−1 of ‖centre‖, clamped to >= 1e-3; s = 1 for S = 1.
+// Returns [...] (one scale per clip).
+at::Tensor clip_scale(const at::Tensor& cam_from_ref);
+constexpr double kMinClipScale = 1e-3;
+
+}  // namespace trig::geometry

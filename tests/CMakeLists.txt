@@ -12,3 +12,10 @@ trig_add_test_binary(trig_geometry_tests
 trig_add_test_binary(trig_io_tests
   SOURCES io/safetensors_test.cpp io/pickle_test.cpp io/torch_checkpoint_test.cpp io/image_test.cpp
   LIBS trig_io)
+trig_add_test_binary(trig_model_tests
+  SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp
+  LIBS trig_model)
+if(TARGET trig_convert)
+  add_dependencies(trig_model_tests trig_convert trig_infer)
+  target_compile_definitions(trig_model_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_convert>")
+endif()

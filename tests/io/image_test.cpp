@@ -1,0 +1,174 @@
+// Image and depth-PNG I/O. Reference files are written with OpenCV directly, so channel order and
+// bit depth are checked against an independent writer.
+#include "trig/io/image.h"
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include <cmath>
+#include <limits>
+
+#include "tests/support/shared_data.h"
+#include "trig/core/error.h"
+
+namespace trig::io {
+namespace {
+
+using test::ScratchDir;
+using test::write_bytes;
+
+template <class Fn>
+void expect_error(Fn&& fn, const std::string& file, const std::string& word) {
+  try {
+    fn();
+    ADD_FAILURE() << "expected a trig::Error containing '" << word << "'";
+  } catch (const trig::Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(file), std::string::npos) << "error does not name the file: " << what;
+    EXPECT_NE(what.find(word), std::string::npos) << "error does not mention '" << word << "': " << what;
+  }
+}
+
+TEST(Image, ReadsBgrFilesAsRgb8And16Bit) {
+  ScratchDir dir;
+  // 2x3 image, pixel (0,0) pure blue in BGR order, (1,2) pure red, the rest a ramp.
+  cv::Mat bgr(2, 3, CV_8UC3, cv::Scalar(10, 20, 30));
+  bgr.at<cv::Vec3b>(0, 0) = cv::Vec3b(255, 0, 0);
+  bgr.at<cv::Vec3b>(1, 2) = cv::Vec3b(0, 0, 255);
+  const auto p8 = (dir / "c8.png").string();
+  ASSERT_TRUE(cv::imwrite(p8, bgr));
+  const at::Tensor t = read_image_rgb(p8);
+  ASSERT_EQ(t.sizes(), (std::vector<int64_t>{3, 2, 3}));
+  EXPECT_EQ(t.scalar_type(), at::kFloat);
+  EXPECT_FLOAT_EQ(t[2][0][0].item<float>(), 1.f);  // blue
+  EXPECT_FLOAT_EQ(t[0][0][0].item<float>(), 0.f);
+  EXPECT_FLOAT_EQ(t[0][1][2].item<float>(), 1.f);  // red
+  EXPECT_FLOAT_EQ(t[0][0][1].item<float>(), 30.f / 255.f);
+  EXPECT_FLOAT_EQ(t[2][0][1].item<float>(), 10.f / 255.f);
+
+  cv::Mat bgr16(1, 2, CV_16UC3, cv::Scalar(1000, 2000, 65535));
+  const auto p16 = (dir / "c16.png").string();
+  ASSERT_TRUE(cv::imwrite(p16, bgr16));
+  const at::Tensor u = read_image_rgb(p16);
+  EXPECT_FLOAT_EQ(u[0][0][1].item<float>(), 1.f);
+  EXPECT_FLOAT_EQ(u[2][0][1].item<float>(), 1000.f / 65535.f);
+  EXPECT_FLOAT_EQ(u[1][0][0].item<float>(), 2000.f / 65535.f);
+}
+
+TEST(Image, GreyIsReplicatedAndAlphaDropped) {
+  ScratchDir dir;
+  cv::Mat grey(2, 2, CV_8UC1, cv::Scalar(51));
+  const auto pg = (dir / "g.png").string();
+  ASSERT_TRUE(cv::imwrite(pg, grey));
+  const at::Tensor g = read_image_rgb(pg);
+  ASSERT_EQ(g.sizes(), (std::vector<int64_t>{3, 2, 2}));
+  EXPECT_TRUE(at::allclose(g, at::full({3, 2, 2}, 0.2f)));
+  cv::Mat bgra(1, 1, CV_8UC4, cv::Scalar(0, 255, 0, 7));
+  const auto pa = (dir / "a.png").string();
+  ASSERT_TRUE(cv::imwrite(pa, bgra));
+  const at::Tensor a = read_image_rgb(pa);
+  ASSERT_EQ(a.size(0), 3);
+  EXPECT_FLOAT_EQ(a[1][0][0].item<float>(), 1.f);
+}
+
+TEST(Image, WriteRoundTrip) {
+  ScratchDir dir;
+  at::manual_seed(1);
+  const at::Tensor u8 = at::randint(0, 256, {3, 5, 7}, at::kByte);
+  const auto p = dir / "rt.png";
+  write_image(p, u8);
+  EXPECT_TRUE(at::equal(read_image_rgb(p), u8.to(at::kFloat) / 255.f));  // PNG is lossless
+  // Float input: clamped, NaN -> 0, rounded to 8 bits.
+  at::Tensor f = at::rand({3, 4, 4});
+  f[0][0][0] = 2.f;
+  f[1][0][0] = -1.f;
+  f[2][0][0] = std::numeric_limits<float>::quiet_NaN();
+  write_image(p, f);
+  const at::Tensor back = read_image_rgb(p);
+  const at::Tensor want = at::nan_to_num(f, 0.0).clamp(0, 1).mul(255).round().div(255);
+  EXPECT_TRUE(at::allclose(back, want, 0, 1e-6));
+  // Grey [H,W] is written as one channel.
+  const auto pg = dir / "grey.png";
+  write_image(pg, at::full({3, 2}, 0.6f));
+  const cv::Mat m = cv::imread(pg.string(), cv::IMREAD_UNCHANGED);
+  EXPECT_EQ(m.channels(), 1);
+  EXPECT_EQ(m.at<uint8_t>(0, 0), 153);
+  // JPEG is lossy but close.
+  const auto pj = dir / "smooth.jpg";
+  const at::Tensor smooth = at::linspace(0, 1, 64).view({1, 1, 64}).expand({3, 16, 64}).contiguous();
+  write_image(pj, smooth);
+  EXPECT_LT((read_image_rgb(pj) - smooth).abs().max().item<float>(), 0.05f);
+}
+
+TEST(Image, DepthPngRoundTrip) {
+  ScratchDir dir;
+  const auto p = dir / "d.png";
+  // Multiples of 1/256 m survive exactly; 0 stays 0; non-finite and negative -> 0; far is clamped.
+  at::Tensor d = at::arange(12, at::kFloat).view({3, 4}) * (37.f / 256.f);
+  d[0][1] = std::numeric_limits<float>::infinity();
+  d[0][2] = std::numeric_limits<float>::quiet_NaN();
+  d[0][3] = -5.f;
+  d[1][0] = 1000.f;
+  write_depth_png(p, d);
+  const cv::Mat raw = cv::imread(p.string(), cv::IMREAD_UNCHANGED);
+  ASSERT_EQ(raw.type(), CV_16UC1);
+  EXPECT_EQ(raw.at<uint16_t>(2, 3), 11 * 37);
+  EXPECT_EQ(raw.at<uint16_t>(1, 0), 65535);
+  const at::Tensor back = read_depth_png(p);
+  ASSERT_EQ(back.sizes(), (std::vector<int64_t>{3, 4}));
+  EXPECT_EQ(back[0][0].item<float>(), 0.f);
+  EXPECT_EQ(back[0][1].item<float>(), 0.f);
+  EXPECT_EQ(back[0][2].item<float>(), 0.f);
+  EXPECT_EQ(back[0][3].item<float>(), 0.f);
+  EXPECT_EQ(back[1][0].item<float>(), 65535.f / 256.f);
+  EXPECT_EQ(back[2][3].item<float>(), 11 * 37.f / 256.f);
+  EXPECT_EQ(back[1][1].item<float>(), 5 * 37.f / 256.f);
+  // Another scale.
+  write_depth_png(p, at::full({1, 2}, 2.5f), 1000.f);
+  EXPECT_EQ(read_depth_png(p, 1000.f)[0][1].item<float>(), 2.5f);
+}
+
+TEST(Image, BadFiles) {
+  ScratchDir dir;
+  const std::string missing = (dir / "missing.png").string();
+  expect_error([&] { read_image_rgb(missing); }, missing, "not found");
+  expect_error([&] { read_depth_png(missing); }, missing, "not found");
+  const std::string garbage = (dir / "garbage.png").string();
+  write_bytes(garbage, "\x89PNG\r\n\x1a\nthis is not really a png at all");
+  expect_error([&] { read_image_rgb(garbage); }, garbage, "decode");
+  expect_error([&] { read_depth_png(garbage); }, garbage, "decode");
+  const std::string empty = (dir / "empty.jpg").string();
+  write_bytes(empty, "");
+  expect_error([&] { read_image_rgb(empty); }, empty, "empty");
+  // 8-bit and 3-channel 16-bit PNGs are not depth maps; nor is a JPEG.
+  const std::string d8 = (dir / "d8.png").string();
+  ASSERT_TRUE(cv::imwrite(d8, cv::Mat(2, 2, CV_8UC1, cv::Scalar(9))));
+  expect_error([&] { read_depth_png(d8); }, d8, "16-bit");
+  const std::string d3 = (dir / "d3.png").string();
+  ASSERT_TRUE(cv::imwrite(d3, cv::Mat(2, 2, CV_16UC3, cv::Scalar(9, 9, 9))));
+  expect_error([&] { read_depth_png(d3); }, d3, "3 channel");
+  const std::string jpg = (dir / "d.jpg").string();
+  ASSERT_TRUE(cv::imwrite(jpg, cv::Mat(2, 2, CV_8UC1, cv::Scalar(9))));
+  expect_error([&] { read_depth_png(jpg); }, jpg, "not a PNG");
+}
+
+TEST(Image, BadTensorsAndPaths) {
+  ScratchDir dir;
+  const std::string p = (dir / "x.png").string();
+  expect_error([&] { write_image(p, at::zeros({4, 2, 2})); }, p, "[3,H,W]");
+  expect_error([&] { write_image(p, at::zeros({2, 2}, at::kInt)); }, p, "float");
+  expect_error([&] { write_image(p, at::zeros({3, 0, 2})); }, p, "empty");
+  const std::string noext = (dir / "noext").string();
+  expect_error([&] { write_image(noext, at::zeros({2, 2})); }, noext, "extension");
+  const std::string weird = (dir / "x.notaformat").string();
+  expect_error([&] { write_image(weird, at::zeros({2, 2})); }, weird, "encode");
+  expect_error([&] { write_depth_png(p, at::zeros({2, 2, 2})); }, p, "[H,W]");
+  expect_error([&] { write_depth_png(p, at::zeros({2, 2}), 0.f); }, p, "scale");
+  const std::string dj = (dir / "d.jpg").string();
+  expect_error([&] { write_depth_png(dj, at::zeros({2, 2})); }, dj, ".png");
+  EXPECT_FALSE(std::filesystem::exists(p));
+}
+
+}  // namespace
+}  // namespace trig::io

@@ -17,6 +17,14 @@ std::filesystem::path shared_dir() {
 #endif
 }
 
+std::filesystem::path source_dir() {
+#ifdef TRIG_SOURCE_DIR
+  return TRIG_SOURCE_DIR;
+#else
+  return ".";
+#endif
+}
+
 std::filesystem::path shared_path(const std::string& relative) {
   const auto p = shared_dir() / relative;
   std::error_code ec;

@@ -13,6 +13,9 @@ namespace trig::test {
 // $TRIG_SHARED_DIR (set by CTest from the CMake cache) or ../shared next to the source tree.
 std::filesystem::path shared_dir();
 
+// The project's source tree (configs/ etc.).
+std::filesystem::path source_dir();
+
 // shared_dir()/relative, or an empty path when it does not exist.
 std::filesystem::path shared_path(const std::string& relative);
 

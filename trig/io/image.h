@@ -1,0 +1,33 @@
+#pragma once
+// Image and depth-map files (OpenCV codecs). Tensors are CPU, channel-first, RGB:
+//   image  [3,H,W] float32 in [0,1]   (DESIGN §5.1)
+//   depth  [H,W]   float32 metres, 0 = invalid / no ground truth
+// Depth maps are 16-bit single-channel PNGs holding round(metres * scale), scale 256 by default
+// (KITTI's convention, DESIGN §5.6), so the range is [0, 65535/256 ≈ 256 m] in steps of 1/256 m.
+// Every problem (missing file, undecodable bytes, unsupported pixel type, bad tensor) is a
+// trig::Error naming the file.
+
+#include <ATen/core/Tensor.h>
+
+#include <filesystem>
+
+namespace trig::io {
+
+// Any format OpenCV decodes (PNG, JPEG, ...), 8- or 16-bit, grey (replicated to 3 channels),
+// colour or colour+alpha (alpha dropped); values divided by 255 or 65535. EXIF orientation is
+// applied as OpenCV does.
+at::Tensor read_image_rgb(const std::filesystem::path& path);
+
+// `image`: [3,H,W] (RGB) or [H,W] / [1,H,W] (grey); float in [0,1] (clamped, NaN -> 0, rounded to
+// 8 bits) or uint8. The format follows the extension (.png, .jpg, ...). Written atomically.
+void write_image(const std::filesystem::path& path, const at::Tensor& image);
+
+// 16-bit single-channel PNG -> [H,W] float metres (value / scale; 0 stays 0). An 8-bit, colour or
+// non-PNG file is an error.
+at::Tensor read_depth_png(const std::filesystem::path& path, float scale = 256.f);
+
+// `depth` [H,W] metres (any float dtype) -> 16-bit PNG of round(depth * scale), clamped to
+// [0, 65535/scale] m; non-finite or negative depth is written as 0 (invalid). Written atomically.
+void write_depth_png(const std::filesystem::path& path, const at::Tensor& depth, float scale = 256.f);
+
+}  // namespace trig::io

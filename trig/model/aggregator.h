@@ -1,0 +1,101 @@
+#pragma once
+// The STSA aggregator (paper §Sparse Temporal–Spatial Attention; DESIGN §1, §6) — VGGT's Aggregator
+// generalised to a per-layer schedule of attention kinds.
+//
+// Token layout: images [B,S,3,H,W] with S = T·C views, time-major (s = t·C + c); each view becomes
+// P' = 1 + R + P tokens [camera, R registers, P patches] of width D. Attention kinds:
+//  - frame:    within one view          (B·S, P', D)
+//  - temporal: one camera over all T    (B·C, T·P', D)
+//  - global:   all views                (B, S·P', D)
+// A layer runs a list of blocks; schedules (rig layers L, default {0,4,11,17,23}):
+//  - trig:        frame_blocks.l → temporal_blocks.l, and at l ∈ L also rig_frame_blocks.l → global_blocks.l
+//  - vggt:        frame_blocks.l → global_blocks.l at every layer (VGGT; loads VGGT weights as-is)
+//  - no_rig:      frame → temporal;  frame_only: frame;  global_only: frame, plus rig_frame → global at l ∈ L
+//  - rig3:        trig with L = {0,11,23}
+// Each layer's output for the heads is [first frame-attention output ‖ layer output] (B,S,P',2D),
+// which is VGGT's frame‖global concatenation in VGGT mode.
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/container/moduledict.h>
+#include <torch/nn/modules/container/modulelist.h>
+#include <torch/nn/modules/linear.h>
+
+#include <string>
+#include <vector>
+
+#include "trig/model/dinov2.h"
+#include "trig/model/layers.h"
+#include "trig/model/pose_prior.h"
+
+namespace trig::model {
+
+enum class BlockKind { kFrame, kTemporal, kRigFrame, kGlobal };
+
+struct AggregatorOptions {
+  int64_t img_size = 518;
+  int64_t patch_size = 14;
+  int64_t embed_dim = 1024;
+  int64_t depth = 24;
+  int64_t num_heads = 16;
+  double mlp_ratio = 4.0;
+  int64_t num_register_tokens = 4;
+  bool qk_norm = true;
+  double rope_frequency = 100.0;
+  double init_values = 0.01;
+  std::string schedule = "trig";  // trig | vggt | no_rig | frame_only | global_only | rig3
+  std::vector<int64_t> rig_layers;  // empty: the schedule's default
+  PriorType prior = PriorType::kDecoupled;
+  DinoOptions dino;
+  AttentionKernel kernel = AttentionKernel::kAuto;
+};
+
+// The blocks each layer runs, in order.
+std::vector<std::vector<BlockKind>> build_schedule(const std::string& schedule, int64_t depth,
+                                                   std::vector<int64_t> rig_layers);
+const char* block_group_name(BlockKind kind);  // "frame_blocks", "temporal_blocks", ...
+
+// Runs `block` over tokens [B·S, P', D] (views time-major, S = T·C) with the attention layout of
+// `kind` (frame and rig-frame: per view; temporal: per camera over T; global: all views) and returns
+// the tokens in the same [B·S, P', D] layout. positions [B·S, P', 2].
+at::Tensor run_block(BlockImpl& block, BlockKind kind, const at::Tensor& tokens, const at::Tensor& positions,
+                     int64_t batch, int64_t frames);
+
+struct AggregatorOutput {
+  std::vector<at::Tensor> layers;  // one per layer, [B,S,P',2D]; undefined where not requested
+  int64_t patch_start_idx = 0;     // 1 + registers
+};
+
+class AggregatorImpl : public torch::nn::Module {
+ public:
+  explicit AggregatorImpl(const AggregatorOptions& options);
+
+  // images [B,S,3,H,W] in [0,1]; frames = T (S must be a multiple); pose_encoding [B,S,9] from
+  // prepare_prior or undefined (no prior); prior_keep [B] bool or undefined (all kept).
+  // keep_layers: which layer outputs to return (empty = all).
+  AggregatorOutput forward(const at::Tensor& images, int64_t frames, const at::Tensor& pose_encoding = {},
+                           const at::Tensor& prior_keep = {}, const std::vector<int64_t>& keep_layers = {});
+
+  const AggregatorOptions& options() const { return options_; }
+  const std::vector<std::vector<BlockKind>>& schedule() const { return schedule_; }
+  int64_t num_injection_sites() const { return num_sites_; }
+  void set_attention_kernel(AttentionKernel kernel);
+
+  DinoVisionTransformer patch_embed{nullptr};
+  at::Tensor camera_token, register_token;
+  torch::nn::ModuleDict frame_blocks{nullptr}, temporal_blocks{nullptr}, rig_frame_blocks{nullptr}, global_blocks{nullptr};
+  // Pose prior (absent with PriorType::kNone).
+  torch::nn::Linear traj_encoder{nullptr}, rig_encoder{nullptr};
+  torch::nn::ModuleList pose_embeddings{nullptr}, camera_adapters{nullptr};
+
+ private:
+  // [B·S, D] added to the camera tokens at injection site k.
+  at::Tensor injection(int64_t site, const at::Tensor& z_geo, const at::Tensor& pose_encoding, int64_t batch,
+                       int64_t views);
+
+  AggregatorOptions options_;
+  std::vector<std::vector<BlockKind>> schedule_;
+  int64_t num_sites_ = 0;
+};
+TORCH_MODULE(Aggregator);
+
+}  // namespace trig::model

@@ -1,0 +1,161 @@
+#include "trig/model/trig_model.h"
+
+#include <ATen/ATen.h>
+
+#include <algorithm>
+
+#include "trig/core/config.h"
+#include "trig/core/error.h"
+
+namespace trig::model {
+
+void ModelOptions::check() const {
+  TRIG_CHECK(patch_size > 0 && img_size % patch_size == 0, "", "img_size", "must be a multiple of patch_size (",
+             patch_size, "), got ", img_size);
+  TRIG_CHECK(embed_dim > 0 && num_heads > 0 && embed_dim % num_heads == 0, "", "num_heads", "embed_dim ", embed_dim,
+             " must be divisible by num_heads ", num_heads);
+  TRIG_CHECK(embed_dim % num_heads == 0 && (embed_dim / num_heads) % 4 == 0, "", "num_heads",
+             "2-D RoPE needs a head dim divisible by 4, got ", embed_dim / num_heads);
+  TRIG_CHECK(depth > 0, "", "depth", "must be > 0, got ", depth);
+  TRIG_CHECK(backbone.depth > 0 && embed_dim % backbone.num_heads == 0, "", "backbone.num_heads",
+             "embed_dim must be divisible by it");
+  TRIG_CHECK(embed_dim * 2 % camera_head.num_heads == 0, "", "camera_head.num_heads", "2·embed_dim (", 2 * embed_dim,
+             ") must be divisible by it");
+  TRIG_CHECK(camera_head.iterations >= 1, "", "camera_head.iterations", "must be >= 1");
+  check_choice(schedule, {"trig", "vggt", "no_rig", "frame_only", "global_only", "rig3"}, "schedule");
+  if (schedule == "trig" || schedule == "rig3" || schedule == "global_only") {
+    const std::vector<int64_t> defaults = schedule == "rig3" ? std::vector<int64_t>{0, 11, 23}
+                                                             : std::vector<int64_t>{0, 4, 11, 17, 23};
+    for (int64_t l : rig_layers.empty() ? defaults : rig_layers) {
+      TRIG_CHECK(l >= 0 && l < depth, "", "rig_layers", "layer ", l, " is outside the ", depth, "-layer aggregator");
+    }
+  }
+  TRIG_CHECK(dpt.out_channels.size() == 4 && dpt.layers.size() == 4, "", "dpt", "out_channels and layers need 4 entries");
+  for (int64_t l : dpt.layers) {
+    TRIG_CHECK(l >= 0 && l < depth, "", "dpt.layers", "layer ", l, " is outside the ", depth, "-layer aggregator");
+  }
+  check_choice(prior.type, {"decoupled", "entangled", "none"}, "prior.type");
+  TRIG_CHECK(prior.dropout >= 0 && prior.dropout <= 1, "", "prior.dropout", "must be in [0, 1], got ", prior.dropout);
+  check_choice(attention, {"auto", "chunked", "materialized"}, "attention");
+  TRIG_CHECK(attention_chunk_mb > 0, "", "attention_chunk_mb", "must be > 0");
+}
+
+AttentionKernel parse_attention_kernel(const std::string& name) {
+  check_choice(name, {"auto", "chunked", "materialized"}, "attention");
+  if (name == "chunked") return AttentionKernel::kChunked;
+  if (name == "materialized") return AttentionKernel::kMaterialized;
+  return AttentionKernel::kAuto;
+}
+
+at::Tensor ModelOutputs::metric_depth() const { return depth * scale.view({-1, 1, 1, 1, 1}); }
+at::Tensor ModelOutputs::metric_world_points() const { return world_points * scale.view({-1, 1, 1, 1, 1}); }
+at::Tensor ModelOutputs::metric_pose_enc() const {
+  auto out = pose_enc.clone();
+  out.narrow(-1, 0, 3).mul_(scale.view({-1, 1, 1}));
+  return out;
+}
+
+TrigModelImpl::TrigModelImpl(const ModelOptions& o) : options_(o) {
+  o.check();
+  set_attention_chunk_bytes(o.attention_chunk_mb << 20);
+  const auto kernel = parse_attention_kernel(o.attention);
+  AggregatorOptions ao;
+  ao.img_size = o.img_size;
+  ao.patch_size = o.patch_size;
+  ao.embed_dim = o.embed_dim;
+  ao.depth = o.depth;
+  ao.num_heads = o.num_heads;
+  ao.mlp_ratio = o.mlp_ratio;
+  ao.num_register_tokens = o.num_register_tokens;
+  ao.qk_norm = o.qk_norm;
+  ao.rope_frequency = o.rope_frequency;
+  ao.init_values = o.init_values;
+  ao.schedule = o.schedule;
+  ao.rig_layers = o.rig_layers;
+  ao.prior = parse_prior_type(o.prior.type);
+  ao.kernel = kernel;
+  ao.dino.img_size = o.img_size;
+  ao.dino.patch_size = o.patch_size;
+  ao.dino.embed_dim = o.embed_dim;
+  ao.dino.depth = o.backbone.depth;
+  ao.dino.num_heads = o.backbone.num_heads;
+  ao.dino.mlp_ratio = o.backbone.mlp_ratio;
+  ao.dino.num_register_tokens = o.backbone.num_register_tokens;
+  ao.dino.kernel = kernel;
+  aggregator = register_module("aggregator", Aggregator(ao));
+  if (o.backbone.frozen) {
+    for (auto& p : aggregator->patch_embed->parameters()) p.set_requires_grad(false);
+  }
+  if (o.camera_head.enabled) {
+    CameraHeadOptions co;
+    co.dim_in = 2 * o.embed_dim;
+    co.trunk_depth = o.camera_head.trunk_depth;
+    co.num_heads = o.camera_head.num_heads;
+    co.mlp_ratio = o.camera_head.mlp_ratio;
+    co.init_values = o.init_values;
+    camera_head = register_module("camera_head", CameraHead(co));
+  }
+  DptHeadOptions dpt;
+  dpt.dim_in = 2 * o.embed_dim;
+  dpt.patch_size = o.patch_size;
+  dpt.features = o.dpt.features;
+  dpt.out_channels = o.dpt.out_channels;
+  dpt.intermediate_layer_idx = o.dpt.layers;
+  dpt.frames_chunk_size = o.dpt.frames_chunk_size;
+  if (o.dpt.points) {
+    auto p = dpt;
+    p.output_dim = 4;
+    p.activation = HeadActivation::kInvLog;
+    point_head = register_module("point_head", DptHead(p));
+  }
+  if (o.dpt.depth) {
+    auto d = dpt;
+    d.output_dim = 2;
+    d.activation = HeadActivation::kExp;
+    depth_head = register_module("depth_head", DptHead(d));
+  }
+}
+
+ModelOutputs TrigModelImpl::forward(const at::Tensor& images_in, int64_t frames, const std::optional<PriorInputs>& prior,
+                                    bool keep_all_layers) {
+  const auto images = images_in.dim() == 4 ? images_in.unsqueeze(0) : images_in;
+  TORCH_CHECK(images.dim() == 5 && images.size(2) == 3, "TrigModel: images must be [B,S,3,H,W], got ", images_in.sizes());
+  const int64_t b = images.size(0), h = images.size(3), w = images.size(4);
+  ModelOutputs out;
+  out.scale = at::ones({b}, images.options());
+
+  at::Tensor pose_encoding, keep;
+  if (prior && prior->cam_from_ref.defined() && options_.prior.type != "none") {
+    const auto prepared = prepare_prior(prior->cam_from_ref.to(images.options()), prior->intrinsics.to(images.options()), h, w);
+    pose_encoding = prepared.pose_encoding;
+    out.scale = prepared.scale;
+    out.metric = true;
+    if (is_training() && options_.prior.dropout > 0) {
+      keep = sample_prior_keep_mask(b, options_.prior.dropout).to(images.device());
+      // A clip whose prior was dropped is in normalised units.
+      out.scale = at::where(keep, out.scale, at::ones_like(out.scale));
+    }
+  }
+
+  std::vector<int64_t> keep_layers;
+  if (!keep_all_layers) {
+    keep_layers = options_.dpt.layers;
+    keep_layers.push_back(options_.depth - 1);
+  }
+  auto agg = aggregator->forward(images, frames, pose_encoding, keep, keep_layers);
+
+  if (!camera_head.is_empty()) {
+    out.pose_enc_list = camera_head->forward(agg.layers.back(), options_.camera_head.iterations);
+    out.pose_enc = out.pose_enc_list.back();
+  }
+  if (!depth_head.is_empty()) {
+    std::tie(out.depth, out.depth_conf) = depth_head->forward(agg.layers, h, w, agg.patch_start_idx);
+  }
+  if (!point_head.is_empty()) {
+    std::tie(out.world_points, out.world_points_conf) = point_head->forward(agg.layers, h, w, agg.patch_start_idx);
+  }
+  if (keep_all_layers) out.aggregator_layers = std::move(agg.layers);
+  return out;
+}
+
+}  // namespace trig::model

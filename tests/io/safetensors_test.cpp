@@ -19,18 +19,7 @@ using test::ScratchDir;
 using test::read_bytes;
 using test::write_bytes;
 
-// Expects `fn` to throw a trig::Error whose message names `file` and contains `word`.
-template <class Fn>
-void expect_error(Fn&& fn, const std::string& file, const std::string& word) {
-  try {
-    fn();
-    ADD_FAILURE() << "expected a trig::Error containing '" << word << "'";
-  } catch (const trig::Error& e) {
-    const std::string what = e.what();
-    EXPECT_NE(what.find(file), std::string::npos) << "error does not name the file: " << what;
-    EXPECT_NE(what.find(word), std::string::npos) << "error does not mention '" << word << "': " << what;
-  }
-}
+using test::expect_error;
 
 bool bytes_equal(const at::Tensor& a, const at::Tensor& b) {
   if (a.scalar_type() != b.scalar_type() || a.sizes() != b.sizes()) return false;

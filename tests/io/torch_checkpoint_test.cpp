@@ -30,17 +30,7 @@ namespace {
 using test::ScratchDir;
 using test::write_bytes;
 
-template <class Fn>
-void expect_error(Fn&& fn, const std::string& file, const std::string& word) {
-  try {
-    fn();
-    ADD_FAILURE() << "expected a trig::Error containing '" << word << "'";
-  } catch (const trig::Error& e) {
-    const std::string what = e.what();
-    EXPECT_NE(what.find(file), std::string::npos) << "error does not name the file: " << what;
-    EXPECT_NE(what.find(word), std::string::npos) << "error does not mention '" << word << "': " << what;
-  }
-}
+using test::expect_error;
 
 c10::impl::GenericDict str_dict() { return c10::impl::GenericDict(c10::StringType::get(), c10::AnyType::get()); }
 

@@ -270,4 +270,24 @@ TEST(Weights, VggtImportFillsTemporalAndRigBlocks) {
   EXPECT_THROW(import_checkpoint(*trig_model, source, CheckpointKind::kVggt, "vggt.safetensors"), Error);
 }
 
+TEST(Weights, OmniVggtImportFillsTheEntangledPrior) {
+  auto o = tiny_options();
+  o.schedule = "vggt";
+  o.prior.type = "entangled";
+  TrigModel omni(o);
+  {
+    at::NoGradGuard g;
+    for (auto& p : omni->aggregator->camera_adapters->parameters()) p.normal_();
+  }
+  auto source = state_dict(*omni);
+  source.emplace_back("aggregator.depth_placeholder", at::zeros({1, 1, 64}));
+  source.emplace_back("aggregator.depth_patch_embed.proj.weight", at::zeros({64, 2, 14, 14}));
+  TrigModel target(o);
+  const auto report = import_checkpoint(*target, source, CheckpointKind::kOmniVggt, "omnivggt.pt");
+  EXPECT_TRUE(report.initialised.empty());
+  EXPECT_EQ(report.ignored.size(), 2u);
+  const auto a = state_dict(*omni), b = state_dict(*target);
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(at::equal(a[i].second, b[i].second)) << a[i].first;
+}
+
 }  // namespace trig::model

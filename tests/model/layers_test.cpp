@@ -1,4 +1,5 @@
 #include <ATen/ATen.h>
+#include <torch/csrc/autograd/autograd.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -27,6 +28,25 @@ TEST(Attention, ChunkedEqualsMaterialized) {
   const auto qd = q.to(at::kDouble), kd = k.to(at::kDouble), vd = v.to(at::kDouble);
   const auto w = at::softmax(at::matmul(qd[1][2][5], kd[1][2].t()) / 4.0, -1);
   EXPECT_LT((at::matmul(w, vd[1][2]) - chunked[1][2][5].to(at::kDouble)).abs().max().item<double>(), 1e-5);
+}
+
+TEST(Attention, ChunkedBackwardEqualsAutogradOfTheMaterializedKernel) {
+  // Double precision so that the comparison tests the algebra, not rounding.
+  auto make = [](uint64_t seed) { return randn({2, 2, 37, 8}, seed).to(at::kDouble).requires_grad_(true); };
+  const auto q = make(11), k = make(12), v = make(13);
+  const auto weights = randn({2, 2, 37, 8}, 14).to(at::kDouble);
+  const int64_t saved = attention_chunk_bytes();
+  set_attention_chunk_bytes(2 * 2 * 2 * 37 * 8 * 5);  // 5 rows per chunk in the backward: 7 chunks + 2
+  const auto chunked = softmax_attention(q, k, v, AttentionKernel::kChunked);
+  const auto grads = torch::autograd::grad({(chunked * weights).sum()}, {q, k, v});
+  set_attention_chunk_bytes(saved);
+  const auto ref = softmax_attention(q, k, v, AttentionKernel::kMaterialized);
+  const auto ref_grads = torch::autograd::grad({(ref * weights).sum()}, {q, k, v});
+  EXPECT_LT((chunked - ref).abs().max().item<double>(), 1e-12);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_LT((grads[i] - ref_grads[i]).abs().max().item<double>(), 1e-12) << "gradient " << i;
+    EXPECT_GT(ref_grads[i].abs().max().item<double>(), 1e-3) << "gradient " << i << " is trivially zero";
+  }
 }
 
 TEST(Attention, KeysAndValuesOfDifferentLength) {

@@ -87,6 +87,86 @@ TEST(ParityVggtSmall, LoadsTheTorchSaveCheckpointToo) {
 }
 
 #ifdef TRIG_TOOLS_DIR
+namespace {
+int run_tool(const std::string& args) {
+  const std::string cmd = std::string(TRIG_TOOLS_DIR) + "/" + args + " --log-level warn";
+  return std::system(cmd.c_str());
+}
+}  // namespace
+
+TEST(ParityVggtSmall, TrigInferTensorsWritesTheGoldenOutputs) {
+  TRIG_REQUIRE_SHARED(dir, "golden/vggt_small");
+  test::ScratchDir scratch;
+  const auto out = scratch / "outputs.safetensors";
+  ASSERT_EQ(run_tool("trig_infer --config " + (test::source_dir() / "configs/model/vggt_small_golden.yaml").string() +
+                     " --weights " + (dir / "weights.safetensors").string() + " --tensors " +
+                     (dir / "inputs.safetensors").string() + " --output " + out.string()),
+            0);
+  const auto ours = io::SafetensorsFile::open(out);
+  const auto golden = io::SafetensorsFile::open(dir / "outputs.safetensors");
+  for (const auto& key : golden.keys()) {
+    ASSERT_TRUE(ours.has(key)) << key << " missing from trig_infer's output";
+    expect_close(key, ours.tensor(key), golden.tensor(key));
+  }
+}
+
+// VGGT weights converted into a TRIG schedule: with one camera (C = 1), temporal attention spans all
+// views, so a `no_rig` TRIG (frame → temporal, temporal_blocks.l ← global_blocks.l) with zero adapters
+// must reproduce VGGT exactly — an end-to-end check of trig_convert's key mapping.
+TEST(ParityVggtSmall, ConvertedIntoTrigReproducesVggtWithOneCamera) {
+  TRIG_REQUIRE_SHARED(dir, "golden/vggt_small");
+  test::ScratchDir scratch;
+  const auto converted = scratch / "trig.safetensors";
+  const std::string config = (test::source_dir() / "configs/model/vggt_small_golden.yaml").string();
+  const std::string sets = " --set model.schedule=no_rig --set model.prior.type=decoupled";
+  ASSERT_EQ(run_tool("trig_convert --from vggt --input " + (dir / "model.pt").string() + " --config " + config + sets +
+                     " --output " + converted.string()),
+            0);
+  auto o = preset("vggt_small_golden");
+  o.schedule = "no_rig";
+  o.prior.type = "decoupled";
+  TrigModel model(o);
+  load_state_dict(*model, read_weights(converted), converted.string());
+  model->eval();
+  const auto images = io::SafetensorsFile::open(dir / "inputs.safetensors").tensor("images").to(at::kFloat);
+  const auto golden = io::SafetensorsFile::open(dir / "outputs.safetensors");
+  at::NoGradGuard no_grad;
+  const auto out = model->forward(images, /*frames=*/images.size(1), std::nullopt, true);
+  for (size_t i = 0; i < out.aggregator_layers.size(); ++i) {
+    expect_close("aggregator_layer" + std::to_string(i), out.aggregator_layers[i],
+                 golden.tensor("aggregator_layer" + std::to_string(i)));
+  }
+  expect_close("depth", out.depth, golden.tensor("depth"));
+  expect_close("world_points", out.world_points, golden.tensor("world_points"));
+  expect_close("pose_enc", out.pose_enc, golden.tensor("pose_enc"));
+  // A bad input is one clear error, not a crash.
+  EXPECT_NE(run_tool("trig_convert --from vggt --input " + (scratch / "missing.pt").string() + " --config " + config +
+                     " --output " + (scratch / "x.safetensors").string() + " 2>/dev/null"),
+            0);
+}
+
+TEST(ParityVggtSmall, Dinov2CheckpointFillsTheBackbone) {
+  TRIG_REQUIRE_SHARED(dir, "golden/vggt_small");
+  const auto vggt = io::SafetensorsFile::open(dir / "weights.safetensors");
+  NamedTensors dino;
+  const std::string prefix = "aggregator.patch_embed.";
+  for (const auto& key : vggt.keys()) {
+    if (key.rfind(prefix, 0) == 0) dino.emplace_back(key.substr(prefix.size()), vggt.tensor(key));
+  }
+  auto o = preset("vggt_small_golden");
+  o.schedule = "trig";
+  o.rig_layers = {0, 3};
+  o.prior.type = "decoupled";
+  TrigModel model(o);
+  const auto report = import_checkpoint(*model, dino, CheckpointKind::kDinov2, "dinov2.pth");
+  EXPECT_EQ(report.loaded, static_cast<int64_t>(dino.size()));
+  for (const auto& [k, v] : state_dict(*model)) {
+    if (k.rfind(prefix, 0) == 0) EXPECT_TRUE(at::equal(v, vggt.tensor(k))) << k;
+  }
+  dino.emplace_back("head.weight", at::zeros({2}));  // not a backbone key
+  EXPECT_THROW(import_checkpoint(*model, dino, CheckpointKind::kDinov2, "dinov2.pth"), Error);
+}
+
 TEST(ParityVggt1bKeys, ListKeysEqualsTheOfficialStateDict) {
   TRIG_REQUIRE_SHARED(tsv, "golden/vggt1b_state_dict.tsv");
   test::ScratchDir dir;

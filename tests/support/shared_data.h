@@ -8,6 +8,8 @@
 #include <filesystem>
 #include <string>
 
+#include "trig/core/error.h"
+
 namespace trig::test {
 
 // $TRIG_SHARED_DIR (set by CTest from the CMake cache) or ../shared next to the source tree.
@@ -35,6 +37,19 @@ class ScratchDir {
 
 // Writes bytes to a file (for corrupted-input tests).
 void write_bytes(const std::filesystem::path& path, const std::string& bytes);
+
+// Expects `fn` to throw a trig::Error whose message names `file` and contains `word`.
+template <class Fn>
+void expect_error(Fn&& fn, const std::string& file, const std::string& word) {
+  try {
+    fn();
+    ADD_FAILURE() << "expected a trig::Error containing '" << word << "'";
+  } catch (const trig::Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(file), std::string::npos) << "error does not name the file: " << what;
+    EXPECT_NE(what.find(word), std::string::npos) << "error does not mention '" << word << "': " << what;
+  }
+}
 std::string read_bytes(const std::filesystem::path& path);
 
 }  // namespace trig::test

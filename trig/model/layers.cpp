@@ -1,6 +1,7 @@
 #include "trig/model/layers.h"
 
 #include <ATen/ATen.h>
+#include <torch/csrc/autograd/custom_function.h>
 
 #include <atomic>
 #include <cmath>
@@ -17,48 +18,80 @@ at::Tensor materialized_attention(const at::Tensor& q, const at::Tensor& k, cons
   return at::matmul(at::softmax(at::matmul(q * scale, k.transpose(-2, -1)), -1), v);
 }
 
-// Exact attention with bounded memory: for each chunk of queries, scores = (q·scale)·kᵀ into one
-// reused buffer, softmax in place, then scores·v written straight into the output rows.
-at::Tensor chunked_attention(const at::Tensor& q_in, const at::Tensor& k_in, const at::Tensor& v_in) {
-  const int64_t b = q_in.size(0), h = q_in.size(1), nq = q_in.size(2), d = q_in.size(3);
-  const int64_t nk = k_in.size(2);
-  const double scale = 1.0 / std::sqrt(static_cast<double>(d));
-  // Fold the scale into q once (N·D multiplies instead of N·N).
-  const auto q = (q_in * scale).reshape({b * h, nq, d});
-  const auto kt = k_in.reshape({b * h, nk, d}).transpose(1, 2);
-  const auto v = v_in.reshape({b * h, nk, d});
-  const int64_t row_bytes = b * h * nk * static_cast<int64_t>(q.element_size());
-  const int64_t chunk = std::max<int64_t>(1, std::min<int64_t>(nq, g_chunk_bytes.load() / std::max<int64_t>(1, row_bytes)));
-  if (at::GradMode::is_enabled() && (q.requires_grad() || kt.requires_grad() || v.requires_grad())) {
-    // Training: the same chunks through differentiable ops (autograd keeps each chunk's softmax).
-    std::vector<at::Tensor> parts;
-    for (int64_t start = 0; start < nq; start += chunk) {
-      const int64_t len = std::min(chunk, nq - start);
-      parts.push_back(at::bmm(at::softmax(at::bmm(q.narrow(1, start, len), kt), -1), v));
-    }
-    return at::cat(parts, 1).view({b, h, nq, d});
-  }
-  auto out = at::empty({b * h, nq, d}, q.options());
-  if (chunk >= nq) {
-    auto scores = at::bmm(q, kt);
-    at::_softmax_out(scores, scores, -1, false);
-    at::bmm_out(out, scores, v);
-    return out.view({b, h, nq, d});
-  }
-  auto buffer = at::empty({b * h, chunk, nk}, q.options());
-  auto out_chunk = at::empty({b * h, chunk, d}, q.options());
+int64_t chunk_rows(int64_t batch_heads, int64_t keys, int64_t element_size, int64_t rows) {
+  const int64_t row_bytes = batch_heads * keys * element_size;
+  return std::max<int64_t>(1, std::min<int64_t>(rows, g_chunk_bytes.load() / std::max<int64_t>(1, row_bytes)));
+}
+
+// Exact attention with bounded memory on q, k, v [BH, N, D] (contiguous; q already scaled): for each
+// chunk of queries, scores = q·kᵀ into one reused buffer, softmax in place, then scores·v written
+// into the output rows. Runs without autograd (the Function below supplies the backward).
+at::Tensor chunked_forward(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
+  const int64_t bh = q.size(0), nq = q.size(1), d = q.size(2), nk = k.size(1);
+  const auto kt = k.transpose(1, 2);
+  const int64_t chunk = chunk_rows(bh, nk, q.element_size(), nq);
+  auto out = at::empty({bh, nq, d}, q.options());
+  auto buffer = at::empty({bh, chunk, nk}, q.options());
   for (int64_t start = 0; start < nq; start += chunk) {
     const int64_t len = std::min(chunk, nq - start);
-    // The last, shorter chunk gets its own contiguous buffers (a narrowed view of the full buffer is
-    // not contiguous, and the in-place softmax must not go through a copy).
-    auto scores = len == chunk ? buffer : at::empty({b * h, len, nk}, q.options());
-    auto o = len == chunk ? out_chunk : at::empty({b * h, len, d}, q.options());
+    // The last, shorter chunk gets its own buffer: a narrowed view of the full one is not
+    // contiguous, and the in-place softmax must not go through a copy.
+    auto scores = len == chunk ? buffer : at::empty({bh, len, nk}, q.options());
     at::bmm_out(scores, q.narrow(1, start, len), kt);
     at::_softmax_out(scores, scores, -1, false);
-    at::bmm_out(o, scores, v);
-    out.narrow(1, start, len).copy_(o);
+    auto rows = out.narrow(1, start, len);  // contiguous per batch-head
+    at::bmm_out(rows, scores, v);
   }
-  return out.view({b, h, nq, d});
+  return out;
+}
+
+// Autograd for the chunked kernel that keeps memory bounded in training too: only q, k, v and the
+// output are saved; the backward recomputes each chunk's softmax P and accumulates
+//   dV += Pᵀ·dO,  dS = P ∘ (dO·Vᵀ − rowsum(dO ∘ O)),  dQ = dS·K,  dK += dSᵀ·Q   (q pre-scaled).
+struct ChunkedAttention : public torch::autograd::Function<ChunkedAttention> {
+  static at::Tensor forward(torch::autograd::AutogradContext* ctx, const at::Tensor& q, const at::Tensor& k,
+                            const at::Tensor& v) {
+    auto out = chunked_forward(q, k, v);
+    ctx->save_for_backward({q, k, v, out});
+    return out;
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    const auto saved = ctx->get_saved_variables();
+    const auto &q = saved[0], &k = saved[1], &v = saved[2], &out = saved[3];
+    const auto grad_out = grads[0].contiguous();
+    const int64_t bh = q.size(0), nq = q.size(1), nk = k.size(1);
+    const auto kt = k.transpose(1, 2), vt = v.transpose(1, 2);
+    auto dq = at::empty_like(q), dk = at::zeros_like(k), dv = at::zeros_like(v);
+    const int64_t chunk = chunk_rows(2 * bh, nk, q.element_size(), nq);  // two score-sized buffers
+    for (int64_t start = 0; start < nq; start += chunk) {
+      const int64_t len = std::min(chunk, nq - start);
+      const auto qc = q.narrow(1, start, len), doc = grad_out.narrow(1, start, len);
+      auto p = at::bmm(qc, kt);
+      at::_softmax_out(p, p, -1, false);
+      dv.baddbmm_(p.transpose(1, 2), doc);
+      auto ds = at::bmm(doc, vt);
+      ds.sub_((doc * out.narrow(1, start, len)).sum(-1, /*keepdim=*/true)).mul_(p);
+      auto dqc = dq.narrow(1, start, len);
+      at::bmm_out(dqc, ds, k);
+      dk.baddbmm_(ds.transpose(1, 2), qc);
+    }
+    return {dq, dk, dv};
+  }
+};
+
+at::Tensor chunked_attention(const at::Tensor& q_in, const at::Tensor& k_in, const at::Tensor& v_in) {
+  const int64_t b = q_in.size(0), h = q_in.size(1), nq = q_in.size(2), d = q_in.size(3), nk = k_in.size(2);
+  // Fold the scale into q once (N·D multiplies instead of N·N).
+  const double scale = 1.0 / std::sqrt(static_cast<double>(d));
+  const auto q = (q_in * scale).reshape({b * h, nq, d}).contiguous();
+  const auto k = k_in.reshape({b * h, nk, d}).contiguous();
+  const auto v = v_in.reshape({b * h, nk, d}).contiguous();
+  if (at::GradMode::is_enabled() && (q.requires_grad() || k.requires_grad() || v.requires_grad())) {
+    return ChunkedAttention::apply(q, k, v).view({b, h, nq, d});
+  }
+  return chunked_forward(q, k, v).view({b, h, nq, d});
 }
 
 at::Tensor rotate_half(const at::Tensor& x) {

@@ -1,0 +1,144 @@
+// trig_bench: measured speed and memory of the model's building blocks, one case per process so
+// that the reported peak RSS belongs to that case alone (scripts/bench_model.sh runs them all).
+//
+//   trig_bench sgemm
+//   trig_bench layer --kind traj|rig|vggt --frames 21 --cameras 6 --dim 128 --heads 2 --height 112 --width 196
+//   trig_bench forward --config configs/model/tiny.yaml --frames 4 --cameras 6 --height 294 --width 518
+//
+// Each prints one line: key=value pairs (seconds, peak_rss_mb, gflops, ...).
+
+#include <ATen/ATen.h>
+#include <sys/resource.h>
+
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+
+#include "tools/common/cli.h"
+#include "trig/core/config.h"
+#include "trig/model/aggregator.h"
+#include "trig/model/trig_model.h"
+
+namespace {
+
+double peak_rss_mb() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return usage.ru_maxrss / 1024.0;  // Linux reports KiB
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+double sgemm_gflops() {
+  const int64_t n = 2048;
+  const auto a = at::rand({n, n}), b = at::rand({n, n});
+  auto c = at::matmul(a, b);
+  const auto t0 = std::chrono::steady_clock::now();
+  const int reps = 5;
+  for (int i = 0; i < reps; ++i) c = at::matmul(a, b);
+  return 2.0 * n * n * n * reps / seconds_since(t0) / 1e9;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Benchmarks of TRIG's layers and forward passes", "trig_bench"};
+  trig::tools::CommonArgs common;
+  trig::tools::add_common_options(app, common);
+  app.require_subcommand(1);
+  auto* sgemm = app.add_subcommand("sgemm", "Single-precision GEMM rate (2048², 5 reps)");
+  auto* layer = app.add_subcommand("layer", "One aggregator layer: traj (frame→temporal), rig (frame→global) or vggt (frame→global)");
+  auto* forward = app.add_subcommand("forward", "A full model forward pass");
+  std::string kind = "traj", config_path;
+  std::vector<std::string> overrides;
+  int64_t frames = 21, cameras = 6, dim = 128, heads = 2, height = 112, width = 196, reps = 1;
+  for (auto* sub : {layer, forward}) {
+    sub->add_option("--frames", frames, "T");
+    sub->add_option("--cameras", cameras, "C");
+    sub->add_option("--height", height, "Image height (multiple of 14)");
+    sub->add_option("--width", width, "Image width (multiple of 14)");
+    sub->add_option("--reps", reps, "Timed repetitions (the mean is reported; one warm-up run first)");
+  }
+  layer->add_option("--kind", kind, "traj, rig or vggt")->check(CLI::IsMember({"traj", "rig", "vggt"}));
+  layer->add_option("--dim", dim, "Token width D");
+  layer->add_option("--heads", heads, "Attention heads");
+  int64_t chunk_mb = 64;
+  std::string kernel = "auto";
+  layer->add_option("--chunk-mb", chunk_mb, "Score-block budget of the chunked attention kernel (MiB)");
+  layer->add_option("--kernel", kernel, "auto, chunked or materialized")->check(CLI::IsMember({"auto", "chunked", "materialized"}));
+  forward->add_option("--config", config_path, "Model config")->required();
+  forward->add_option("--set", overrides, "Config overrides");
+  bool backward = false;
+  forward->add_flag("--backward", backward, "Time a training step instead: forward + backward of a loss on every output");
+  return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device) {
+    c10::optional<at::NoGradGuard> no_grad;
+    if (!backward) no_grad.emplace();
+    if (sgemm->parsed()) {
+      std::printf("case=sgemm threads=%d gflops=%.1f\n", at::get_num_threads(), sgemm_gflops());
+      return 0;
+    }
+    if (layer->parsed()) {
+      using trig::model::BlockKind;
+      trig::model::BlockOptions bo;
+      bo.dim = dim;
+      bo.num_heads = heads;
+      bo.qk_norm = true;
+      bo.rope_frequency = 100;
+      bo.kernel = trig::model::parse_attention_kernel(kernel);
+      trig::model::set_attention_chunk_bytes(chunk_mb << 20);
+      // traj = frame → temporal; rig = frame → global (as one Rig block); vggt = frame → global.
+      const std::vector<BlockKind> kinds = kind == "traj" ? std::vector<BlockKind>{BlockKind::kFrame, BlockKind::kTemporal}
+                                                          : std::vector<BlockKind>{BlockKind::kFrame, BlockKind::kGlobal};
+      std::vector<trig::model::Block> blocks;
+      for (size_t i = 0; i < kinds.size(); ++i) blocks.emplace_back(bo);
+      const int64_t s = frames * cameras, hp = height / 14, wp = width / 14, pp = hp * wp + 5;
+      const auto tokens = at::randn({s, pp, dim});
+      const auto pos = trig::model::patch_positions(s, hp, wp, 5, c10::kCPU);
+      auto run = [&] {
+        auto x = tokens;
+        for (size_t i = 0; i < kinds.size(); ++i) x = trig::model::run_block(*blocks[i], kinds[i], x, pos, 1, frames);
+        return x;
+      };
+      run();
+      const auto t0 = std::chrono::steady_clock::now();
+      for (int64_t r = 0; r < reps; ++r) run();
+      std::printf("case=layer kind=%s views=%ldx%ld dim=%ld heads=%ld size=%ldx%ld tokens_per_view=%ld seconds=%.3f peak_rss_mb=%.0f\n",
+                  kind.c_str(), cameras, frames, dim, heads, height, width, pp, seconds_since(t0) / reps, peak_rss_mb());
+      return 0;
+    }
+    const auto config = trig::Config::load(config_path, overrides);
+    const auto options = trig::read_options<trig::model::ModelOptions>(config, "model");
+    trig::model::TrigModel model(options);
+    if (backward) {
+      model->train();
+    } else {
+      model->eval();
+    }
+    const auto images = at::rand({1, frames * cameras, 3, height, width});
+    const double rss_model = peak_rss_mb();
+    auto step = [&] {
+      const auto out = model->forward(images, frames);
+      if (!backward) return;
+      at::Tensor loss = out.pose_enc.abs().mean();
+      if (out.depth.defined()) loss = loss + out.depth.mean() + out.depth_conf.mean();
+      if (out.world_points.defined()) loss = loss + out.world_points.abs().mean() + out.world_points_conf.mean();
+      loss.backward();
+    };
+    auto t0 = std::chrono::steady_clock::now();
+    step();
+    const double first = seconds_since(t0);
+    double mean = first;
+    if (reps > 0) {
+      t0 = std::chrono::steady_clock::now();
+      for (int64_t r = 0; r < reps; ++r) step();
+      mean = seconds_since(t0) / reps;
+    }
+    std::printf("case=%s model=%s schedule=%s views=%ldx%ld size=%ldx%ld threads=%d first_seconds=%.2f seconds=%.2f "
+                "model_rss_mb=%.0f peak_rss_mb=%.0f\n",
+                backward ? "train_step" : "forward", options.name.c_str(), options.schedule.c_str(), cameras, frames, height, width, at::get_num_threads(), first,
+                mean, rss_model, peak_rss_mb());
+    return 0;
+  });
+}

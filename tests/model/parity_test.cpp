@@ -161,7 +161,9 @@ TEST(ParityVggtSmall, Dinov2CheckpointFillsTheBackbone) {
   const auto report = import_checkpoint(*model, dino, CheckpointKind::kDinov2, "dinov2.pth");
   EXPECT_EQ(report.loaded, static_cast<int64_t>(dino.size()));
   for (const auto& [k, v] : state_dict(*model)) {
-    if (k.rfind(prefix, 0) == 0) EXPECT_TRUE(at::equal(v, vggt.tensor(k))) << k;
+    if (k.rfind(prefix, 0) == 0) {
+      EXPECT_TRUE(at::equal(v, vggt.tensor(k))) << k;
+    }
   }
   dino.emplace_back("head.weight", at::zeros({2}));  // not a backbone key
   EXPECT_THROW(import_checkpoint(*model, dino, CheckpointKind::kDinov2, "dinov2.pth"), Error);

@@ -186,7 +186,6 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
   const auto std = at::tensor(at::ArrayRef<double>(kStd, 3), images.options()).view({1, 1, 3, 1, 1});
   const auto normalised = ((images - mean) / std).reshape({b * s, 3, h, w});
   const auto patches = patch_embed->forward(normalised);  // [B·S, P, D]
-  const int64_t p = patches.size(1);
 
   // The prior: z_geo [B,S,D] (decoupled) or the raw encodings (entangled); dropped clips get zeros.
   at::Tensor z_geo, enc = pose_encoding;

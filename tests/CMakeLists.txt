@@ -19,3 +19,6 @@ if(TARGET trig_convert)
   add_dependencies(trig_model_tests trig_convert trig_infer)
   target_compile_definitions(trig_model_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_convert>")
 endif()
+trig_add_test_binary(trig_data_tests
+  SOURCES data/prepared_test.cpp data/synth_test.cpp data/transforms_test.cpp data/loader_test.cpp
+  LIBS trig_data)

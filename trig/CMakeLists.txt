@@ -26,3 +26,7 @@ trig_library(trig_model
   SOURCES model/layers.cpp model/dinov2.cpp model/aggregator.cpp model/pose_prior.cpp model/camera_head.cpp
           model/dpt_head.cpp model/trig_model.cpp model/weights.cpp
   PUBLIC_LIBS trig_io)
+
+trig_library(trig_data
+  SOURCES data/scene.cpp data/prepared.cpp data/synth.cpp data/transforms.cpp data/sampler.cpp data/loader.cpp
+  PUBLIC_LIBS trig_model)

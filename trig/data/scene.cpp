@@ -1,0 +1,104 @@
+#include "trig/data/scene.h"
+
+#include <mutex>
+
+#include "trig/core/config.h"
+#include "trig/core/error.h"
+#include "trig/geometry/transform.h"
+
+namespace trig::data {
+
+std::string Scene::where(size_t frame, size_t camera) const {
+  const auto& i = info();
+  std::string cam = camera < i.cameras.size() ? i.cameras[camera].name : std::to_string(camera);
+  return i.dataset + "/" + i.scene + "/frame " + std::to_string(frame) + "/" + cam;
+}
+
+at::Tensor cam_from_ref(const Clip& clip) {
+  const auto world_from_cam = at::matmul(clip.world_from_ego.unsqueeze(1), clip.ego_from_cam.unsqueeze(0));  // [T,C,4,4]
+  const auto world_from_ref = world_from_cam[0][0];
+  return at::matmul(geometry::invert_rigid(world_from_cam), world_from_ref);
+}
+
+Batch collate(const std::vector<Clip>& clips) {
+  TRIG_CHECK(!clips.empty(), "", "batch", "cannot collate an empty list of clips");
+  const auto& first = clips.front();
+  std::vector<at::Tensor> images, intrinsics, ego_from_cam, world_from_ego, depth, refs;
+  for (const auto& c : clips) {
+    TRIG_CHECK(c.images.sizes() == first.images.sizes(), "", "batch",
+               "clips of different shapes cannot be batched: ", c.images.sizes(), " vs ", first.images.sizes(), " (",
+               c.dataset, "/", c.scene, ")");
+    images.push_back(c.images);
+    intrinsics.push_back(c.intrinsics);
+    ego_from_cam.push_back(c.ego_from_cam);
+    world_from_ego.push_back(c.world_from_ego);
+    depth.push_back(c.depth);
+    refs.push_back(cam_from_ref(c));
+  }
+  Batch b;
+  b.images = at::stack(images);
+  b.intrinsics = at::stack(intrinsics);
+  b.ego_from_cam = at::stack(ego_from_cam);
+  b.world_from_ego = at::stack(world_from_ego);
+  b.depth = at::stack(depth);
+  b.cam_from_ref = at::stack(refs);
+  for (const auto& c : clips) {
+    Clip meta;
+    meta.dataset = c.dataset;
+    meta.scene = c.scene;
+    meta.frame_indices = c.frame_indices;
+    meta.timestamps_us = c.timestamps_us;
+    meta.camera_names = c.camera_names;
+    b.clips.push_back(std::move(meta));
+  }
+  return b;
+}
+
+namespace {
+std::mutex& registry_mutex() {
+  static std::mutex m;
+  return m;
+}
+std::map<std::string, ReaderFactory>& registry() {
+  static std::map<std::string, ReaderFactory> r;
+  return r;
+}
+void ensure_builtins() {
+  static std::once_flag once;
+  std::call_once(once, [] { register_builtin_readers(); });
+}
+}  // namespace
+
+void register_reader(const std::string& type, ReaderFactory factory) {
+  std::lock_guard<std::mutex> lock(registry_mutex());
+  registry()[type] = std::move(factory);
+}
+
+std::vector<std::string> registered_readers() {
+  ensure_builtins();
+  std::lock_guard<std::mutex> lock(registry_mutex());
+  std::vector<std::string> out;
+  for (const auto& [k, v] : registry()) out.push_back(k);
+  return out;
+}
+
+std::vector<ScenePtr> open_scenes(const ReaderOptions& options) {
+  ensure_builtins();
+  ReaderFactory factory;
+  {
+    std::lock_guard<std::mutex> lock(registry_mutex());
+    const auto it = registry().find(options.type);
+    if (it != registry().end()) factory = it->second;
+  }
+  if (!factory) {
+    const auto known = registered_readers();
+    std::string list;
+    for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+    const auto near = nearest_key(options.type, known);
+    TRIG_FAIL("", "type", "unknown dataset type '", options.type, "'", near.empty() ? "" : "; did you mean '" + near + "'?",
+              " (known: ", list, ")");
+  }
+  return factory(options);
+}
+
+}  // namespace trig::data

@@ -1,0 +1,102 @@
+#pragma once
+// Scenes and clips, independent of the dataset (DESIGN §5.1–5.2).
+//
+// A scene has cameras (name, native image size, pinhole K in pixels of that size, ego_from_cam) and
+// frames (timestamp, world_from_ego, and per camera an image and optionally a depth source), loaded
+// lazily. Camera frames are OpenCV (x right, y down, z forward); poses are `a_from_b` 4×4 (DESIGN
+// §4.2), stored in double precision because world coordinates can be kilometres from the origin.
+//
+// A clip is T frames × C cameras of one scene, resized to the model input:
+//   images [T,C,3,H,W] float32 in [0,1], intrinsics [T,C,3,3] float64 (of the H×W input),
+//   ego_from_cam [C,4,4] float64, world_from_ego [T,4,4] float64, depth [T,C,H,W] float32 metres
+//   (camera z, 0 = no ground truth).
+
+#include <ATen/ATen.h>
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace trig::data {
+
+struct CameraInfo {
+  std::string name;
+  int64_t width = 0, height = 0;
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  Eigen::Matrix4d ego_from_cam = Eigen::Matrix4d::Identity();
+};
+
+struct FrameInfo {
+  int64_t timestamp_us = 0;
+  Eigen::Matrix4d world_from_ego = Eigen::Matrix4d::Identity();
+  std::vector<std::string> images;  // one per camera (relative to the scene root for prepared scenes)
+  std::vector<std::string> depth;   // one per camera, "" = no depth; empty = none for the frame
+};
+
+struct SceneInfo {
+  std::string dataset;
+  std::string scene;
+  std::vector<CameraInfo> cameras;
+  std::vector<FrameInfo> frames;
+};
+
+// A scene whose images and depth are read on demand (thread-safe: const methods may be called from
+// several loader threads at once).
+class Scene {
+ public:
+  virtual ~Scene() = default;
+  virtual const SceneInfo& info() const = 0;
+  // [3,H,W] float32 in [0,1] at the camera's declared size; trig::Error naming the file otherwise.
+  virtual at::Tensor image(size_t frame, size_t camera) const = 0;
+  // [H,W] float32 metres (0 = none), or an undefined tensor when this view has no depth.
+  virtual at::Tensor depth(size_t frame, size_t camera) const = 0;
+  // "dataset/scene/frame k/camera" for error messages.
+  std::string where(size_t frame, size_t camera) const;
+};
+using ScenePtr = std::shared_ptr<const Scene>;
+
+struct Clip {
+  at::Tensor images, intrinsics, ego_from_cam, world_from_ego, depth;
+  std::string dataset, scene;
+  std::vector<int64_t> frame_indices;  // into the scene's frames
+  std::vector<int64_t> timestamps_us;
+  std::vector<std::string> camera_names;
+  int64_t frames() const { return images.size(0); }
+  int64_t cameras() const { return images.size(1); }
+};
+
+// cam_from_ref [T,C,4,4] float64 with the reference = camera 0 at frame 0 (DESIGN §4.2):
+// cam_from_ref[t][c] = (world_from_ego[t]·ego_from_cam[c])⁻¹ · world_from_ego[0]·ego_from_cam[0].
+at::Tensor cam_from_ref(const Clip& clip);
+
+// Stacks clips of equal T, C, H, W into one batch (a leading B dimension on every tensor).
+struct Batch {
+  at::Tensor images, intrinsics, ego_from_cam, world_from_ego, depth, cam_from_ref;
+  std::vector<Clip> clips;  // the per-clip metadata (tensors not duplicated)
+};
+Batch collate(const std::vector<Clip>& clips);
+
+// Dataset readers, keyed by the config's `type:`. A reader turns a root folder (plus reader-specific
+// options) into scenes.
+struct ReaderOptions {
+  std::string type;  // "prepared", "nuscenes", ...
+  std::string root;
+  std::string split;  // reader-specific split name or list file; "" = all
+  int64_t max_scenes = 0;  // 0 = all
+  std::map<std::string, std::string> extra;  // reader-specific settings
+};
+using ReaderFactory = std::function<std::vector<ScenePtr>(const ReaderOptions&)>;
+
+void register_reader(const std::string& type, ReaderFactory factory);
+// Registers the readers this library ships ("prepared", and the native dataset readers); called
+// once, automatically, before the registry is first used.
+void register_builtin_readers();
+std::vector<std::string> registered_readers();
+// trig::Error naming the type and the nearest registered one when unknown.
+std::vector<ScenePtr> open_scenes(const ReaderOptions& options);
+
+}  // namespace trig::data

@@ -15,7 +15,7 @@ PACKAGES=(
   libtorch-dev libopenblas0-pthread
   # libraries
   libeigen3-dev libopencv-dev libyaml-cpp-dev libspdlog-dev libcli11-dev nlohmann-json3-dev
-  libnanoflann-dev libgloo-dev zlib1g-dev
+  libnanoflann-dev libgloo-dev zlib1g-dev libzip-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
 )

@@ -21,4 +21,5 @@ if(TARGET trig_convert)
 endif()
 trig_add_test_binary(trig_data_tests
   SOURCES data/prepared_test.cpp data/synth_test.cpp data/transforms_test.cpp data/loader_test.cpp
+          data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp
   LIBS trig_data)

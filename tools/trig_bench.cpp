@@ -16,6 +16,8 @@
 
 #include "tools/common/cli.h"
 #include "trig/core/config.h"
+#include "trig/data/loader.h"
+#include "trig/data/sampler.h"
 #include "trig/model/aggregator.h"
 #include "trig/model/trig_model.h"
 
@@ -70,6 +72,13 @@ int main(int argc, char** argv) {
   layer->add_option("--kernel", kernel, "auto, chunked or materialized")->check(CLI::IsMember({"auto", "chunked", "materialized"}));
   forward->add_option("--config", config_path, "Model config")->required();
   forward->add_option("--set", overrides, "Config overrides");
+  auto* loader = app.add_subcommand("loader", "Clip loading throughput (decode + resize + depth) in views/s");
+  std::string data_type = "prepared", data_root;
+  int64_t workers = 1;
+  loader->add_option("--type", data_type, "Reader type");
+  loader->add_option("--root", data_root, "Dataset root")->required();
+  loader->add_option("--workers", workers, "Loader threads");
+  loader->add_option("--frames", frames, "T per clip");
   bool backward = false;
   forward->add_flag("--backward", backward, "Time a training step instead: forward + backward of a loss on every output");
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device) {
@@ -77,6 +86,26 @@ int main(int argc, char** argv) {
     if (!backward) no_grad.emplace();
     if (sgemm->parsed()) {
       std::printf("case=sgemm threads=%d gflops=%.1f\n", at::get_num_threads(), sgemm_gflops());
+      return 0;
+    }
+    if (loader->parsed()) {
+      trig::data::ReaderOptions ro;
+      ro.type = data_type;
+      ro.root = data_root;
+      const auto scenes = trig::data::open_scenes(ro);
+      trig::data::ClipOptions co;
+      co.frames = frames;
+      const auto clips = trig::data::enumerate_clips(scenes, co);
+      const trig::data::ResizeOptions resize;
+      const auto t0 = std::chrono::steady_clock::now();
+      trig::data::ClipLoader clip_loader(
+          [&](int64_t k) { return trig::data::load_clip(*scenes[clips[k].scene], clips[k], resize); },
+          static_cast<int64_t>(clips.size()), {workers, 2 * workers, false});
+      int64_t views = 0;
+      while (auto clip = clip_loader.next()) views += clip->frames() * clip->cameras();
+      const double secs = seconds_since(t0);
+      std::printf("case=loader type=%s workers=%ld intra_op_threads=%d clips=%zu views=%ld seconds=%.2f views_per_s=%.1f\n",
+                  data_type.c_str(), workers, at::get_num_threads(), clips.size(), views, secs, views / secs);
       return 0;
     }
     if (layer->parsed()) {

@@ -1,0 +1,23 @@
+#pragma once
+// LiDAR → sparse depth ground truth (DESIGN §5.3): project points given in a camera's frame (OpenCV
+// axes) with its K, keep z ∈ (z_min, z_max) (1, 150 m by default, DVGT's range), and keep per pixel
+// the nearest point. A point at continuous pixel coordinates (u, v) = (f_x·x/z + c_x, f_y·y/z + c_y)
+// falls into pixel (round(u), round(v)) — the pixel whose index back-projects through it
+// (trig/geometry/camera.h's convention).
+
+#include <ATen/ATen.h>
+#include <Eigen/Core>
+
+namespace trig::data {
+
+constexpr double kLidarMinDepth = 1.0;    // m
+constexpr double kLidarMaxDepth = 150.0;  // m
+
+// points_in_cam [N,3] (any float dtype) -> depth [height, width] float32 metres, 0 = no point.
+at::Tensor depth_from_points(const at::Tensor& points_in_cam, const Eigen::Matrix3d& K, int64_t width, int64_t height,
+                             double z_min = kLidarMinDepth, double z_max = kLidarMaxDepth);
+
+// Applies a 4×4 cam_from_b to points_in_b [N,3] (float64 math) -> [N,3] float64.
+at::Tensor transform_points(const Eigen::Matrix4d& cam_from_b, const at::Tensor& points_in_b);
+
+}  // namespace trig::data

@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include "trig/core/error.h"
+#include "trig/data/lidar.h"
 #include "trig/data/transforms.h"
 
 namespace trig::data {
@@ -80,6 +81,29 @@ TEST(Transforms, DepthKeepsTheNearestValidValue) {
   const auto src = sparse.masked_select(sparse > 0);
   for (int64_t i = 0; i < vals.size(0); ++i) EXPECT_TRUE((src == vals[i]).any().item<bool>());
   EXPECT_GE(vals.min().item<float>(), src.min().item<float>());
+}
+
+TEST(Lidar, ProjectionKeepsTheNearestPointPerPixelInRange) {
+  Eigen::Matrix3d k;
+  k << 100, 0, 5, 0, 100, 4, 0, 0, 1;
+  // (x,y,z) -> (u,v) = (100x/z + 5, 100y/z + 4), rounded.
+  const auto pts = at::tensor({0.0, 0.0, 10.0,      // (5,4) at 10 m
+                               0.001, 0.0, 8.0,     // (5.0125 -> 5, 4) at 8 m: nearer, wins
+                               0.2, -0.1, 20.0,     // (6, 3.5): torch rounds half to even -> row 4
+                               0.0, 0.0, 0.5,       // too near (z <= 1)
+                               0.0, 0.0, 151.0,     // too far (z >= 150)
+                               5.0, 0.0, 2.0,       // off the image (u = 255)
+                               0.0, 0.0, -3.0},     // behind the camera
+                              at::kDouble)
+                       .view({7, 3});
+  const auto d = depth_from_points(pts, k, 10, 8);
+  EXPECT_FLOAT_EQ(d[4][5].item<float>(), 8.0f);
+  EXPECT_FLOAT_EQ(d[4][6].item<float>(), 20.0f);  // u = 100·0.2/20 + 5 = 6, v = −0.5 + 4 = 3.5 -> 4
+  EXPECT_EQ((d > 0).sum().item<int64_t>(), 2);
+  const auto m = scatter_min(4, at::tensor({2, 0, 2, 2}, at::kLong), at::tensor({3.f, 1.f, 0.5f, 7.f}));
+  EXPECT_FLOAT_EQ(m[2].item<float>(), 0.5f);
+  EXPECT_FLOAT_EQ(m[0].item<float>(), 1.f);
+  EXPECT_TRUE(std::isinf(m[1].item<float>()));
 }
 
 TEST(Transforms, ColorJitterIsSeededAndBounded) {

@@ -17,6 +17,10 @@ constexpr double kLidarMaxDepth = 150.0;  // m
 at::Tensor depth_from_points(const at::Tensor& points_in_cam, const Eigen::Matrix3d& K, int64_t width, int64_t height,
                              double z_min = kLidarMinDepth, double z_max = kLidarMaxDepth);
 
+// out[i] = min of values[j] over index[j] == i, +inf where no value lands; size entries, float32.
+// Deterministic (stable sorts, no atomics).
+at::Tensor scatter_min(int64_t size, const at::Tensor& index, const at::Tensor& values);
+
 // Applies a 4×4 cam_from_b to points_in_b [N,3] (float64 math) -> [N,3] float64.
 at::Tensor transform_points(const Eigen::Matrix4d& cam_from_b, const at::Tensor& points_in_b);
 

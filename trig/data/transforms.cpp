@@ -4,6 +4,7 @@
 #include <limits>
 
 #include "trig/core/error.h"
+#include "trig/data/lidar.h"
 
 namespace trig::data {
 
@@ -43,8 +44,7 @@ at::Tensor resize_depth_nearest_valid(const at::Tensor& depth, int64_t height, i
   const auto target = (tv.view({h0, 1}) * width + tu.view({1, w0})).reshape({-1});
   const auto flat = d.reshape({-1});
   const auto valid = (flat > 0) & flat.isfinite();
-  auto out = at::full({height * width}, std::numeric_limits<float>::infinity(), d.options());
-  out = out.scatter_reduce(0, target.masked_select(valid), flat.masked_select(valid), "amin", /*include_self=*/true);
+  auto out = scatter_min(height * width, target.masked_select(valid), flat.masked_select(valid));
   // Targets that received nothing sample their nearest source pixel (upsampling; 0 stays 0).
   const auto su = ((at::arange(width, opts.dtype(at::kDouble)) + 0.5) / sx).floor().clamp(0, w0 - 1).to(at::kLong);
   const auto sv = ((at::arange(height, opts.dtype(at::kDouble)) + 0.5) / sy).floor().clamp(0, h0 - 1).to(at::kLong);

@@ -4,7 +4,9 @@
 #include <thread>
 
 #include "tests/support/shared_data.h"
+#include "trig/core/config.h"
 #include "trig/data/loader.h"
+#include "trig/data/pipeline.h"
 #include "trig/data/prepared.h"
 #include "trig/data/sampler.h"
 #include "trig/geometry/transform.h"
@@ -156,6 +158,38 @@ TEST(Sampler, LoadClipResizesEveryViewAndKeepsPoses) {
   // A broken file names the view it belongs to.
   std::filesystem::remove(dir / "s" / "images/CAM_BACK/000004.png");
   test::expect_error([&] { load_clip(*scene, ref, r); }, "000004.png", "unit/s/frame 4/CAM_BACK");
+}
+
+TEST(Pipeline, ConfigDrivenLoadersAreReproducible) {
+  test::ScratchDir dir;
+  small_scene(dir / "set" / "s1", 8, "s1");
+  small_scene(dir / "set" / "s2", 6, "s2");
+  const std::string yaml = "data:\n  seed: 3\n  datasets:\n    - {type: prepared, root: " + (dir / "set").string() +
+                           ", weight: 2}\n  clip: {frames: 2}\n  resize: {width: 56, height: 28}\n"
+                           "  jitter: {probability: 1.0}\n  loader: {workers: 3, prefetch: 2}\n";
+  const auto cfg = Config::from_string(yaml, "data.yaml");
+  auto options = read_options<DataOptions>(cfg, "data");
+  EXPECT_EQ(options.datasets.at(0).weight, 2.0);
+  std::vector<at::Tensor> first;
+  {
+    auto loader = make_training_loader(options);
+    for (int i = 0; i < 6; ++i) first.push_back(loader->next()->images);
+  }
+  options.loader.workers = 1;
+  auto again = make_training_loader(options);
+  for (int i = 0; i < 6; ++i) EXPECT_TRUE(at::equal(again->next()->images, first[i])) << "sample " << i;
+  auto resumed = make_training_loader(options, /*first=*/4);
+  EXPECT_TRUE(at::equal(resumed->next()->images, first[4]));
+  // Evaluation: every non-overlapping 2-frame clip once (4 + 3).
+  auto eval = make_evaluation_loader(options);
+  int n = 0;
+  while (eval->next()) ++n;
+  EXPECT_EQ(n, 7);
+  // A bad entry names where it is.
+  options.datasets[0].root = (dir / "nothing").string();
+  test::expect_error([&] { open_datasets(options); }, "nothing", "data.datasets[0] (prepared)");
+  test::expect_error([&] { read_options<DataOptions>(Config::from_string("data: {clip: {frame: 2}}", "d.yaml"), "data"); },
+                     "d.yaml", "did you mean 'data.clip.frames'");
 }
 
 }  // namespace trig::data

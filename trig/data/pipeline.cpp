@@ -1,0 +1,72 @@
+#include "trig/data/pipeline.h"
+
+#include <spdlog/spdlog.h>
+
+#include "trig/core/error.h"
+
+namespace trig::data {
+
+void DatasetEntry::check() const {
+  TRIG_CHECK(!type.empty(), "", "type", "a dataset needs a reader type");
+  TRIG_CHECK(!root.empty(), "", "root", "a dataset needs a root folder");
+  TRIG_CHECK(weight >= 0, "", "weight", "must be >= 0, got ", weight);
+  TRIG_CHECK(max_scenes >= 0, "", "max_scenes", "must be >= 0");
+}
+
+std::vector<std::vector<ScenePtr>> open_datasets(const DataOptions& options) {
+  TRIG_CHECK(!options.datasets.empty(), "", "data.datasets", "no datasets configured");
+  std::vector<std::vector<ScenePtr>> out;
+  for (size_t i = 0; i < options.datasets.size(); ++i) {
+    const auto& d = options.datasets[i];
+    ReaderOptions ro;
+    ro.type = d.type;
+    ro.root = d.root;
+    ro.split = d.split;
+    ro.max_scenes = d.max_scenes;
+    try {
+      out.push_back(open_scenes(ro));
+    } catch (const Error& e) {
+      throw Error(e.file(), "data.datasets[" + std::to_string(i) + "] (" + d.type + ")" +
+                                (e.field().empty() ? "" : "." + e.field()),
+                  e.reason());
+    }
+    spdlog::info("data: {} scene(s) of {} from {}", out.back().size(), d.type, d.root);
+  }
+  return out;
+}
+
+std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first) {
+  auto datasets = open_datasets(options);
+  std::vector<double> weights;
+  for (const auto& d : options.datasets) weights.push_back(d.weight);
+  auto sampler = std::make_shared<MixtureSampler>(datasets, weights, options.clip, static_cast<uint64_t>(options.seed));
+  const auto resize = options.resize;
+  const auto jitter = options.jitter;
+  const auto seed = static_cast<uint64_t>(options.seed);
+  auto produce = [sampler, resize, jitter, seed](int64_t k) {
+    const auto ref = sampler->sample(k);
+    auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, resize);
+    if (jitter.probability > 0) {
+      clip.images = color_jitter(clip.images, jitter, at::make_generator<at::CPUGeneratorImpl>(mix_seed(seed, k, 3)));
+    }
+    return clip;
+  };
+  return std::make_unique<ClipLoader>(produce, -1, options.loader, first);
+}
+
+std::unique_ptr<ClipLoader> make_evaluation_loader(const DataOptions& options) {
+  auto datasets = std::make_shared<std::vector<std::vector<ScenePtr>>>(open_datasets(options));
+  auto clips = std::make_shared<std::vector<ClipRef>>();
+  for (size_t i = 0; i < datasets->size(); ++i) {
+    const auto part = enumerate_clips((*datasets)[i], options.clip, static_cast<int64_t>(i));
+    clips->insert(clips->end(), part.begin(), part.end());
+  }
+  const auto resize = options.resize;
+  auto produce = [datasets, clips, resize](int64_t k) {
+    const auto& ref = (*clips)[k];
+    return load_clip(*(*datasets)[ref.dataset][ref.scene], ref, resize);
+  };
+  return std::make_unique<ClipLoader>(produce, static_cast<int64_t>(clips->size()), options.loader);
+}
+
+}  // namespace trig::data

@@ -1,0 +1,70 @@
+#pragma once
+// The `data:` section of a config and the pipeline it builds: datasets (reader type, root, weight)
+// → scenes → a seeded MixtureSampler (training) or the ordered clip list (evaluation) → load_clip
+// (+ colour jitter for training) → ClipLoader.
+//
+//   data:
+//     seed: 0
+//     datasets:
+//       - {type: prepared, root: demo_out/synthetic, weight: 1.0}
+//     clip: {frames: 4, frame_stride: 1}
+//     resize: {width: 518, height: 294}
+//     jitter: {probability: 0.0}
+//     loader: {workers: 2, prefetch: 4, skip_bad_samples: false}
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "trig/data/loader.h"
+#include "trig/data/sampler.h"
+#include "trig/data/transforms.h"
+
+namespace trig::data {
+
+struct DatasetEntry {
+  std::string type = "prepared";
+  std::string root;
+  std::string split;
+  double weight = 1.0;
+  int64_t max_scenes = 0;
+  template <class V>
+  void visit(V&& v) {
+    v("type", type);
+    v("root", root);
+    v("split", split);
+    v("weight", weight);
+    v("max_scenes", max_scenes);
+  }
+  void check() const;
+};
+
+struct DataOptions {
+  int64_t seed = 0;
+  std::vector<DatasetEntry> datasets;
+  ClipOptions clip;
+  ResizeOptions resize;
+  ColorJitterOptions jitter;
+  LoaderOptions loader;
+  template <class V>
+  void visit(V&& v) {
+    v("seed", seed);
+    v("datasets", datasets);
+    v("clip", clip);
+    v("resize", resize);
+    v("jitter", jitter);
+    v("loader", loader);
+  }
+};
+
+// Opens every dataset's scenes (trig::Error naming the dataset entry on failure).
+std::vector<std::vector<ScenePtr>> open_datasets(const DataOptions& options);
+
+// The endless training stream: sample k = load_clip(sampler.sample(k)) with colour jitter seeded by
+// (seed, k). Starts at sample `first` (resume).
+std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first = 0);
+
+// Every clip of every dataset once, in order (non-overlapping by default), for evaluation.
+std::unique_ptr<ClipLoader> make_evaluation_loader(const DataOptions& options);
+
+}  // namespace trig::data

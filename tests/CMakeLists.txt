@@ -13,7 +13,7 @@ trig_add_test_binary(trig_io_tests
   SOURCES io/safetensors_test.cpp io/pickle_test.cpp io/torch_checkpoint_test.cpp io/image_test.cpp
   LIBS trig_io)
 trig_add_test_binary(trig_model_tests
-  SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp
+  SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp model/export_test.cpp
   LIBS trig_model)
 if(TARGET trig_convert)
   add_dependencies(trig_model_tests trig_convert trig_infer)
@@ -23,3 +23,6 @@ trig_add_test_binary(trig_data_tests
   SOURCES data/prepared_test.cpp data/synth_test.cpp data/transforms_test.cpp data/loader_test.cpp
           data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp
   LIBS trig_data)
+trig_add_test_binary(trig_eval_tests
+  SOURCES eval/metrics_test.cpp eval/protocol_test.cpp
+  LIBS trig_eval)

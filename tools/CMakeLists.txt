@@ -14,3 +14,5 @@ trig_tool(trig_infer trig_model)
 trig_tool(trig_bench trig_data)
 trig_tool(trig_synth trig_data)
 trig_tool(trig_prepare trig_data)
+# trig_tool(trig_eval trig_eval)  -- enabled when tools/trig_eval.cpp has a main
+trig_tool(trig_export trig_model)

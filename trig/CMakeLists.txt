@@ -24,7 +24,7 @@ target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 trig_library(trig_model
   SOURCES model/layers.cpp model/dinov2.cpp model/aggregator.cpp model/pose_prior.cpp model/camera_head.cpp
-          model/dpt_head.cpp model/trig_model.cpp model/weights.cpp
+          model/dpt_head.cpp model/trig_model.cpp model/weights.cpp model/export.cpp
   PUBLIC_LIBS trig_io)
 
 trig_library(trig_data
@@ -32,3 +32,8 @@ trig_library(trig_data
           data/lidar.cpp data/pipeline.cpp data/datasets/nuscenes.cpp data/datasets/kitti.cpp data/datasets/openscene.cpp
           data/datasets/waymo.cpp data/datasets/ddad.cpp
   PUBLIC_LIBS trig_model PRIVATE_LIBS ZLIB::ZLIB PkgConfig::LIBZIP)
+
+find_package(nanoflann REQUIRED)
+trig_library(trig_eval
+  SOURCES eval/metrics.cpp eval/protocol.cpp eval/report.cpp
+  PUBLIC_LIBS trig_data nanoflann::nanoflann)

@@ -182,8 +182,15 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
   const int64_t hp = h / options_.patch_size, wp = w / options_.patch_size;
 
   // ImageNet normalisation, then the (frozen) DINOv2 patch tokens.
-  const auto mean = at::tensor(at::ArrayRef<double>(kMean, 3), images.options()).view({1, 1, 3, 1, 1});
-  const auto std = at::tensor(at::ArrayRef<double>(kStd, 3), images.options()).view({1, 1, 3, 1, 1});
+  // Built from at::full so that a TorchScript trace records the constants (at::tensor's host copy is
+  // not a traced op).
+  const auto channel_constants = [&](const double* values) {
+    return at::cat({at::full({1, 1, 1, 1, 1}, values[0], images.options()), at::full({1, 1, 1, 1, 1}, values[1], images.options()),
+                    at::full({1, 1, 1, 1, 1}, values[2], images.options())},
+                   2);
+  };
+  const auto mean = channel_constants(kMean);
+  const auto std = channel_constants(kStd);
   const auto normalised = ((images - mean) / std).reshape({b * s, 3, h, w});
   const auto patches = patch_embed->forward(normalised);  // [B·S, P, D]
 

@@ -1,6 +1,7 @@
 #include "trig/model/layers.h"
 
 #include <ATen/ATen.h>
+#include <c10/core/impl/LocalDispatchKeySet.h>
 #include <torch/csrc/autograd/custom_function.h>
 
 #include <atomic>
@@ -88,6 +89,18 @@ at::Tensor chunked_attention(const at::Tensor& q_in, const at::Tensor& k_in, con
   const auto q = (q_in * scale).reshape({b * h, nq, d}).contiguous();
   const auto k = k_in.reshape({b * h, nk, d}).contiguous();
   const auto v = v_in.reshape({b * h, nk, d}).contiguous();
+  if (c10::impl::tls_is_dispatch_key_included(c10::DispatchKey::Tracer)) {
+    // Being traced for TorchScript export: the same chunks through plain functional ops, so that the
+    // exported graph has no out= variants and runs with or without autograd wherever it is loaded.
+    const auto kt = k.transpose(1, 2);
+    const int64_t chunk = chunk_rows(b * h, nk, q.element_size(), nq);
+    std::vector<at::Tensor> parts;
+    for (int64_t start = 0; start < nq; start += chunk) {
+      const int64_t len = std::min(chunk, nq - start);
+      parts.push_back(at::bmm(at::softmax(at::bmm(q.narrow(1, start, len), kt), -1), v));
+    }
+    return (parts.size() == 1 ? parts[0] : at::cat(parts, 1)).view({b, h, nq, d});
+  }
   if (at::GradMode::is_enabled() && (q.requires_grad() || k.requires_grad() || v.requires_grad())) {
     return ChunkedAttention::apply(q, k, v).view({b, h, nq, d});
   }

@@ -1,0 +1,65 @@
+#include <gtest/gtest.h>
+#include <torch/csrc/jit/serialization/import.h>
+
+#include "tests/support/shared_data.h"
+#include "trig/core/config.h"
+#include "trig/model/export.h"
+
+namespace trig::model {
+namespace {
+ModelOptions tiny() {
+  auto o = read_options<ModelOptions>(Config::load((test::source_dir() / "configs/model/tiny.yaml").string()), "model");
+  o.img_size = 56;
+  return o;
+}
+}  // namespace
+
+TEST(Export, TorchScriptRoundTripMatchesTheNativeModel) {
+  for (bool with_prior : {false, true}) {
+    TrigModel model(tiny());
+    {
+      // Non-zero adapters so that the prior path matters.
+      at::NoGradGuard g;
+      for (auto& p : model->aggregator->camera_adapters->parameters()) p.normal_(0, 0.05);
+    }
+    ExportSpec spec{2, 2, 28, 56, with_prior};
+    auto traced = export_torchscript(*model, spec);
+    test::ScratchDir dir;
+    traced.save((dir / "tiny.pt").string());
+    auto loaded = torch::jit::load((dir / "tiny.pt").string());
+    const auto inputs = example_inputs(spec);
+    EXPECT_LE(max_relative_difference(*model, loaded, spec, inputs), 1e-5) << "with_prior=" << with_prior;
+    // Other inputs than the traced ones give the same answers too (nothing was baked in).
+    auto other = inputs;
+    other[0] = at::rand_like(inputs[0]);
+    EXPECT_LE(max_relative_difference(*model, loaded, spec, other), 1e-5);
+    // Parameters are module attributes of the file, under the model's own names.
+    int64_t n_file = 0, n_model = 0;
+    for (const auto& p : loaded.named_parameters()) {
+      (void)p;
+      ++n_file;
+    }
+    for (const auto& p : model->named_parameters()) {
+      (void)p;
+      ++n_model;
+    }
+    EXPECT_EQ(n_file, n_model);
+    const auto qkv = loaded.attr("aggregator").toModule().attr("frame_blocks").toModule().attr("0").toModule()
+                         .attr("attn").toModule().attr("qkv").toModule().attr("weight").toTensor();
+    EXPECT_TRUE(at::equal(qkv, model->aggregator->frame_blocks["0"]->as<BlockImpl>()->attn->qkv->weight));
+    // Changing an attribute changes the output: it is read at run time.
+    const auto before = loaded.forward({inputs.begin(), inputs.end()}).toTuple()->elements()[0].toTensor().clone();
+    {
+      at::NoGradGuard g;
+      loaded.attr("camera_head").toModule().attr("pose_branch").toModule().attr("fc2").toModule().attr("bias")
+          .toTensor().add_(1.0);
+    }
+    const auto after = loaded.forward({inputs.begin(), inputs.end()}).toTuple()->elements()[0].toTensor();
+    EXPECT_GT((after - before).abs().max().item<double>(), 1e-3);
+    // With autograd enabled too (the default for a user of the file): same answers, no NaN.
+    const auto native = loaded.forward({inputs.begin(), inputs.end()}).toTuple()->elements()[1].toTensor();
+    EXPECT_TRUE(native.isfinite().all().item<bool>());
+  }
+}
+
+}  // namespace trig::model

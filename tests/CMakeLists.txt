@@ -10,7 +10,7 @@ trig_add_test_binary(trig_geometry_tests
   SOURCES geometry/transform_test.cpp geometry/pose_encoding_test.cpp geometry/camera_test.cpp geometry/umeyama_test.cpp
   LIBS trig_geometry)
 trig_add_test_binary(trig_io_tests
-  SOURCES io/safetensors_test.cpp io/pickle_test.cpp io/torch_checkpoint_test.cpp io/image_test.cpp
+  SOURCES io/safetensors_test.cpp io/pickle_test.cpp io/torch_checkpoint_test.cpp io/image_test.cpp io/geometry_files_test.cpp
   LIBS trig_io)
 trig_add_test_binary(trig_model_tests
   SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp model/export_test.cpp
@@ -21,8 +21,12 @@ if(TARGET trig_convert)
 endif()
 trig_add_test_binary(trig_data_tests
   SOURCES data/prepared_test.cpp data/synth_test.cpp data/transforms_test.cpp data/loader_test.cpp
-          data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp
+          data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp data/infer_test.cpp
   LIBS trig_data)
 trig_add_test_binary(trig_eval_tests
   SOURCES eval/metrics_test.cpp eval/protocol_test.cpp
   LIBS trig_eval)
+if(TARGET trig_infer)
+  add_dependencies(trig_data_tests trig_infer)
+  target_compile_definitions(trig_data_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_infer>")
+endif()

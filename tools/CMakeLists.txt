@@ -10,9 +10,13 @@ endfunction()
 
 trig_tool(trig_info trig_io)
 trig_tool(trig_convert trig_model)
-trig_tool(trig_infer trig_model)
+trig_tool(trig_infer trig_data)
 trig_tool(trig_bench trig_data)
 trig_tool(trig_synth trig_data)
 trig_tool(trig_prepare trig_data)
-# trig_tool(trig_eval trig_eval)  -- enabled when tools/trig_eval.cpp has a main
+# The library target is already called trig_eval, so the executable target is trig_eval_tool (binary: trig_eval).
+add_executable(trig_eval_tool trig_eval.cpp)
+target_link_libraries(trig_eval_tool PRIVATE trig_tools_common trig_eval)
+target_compile_definitions(trig_eval_tool PRIVATE TRIG_VERSION="${PROJECT_VERSION}")
+set_target_properties(trig_eval_tool PROPERTIES OUTPUT_NAME trig_eval)
 trig_tool(trig_export trig_model)

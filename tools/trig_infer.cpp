@@ -1,8 +1,15 @@
-// trig_infer --tensors: run a model on the `images` tensor of a safetensors file and write every output
-// under the names of the golden VGGT outputs.
+// trig_infer: run a model
+//  --tensors: on the `images` tensor of a safetensors file, writing every output under the names of the
+//             golden VGGT outputs;
+//  --scene:   on a prepared scene (non-overlapping clips of --frames frames, all cameras), writing per
+//             clip the predictions safetensors of DESIGN §7, depth PNGs (16-bit metres x 256 and
+//             colourised), confidence PNGs, a coloured PLY point cloud, poses (TUM + JSON) and optionally
+//             a COLMAP text model.
 //
-//   trig_infer --config configs/model/vggt_small_golden.yaml --weights weights.safetensors
+//   trig_infer --config configs/model/vggt_small_golden.yaml --weights weights.safetensors \
 //              --tensors inputs.safetensors --output outputs.safetensors
+//   trig_infer --config configs/model/tiny.yaml --checkpoint tiny.safetensors --scene demo_out/synthetic/synth-s0-0000 \
+//              --output demo_out/inference --frames 4 --colmap
 //
 // Input tensors: images (B,S,3,H,W) in [0,1]; optional prior cam_from_ref (B,S,4,4, metres, view 0 =
 // identity) with intrinsics (B,S,3,3). Outputs: pose_enc_iter{k}, pose_enc, depth, depth_conf,
@@ -12,13 +19,154 @@
 #include <ATen/ATen.h>
 
 #include <chrono>
+#include <filesystem>
+#include <nlohmann/json.hpp>
 
 #include "tools/common/cli.h"
 #include "trig/core/log.h"
 #include "trig/core/config.h"
+#include "trig/data/prepared.h"
+#include "trig/data/sampler.h"
+#include "trig/geometry/camera.h"
+#include "trig/geometry/pose_encoding.h"
+#include "trig/geometry/transform.h"
+#include "trig/io/colormap.h"
+#include "trig/io/file.h"
+#include "trig/io/geometry_files.h"
+#include "trig/io/image.h"
 #include "trig/io/safetensors.h"
 #include "trig/model/trig_model.h"
 #include "trig/model/weights.h"
+
+namespace {
+
+struct SceneArgs {
+  int64_t frames = 4;
+  int64_t height = 294, width = 518;
+  bool use_prior = true;
+  double conf_quantile = 0.5;  // keep the points above this quantile of the point confidence
+  double voxel = 0.0;          // metres; 0 = no down-sampling
+  bool colmap = false;
+};
+
+std::string frame_file(int64_t frame, const std::string& suffix) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%06ld%s", static_cast<long>(frame), suffix.c_str());
+  return buf;
+}
+
+int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, const SceneArgs& a,
+              c10::Device device) {
+  namespace fs = std::filesystem;
+  const auto scene = trig::data::PreparedScene::open(scene_dir);
+  const auto& info = scene->info();
+  trig::data::ClipOptions clip_options;
+  clip_options.frames = a.frames;
+  const auto clips = trig::data::enumerate_clips({scene}, clip_options);
+  TRIG_CHECK(!clips.empty(), scene_dir, "frames", "the scene has ", info.frames.size(), " frames, fewer than one clip of ",
+             a.frames);
+  trig::data::ResizeOptions resize;
+  resize.width = a.width;
+  resize.height = a.height;
+  const fs::path out = fs::path(output) / info.scene;
+  if (!a.use_prior) spdlog::info("no camera prior: outputs are in the clip's normalised units, not metres");
+  for (size_t k = 0; k < clips.size(); ++k) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto clip = trig::data::load_clip(*scene, clips[k], resize);
+    const int64_t t = clip.frames(), c = clip.cameras(), h = a.height, w = a.width;
+    const auto images = clip.images.reshape({1, t * c, 3, h, w}).to(device);
+    std::optional<trig::model::PriorInputs> prior;
+    if (a.use_prior) {
+      prior = trig::model::PriorInputs{trig::data::cam_from_ref(clip).reshape({1, t * c, 4, 4}).to(device, at::kFloat),
+                                       clip.intrinsics.reshape({1, t * c, 3, 3}).to(device, at::kFloat)};
+    }
+    at::NoGradGuard no_grad;
+    const auto o = model->forward(images, t, prior);
+    const auto scale = o.scale.to(at::kCPU).item<double>();
+    const auto depth = (o.depth.squeeze(-1) * scale).reshape({t, c, h, w}).to(at::kCPU);
+    const auto points = (o.world_points * scale).reshape({t, c, h, w, 3}).to(at::kCPU);
+    const auto depth_conf = o.depth_conf.reshape({t, c, h, w}).to(at::kCPU);
+    const auto points_conf = o.world_points_conf.reshape({t, c, h, w}).to(at::kCPU);
+    auto pose_enc = o.pose_enc.to(at::kCPU, at::kDouble).reshape({t, c, 9});
+    const auto decoded = trig::geometry::extrinsics_from_pose_encoding(pose_enc, h, w);
+    auto cam_from_ref = decoded.cam_from_ref.clone();
+    cam_from_ref.narrow(-2, 0, 3).select(-1, 3).mul_(scale);
+    const std::string stem = "clip_" + std::to_string(k);
+    fs::create_directories(out);
+    trig::io::save_safetensors(out / (stem + ".safetensors"),
+                               {{"frame_index", at::tensor(clips[k].frames, at::kLong)},
+                                {"depth", depth},
+                                {"points", points},
+                                {"cam_from_ref", cam_from_ref.to(at::kFloat)},
+                                {"depth_conf", depth_conf},
+                                {"points_conf", points_conf}},
+                               {{"scene", info.scene}, {"metric", a.use_prior ? "true" : "false"}});
+    // Per view: depth (16-bit and colourised) and confidence.
+    for (int64_t ti = 0; ti < t; ++ti) {
+      for (int64_t ci = 0; ci < c; ++ci) {
+        const auto& cam = clip.camera_names[ci];
+        const int64_t frame = clips[k].frames[ti];
+        const auto dir = out / "depth" / cam;
+        fs::create_directories(dir);
+        trig::io::write_depth_png(dir / frame_file(frame, ".png"), depth[ti][ci]);
+        trig::io::write_image(dir / frame_file(frame, "_color.png"), trig::io::colorize_depth(depth[ti][ci]));
+        const auto conf_dir = out / "confidence" / cam;
+        fs::create_directories(conf_dir);
+        const auto conf = depth_conf[ti][ci];
+        trig::io::write_image(conf_dir / frame_file(frame, ".png"), (conf - 1) / (conf - 1).max().clamp_min(1e-6));
+      }
+    }
+    // Point cloud in the clip's reference camera frame: confidence-filtered, coloured by the images.
+    auto flat_points = points.reshape({-1, 3});
+    auto flat_conf = points_conf.reshape({-1});
+    auto colors = (clip.images.permute({0, 1, 3, 4, 2}).reshape({-1, 3}) * 255).round().to(at::kByte);
+    const auto threshold = at::quantile(flat_conf, a.conf_quantile).item<float>();
+    const auto keep = (flat_conf >= threshold) & flat_points.isfinite().all(-1);
+    flat_points = flat_points.index({keep});
+    colors = colors.index({keep});
+    if (a.voxel > 0) {
+      const auto idx = trig::geometry::voxel_downsample_indices(flat_points, a.voxel);
+      flat_points = flat_points.index_select(0, idx);
+      colors = colors.index_select(0, idx);
+    }
+    trig::io::write_ply(out / (stem + ".ply"), flat_points, colors);
+    // Poses: the reference camera frame is the clip's world.
+    std::vector<trig::io::TimedPose> trajectory;
+    nlohmann::json poses = nlohmann::json::array();
+    trig::io::ColmapModel colmap;
+    for (int64_t ti = 0; ti < t; ++ti) {
+      for (int64_t ci = 0; ci < c; ++ci) {
+        const Eigen::Matrix4d cam_from_world = trig::geometry::to_matrix4d(cam_from_ref[ti][ci]);
+        const Eigen::Matrix4d world_from_cam = trig::geometry::invert_rigid(cam_from_world);
+        if (ci == 0) trajectory.push_back({clip.timestamps_us[ti] * 1e-6, world_from_cam});
+        nlohmann::json m = nlohmann::json::array();
+        for (int i = 0; i < 4; ++i) m.push_back({cam_from_world(i, 0), cam_from_world(i, 1), cam_from_world(i, 2), cam_from_world(i, 3)});
+        poses.push_back({{"frame_index", clips[k].frames[ti]}, {"camera", clip.camera_names[ci]}, {"cam_from_ref", m}});
+        // COLMAP cameras carry the scene's calibration (K of the model input); poses are predicted.
+        const auto kk = clip.intrinsics[ti][ci];
+        colmap.cameras.push_back({ti * c + ci + 1, w, h, kk[0][0].item<double>(), kk[1][1].item<double>(),
+                                  kk[0][2].item<double>(), kk[1][2].item<double>()});
+        colmap.images.push_back({ti * c + ci + 1, ti * c + ci + 1, clip.camera_names[ci] + "/" + frame_file(clips[k].frames[ti], ".jpg"),
+                                 cam_from_world});
+      }
+    }
+    trig::io::write_tum_trajectory(out / (stem + "_" + clip.camera_names[0] + ".tum"), trajectory);
+    trig::io::write_file_atomic(out / (stem + "_poses.json"),
+                                nlohmann::json{{"scene", info.scene}, {"metric", a.use_prior}, {"views", poses}}.dump(1) + "\n");
+    if (a.colmap) {
+      colmap.points = flat_points;
+      colmap.colors = colors;
+      trig::io::write_colmap_text(out / "colmap" / stem, colmap);
+    }
+    spdlog::info("[{}/{}] {} frames {}..{}: {} views, {} points, {:.1f} s", k + 1, clips.size(), info.scene,
+                 clips[k].frames.front(), clips[k].frames.back(), t * c, flat_points.size(0),
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  spdlog::info("wrote {} clip(s) to {}", clips.size(), out.string());
+  return 0;
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"Run a TRIG model on tensors from a safetensors file", "trig_infer"};
@@ -30,10 +178,21 @@ int main(int argc, char** argv) {
   bool all_layers = true;
   app.add_option("--config", config_path, "Model config (YAML with a model: section)")->required();
   app.add_option("--set", overrides, "Override a config key (repeatable)");
-  app.add_option("--weights", weights, "Model weights (.safetensors, .pt or .pth)")->required();
-  app.add_option("--tensors", tensors, "Input safetensors with `images` (B,S,3,H,W)")->required();
-  app.add_option("--output", output, "Output safetensors")->required();
-  app.add_option("--frames", frames, "T, the number of timestamps (S = T·C, time-major); default S (one camera)");
+  std::string scene_dir;
+  SceneArgs scene_args;
+  bool no_prior = false;
+  app.add_option("--weights,--checkpoint", weights, "Model weights (.safetensors, .pt or .pth)")->required();
+  auto* tensors_opt = app.add_option("--tensors", tensors, "Input safetensors with `images` (B,S,3,H,W)");
+  auto* scene_opt = app.add_option("--scene", scene_dir, "A prepared scene folder (with scene.json)");
+  tensors_opt->excludes(scene_opt);
+  app.add_option("--output", output, "Output safetensors (--tensors) or folder (--scene)")->required();
+  app.add_option("--height", scene_args.height, "--scene: model input height (multiple of 14)");
+  app.add_option("--width", scene_args.width, "--scene: model input width (multiple of 14)");
+  app.add_flag("--no-prior", no_prior, "--scene: do not give the scene's camera poses to the model (normalised output)");
+  app.add_option("--conf-quantile", scene_args.conf_quantile, "--scene: keep points above this confidence quantile");
+  app.add_option("--voxel", scene_args.voxel, "--scene: voxel size (m) for down-sampling the point cloud (0 = off)");
+  app.add_flag("--colmap", scene_args.colmap, "--scene: also write a COLMAP text model per clip");
+  app.add_option("--frames", frames, "T: timestamps per clip (--tensors: S = T·C time-major, default S; --scene: default 4)");
   app.add_option("--all-layers", all_layers, "Also write every aggregator layer (aggregator_layer{i})");
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
     const auto config = trig::Config::load(config_path, overrides);
@@ -42,6 +201,12 @@ int main(int argc, char** argv) {
     trig::model::load_state_dict(*model, trig::model::read_weights(weights), weights);
     model->eval();
     model->to(device);
+    if (!scene_dir.empty()) {
+      scene_args.frames = frames > 0 ? frames : 4;
+      scene_args.use_prior = !no_prior;
+      return run_scene(model, scene_dir, output, scene_args, device);
+    }
+    TRIG_CHECK(!tensors.empty(), "", "trig_infer", "give --tensors FILE or --scene DIR");
     const auto in = trig::io::SafetensorsFile::open(tensors);
     const auto images = in.tensor("images").to(device, at::kFloat);
     TRIG_CHECK(images.dim() == 5, tensors, "images", "expected (B,S,3,H,W), got ", images.sizes());

@@ -18,7 +18,7 @@ trig_library(trig_geometry
   PUBLIC_LIBS trig_core Eigen3::Eigen)
 
 trig_library(trig_io
-  SOURCES io/file.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp
+  SOURCES io/file.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/geometry_files.cpp io/colormap.cpp
   PUBLIC_LIBS trig_geometry nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 

@@ -63,3 +63,19 @@ TEST(Camera, ClipScale) {
 }
 
 }  // namespace trig::geometry
+
+namespace trig::geometry {
+TEST(Camera, VoxelDownsampleKeepsTheFirstPointPerVoxel) {
+  const auto pts = at::tensor({0.1, 0.1, 0.1,   // voxel (0,0,0)
+                               0.9, 0.2, 0.3,   // same voxel, later: dropped
+                               1.5, 0.0, 0.0,   // voxel (1,0,0)
+                               -0.5, 0.0, 0.0,  // voxel (-1,0,0)
+                               1.2, 0.9, 0.1},  // voxel (1,0,0) again: dropped
+                              at::kDouble)
+                       .view({5, 3});
+  const auto idx = voxel_downsample_indices(pts, 1.0);
+  EXPECT_TRUE(at::equal(idx, at::tensor({0, 2, 3}, at::kLong))) << idx;
+  // The grid is anchored at the origin: with 100 m voxels, x = -0.5 is still a voxel of its own.
+  EXPECT_EQ(voxel_downsample_indices(pts, 100.0).size(0), 2);
+}
+}  // namespace trig::geometry

@@ -59,3 +59,22 @@ at::Tensor clip_scale(const at::Tensor& cam_from_ref) {
 }
 
 }  // namespace trig::geometry
+
+namespace trig::geometry {
+at::Tensor voxel_downsample_indices(const at::Tensor& points, double voxel) {
+  TORCH_CHECK(points.dim() == 2 && points.size(1) == 3, "voxel_downsample_indices: expected [N,3], got ", points.sizes());
+  TORCH_CHECK(voxel > 0, "voxel_downsample_indices: voxel must be > 0");
+  const int64_t n = points.size(0);
+  if (n == 0) return at::empty({0}, at::kLong);
+  auto cells = (points.to(at::kDouble) / voxel).floor().to(at::kLong);
+  cells = cells - std::get<0>(cells.min(0, true));
+  const auto extent = std::get<0>(cells.max(0)) + 1;
+  const auto key = (cells.select(1, 0) * extent[1] + cells.select(1, 1)) * extent[2] + cells.select(1, 2);
+  // Stable sort by key: the first point of each run is the first in input order.
+  const auto order = std::get<1>(at::sort(key, /*stable=*/true, 0, false));
+  const auto sorted = key.index_select(0, order);
+  auto first = at::ones({n}, at::kBool);
+  if (n > 1) first.narrow(0, 1, n - 1).copy_(sorted.narrow(0, 1, n - 1) != sorted.narrow(0, 0, n - 1));
+  return std::get<0>(at::sort(order.masked_select(first)));
+}
+}  // namespace trig::geometry

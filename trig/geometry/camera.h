@@ -28,3 +28,9 @@ at::Tensor clip_scale(const at::Tensor& cam_from_ref);
 constexpr double kMinClipScale = 1e-3;
 
 }  // namespace trig::geometry
+
+namespace trig::geometry {
+// Indices of one point per occupied voxel of edge `voxel` (the first in input order), sorted;
+// deterministic. points [N,3].
+at::Tensor voxel_downsample_indices(const at::Tensor& points, double voxel);
+}  // namespace trig::geometry

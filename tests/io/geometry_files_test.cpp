@@ -1,0 +1,81 @@
+#include <gtest/gtest.h>
+
+#include "tests/support/shared_data.h"
+#include "trig/geometry/transform.h"
+#include "trig/io/colormap.h"
+#include "trig/io/geometry_files.h"
+
+namespace trig::io {
+namespace {
+using test::expect_error;
+using test::ScratchDir;
+}  // namespace
+
+TEST(GeometryFiles, PlyRoundTripAndBadFiles) {
+  ScratchDir dir;
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(1);
+  const auto pts = at::randn({257, 3}, gen);
+  const auto col = at::randint(0, 256, {257, 3}, gen, at::kByte);
+  write_ply(dir / "a.ply", pts, col);
+  const auto back = read_ply(dir / "a.ply");
+  EXPECT_TRUE(at::equal(back.points, pts));
+  EXPECT_TRUE(at::equal(back.colors, col));
+  const auto bytes = test::read_bytes(dir / "a.ply");
+  test::write_bytes(dir / "cut.ply", bytes.substr(0, bytes.size() - 7));
+  expect_error([&] { read_ply(dir / "cut.ply"); }, "cut.ply", "declares 257 vertices");
+  test::write_bytes(dir / "no.ply", "hello");
+  expect_error([&] { read_ply(dir / "no.ply"); }, "no.ply", "not a PLY file");
+  expect_error([&] { write_ply(dir / "x.ply", at::zeros({3, 2})); }, "x.ply", "expected [N,3]");
+}
+
+TEST(GeometryFiles, TumTrajectoryRoundTrip) {
+  ScratchDir dir;
+  std::vector<TimedPose> poses;
+  for (int i = 0; i < 5; ++i) {
+    poses.push_back({0.5 * i, geometry::rigid_from_quat_wxyz(Eigen::Vector4d(0.9, 0.1 * i, -0.2, 0.3),
+                                                             Eigen::Vector3d(i, -2.0 * i, 0.25))});
+  }
+  write_tum_trajectory(dir / "t.tum", poses);
+  const auto back = read_tum_trajectory(dir / "t.tum");
+  ASSERT_EQ(back.size(), 5u);
+  for (int i = 0; i < 5; ++i) {
+    EXPECT_DOUBLE_EQ(back[i].timestamp_s, 0.5 * i);
+    EXPECT_TRUE(back[i].world_from_cam.isApprox(poses[i].world_from_cam, 1e-12));
+  }
+  test::write_bytes(dir / "bad.tum", "0.0 1 2 3 0 0 0\n");
+  expect_error([&] { read_tum_trajectory(dir / "bad.tum"); }, "bad.tum", "line 1: expected 8 numbers, got 7");
+}
+
+TEST(GeometryFiles, ColmapTextRoundTrip) {
+  ScratchDir dir;
+  ColmapModel m;
+  m.cameras = {{1, 518, 294, 300.5, 301.25, 259, 147}, {2, 518, 294, 250, 250, 258.5, 146.5}};
+  m.images = {{1, 1, "CAM_FRONT/000000.jpg", geometry::rigid_from_quat_wxyz(Eigen::Vector4d(1, 0, 0, 0), Eigen::Vector3d(0, 0, 0))},
+              {2, 2, "CAM_BACK/000000.jpg",
+               geometry::rigid_from_quat_wxyz(Eigen::Vector4d(0.2, 0.1, 0.9, -0.1), Eigen::Vector3d(1, 2, -3))}};
+  m.points = at::tensor({1.5f, 2.0f, -3.0f, 0.0f, 0.25f, 10.0f}).view({2, 3});
+  m.colors = at::tensor({255, 0, 10, 1, 2, 3}, at::kByte).view({2, 3});
+  write_colmap_text(dir / "model", m);
+  const auto back = read_colmap_text(dir / "model");
+  ASSERT_EQ(back.cameras.size(), 2u);
+  ASSERT_EQ(back.images.size(), 2u);
+  EXPECT_DOUBLE_EQ(back.cameras[0].fy, 301.25);
+  EXPECT_EQ(back.cameras[1].width, 518);
+  EXPECT_EQ(back.images[1].name, "CAM_BACK/000000.jpg");
+  EXPECT_TRUE(back.images[1].cam_from_world.isApprox(m.images[1].cam_from_world, 1e-12));
+  EXPECT_TRUE(at::allclose(back.points, m.points));
+  EXPECT_TRUE(at::equal(back.colors, m.colors));
+  test::write_bytes(dir / "model" / "cameras.txt", "1 OPENCV 10 10 1 1 1 1 0 0 0 0\n");
+  expect_error([&] { read_colmap_text(dir / "model"); }, "cameras.txt", "only PINHOLE");
+}
+
+TEST(GeometryFiles, ColorizedDepthMarksInvalidPixelsBlack) {
+  auto d = at::linspace(1, 50, 40).view({5, 8});
+  d[2][3] = 0;
+  const auto rgb = colorize_depth(d);
+  ASSERT_EQ(rgb.sizes(), (at::IntArrayRef{3, 5, 8}));
+  EXPECT_EQ(rgb.select(1, 2).select(1, 3).sum().item<int64_t>(), 0);
+  EXPECT_FALSE(at::equal(rgb.select(2, 0), rgb.select(2, 7)));  // near and far differ
+}
+
+}  // namespace trig::io

@@ -18,4 +18,12 @@ echo "demo: rendering 2 synthetic scenes (6 cameras x 8 frames at 518x294)"
   --contact-sheet "$OUT/contact_sheet.jpg"
 echo "demo: loading every 4-frame clip back (decode + resize + depth)"
 "$T/trig_bench" loader --root "$OUT/synthetic" --frames 4 --workers 2
-echo "demo: done; results in $OUT/ (synthetic/ scenes, contact_sheet.jpg, environment.txt)"
+# Until trig_train lands, the model stages run on the tiny preset's initial (untrained) weights: they
+# check the pipeline end to end, not the accuracy.
+echo "demo: tiny model (untrained initial weights): export to TorchScript and run on a synthetic scene"
+"$T/trig_convert" --init --seed 0 --config configs/model/tiny.yaml --output "$OUT/tiny_init.safetensors"
+"$T/trig_export" --config configs/model/tiny.yaml --checkpoint "$OUT/tiny_init.safetensors" --frames 2 --cameras 6 \
+  --height 294 --width 518 --output "$OUT/tiny.torchscript.pt" --check
+"$T/trig_infer" --config configs/model/tiny.yaml --checkpoint "$OUT/tiny_init.safetensors" \
+  --scene "$OUT/synthetic/synth-s0-0000" --output "$OUT/inference" --frames 2 --voxel 0.1
+echo "demo: done; results in $OUT/ (synthetic/, contact_sheet.jpg, tiny.torchscript.pt, inference/, environment.txt)"

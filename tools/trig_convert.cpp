@@ -3,6 +3,7 @@
 //   trig_convert --from vggt --input model.safetensors --config configs/model/trig_large.yaml --output trig.safetensors
 //   trig_convert --from dinov2 --input dinov2_vitl14_reg4_pretrain.pth --config configs/model/trig_large.yaml --output init.safetensors
 //   trig_convert --list-keys --config configs/model/vggt_1b.yaml
+//   trig_convert --init --seed 0 --config configs/model/tiny.yaml --output tiny_init.safetensors
 
 #include <ATen/ATen.h>
 
@@ -20,16 +21,20 @@ int main(int argc, char** argv) {
   trig::tools::add_common_options(app, common);
   std::string from, input, config_path, output;
   std::vector<std::string> overrides;
-  bool list_keys = false;
+  bool list_keys = false, init = false;
+  uint64_t seed = 0;
   app.add_option("--config", config_path, "Model config (YAML with a model: section)")->required();
   app.add_option("--set", overrides, "Override a config key: --set model.depth=12 (repeatable)");
   app.add_flag("--list-keys", list_keys, "Print every state-dict key and shape (key<TAB>AxBxC) and exit");
+  app.add_flag("--init", init, "Write the model's freshly initialised weights (seeded by --seed) instead of converting");
+  app.add_option("--seed", seed, "Seed for --init");
   app.add_option("--from", from, "Checkpoint kind: vggt, dinov2 or omnivggt")->check(CLI::IsMember({"vggt", "dinov2", "omnivggt"}));
   app.add_option("--input", input, "Checkpoint to import (.safetensors, .pt or .pth)");
   app.add_option("--output", output, "Where to write the TRIG weights (.safetensors)");
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device) {
     const auto config = trig::Config::load(config_path, overrides);
     const auto options = trig::read_options<trig::model::ModelOptions>(config, "model");
+    at::manual_seed(seed);
     trig::model::TrigModel model(options);
     if (list_keys) {
       std::cout << "key\tshape\n";
@@ -38,6 +43,12 @@ int main(int argc, char** argv) {
         for (int64_t d : tensor.sizes()) shape += (shape.empty() ? "" : "x") + std::to_string(d);
         std::cout << key << "\t" << shape << "\n";
       }
+      return 0;
+    }
+    if (init) {
+      if (output.empty()) throw trig::Error("", "trig_convert", "--init needs --output");
+      trig::model::save_weights(output, *model, {{"format", "trig"}, {"model", options.name}, {"init_seed", std::to_string(seed)}});
+      spdlog::info("wrote the initial weights of {} to {}", options.name, output);
       return 0;
     }
     if (from.empty() || input.empty() || output.empty()) {

@@ -1,0 +1,332 @@
+#include "trig/eval/protocol.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <set>
+#include <sstream>
+
+#include "trig/core/config.h"
+#include "trig/core/error.h"
+#include "trig/eval/metrics.h"
+#include "trig/geometry/camera.h"
+#include "trig/geometry/transform.h"
+#include "trig/geometry/umeyama.h"
+#include "trig/io/file.h"
+#include "trig/io/safetensors.h"
+
+namespace trig::eval {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+std::string shape_string(const at::Tensor& t) {
+  std::ostringstream os;
+  os << t.sizes();
+  return os.str();
+}
+
+// Scene names of a split list: one per line, '#' starts a comment, blank lines ignored.
+std::vector<std::string> read_split_list(const std::filesystem::path& file) {
+  const std::string text = io::read_file(file);
+  std::vector<std::string> names;
+  std::istringstream in(text);
+  std::string line;
+  while (std::getline(in, line)) {
+    const auto hash = line.find('#');
+    if (hash != std::string::npos) line.resize(hash);
+    const auto b = line.find_first_not_of(" \t\r");
+    if (b == std::string::npos) continue;
+    const auto e = line.find_last_not_of(" \t\r");
+    names.push_back(line.substr(b, e - b + 1));
+  }
+  return names;
+}
+
+}  // namespace
+
+void EvalOptions::check() const {
+  check_choice(align, {"none", "sim3"}, "align");
+  TRIG_CHECK(clip_frames >= 1, "", "clip_frames", "must be >= 1, got ", clip_frames);
+  TRIG_CHECK(frame_stride >= 1, "", "frame_stride", "must be >= 1, got ", frame_stride);
+  TRIG_CHECK(min_depth >= 0, "", "min_depth", "must be >= 0, got ", min_depth);
+  TRIG_CHECK(max_ray_depth > min_depth, "", "max_ray_depth", "must be > min_depth, got ", max_ray_depth);
+  TRIG_CHECK(min_pose_pixels >= 0, "", "min_pose_pixels", "must be >= 0");
+  TRIG_CHECK(!auc_thresholds.empty(), "", "auc_thresholds", "must not be empty");
+  for (auto t : auc_thresholds) TRIG_CHECK(t >= 1 && t <= 180, "", "auc_thresholds", "must be in [1, 180], got ", t);
+}
+
+std::vector<std::string> metric_names(const EvalOptions& options) {
+  std::vector<std::string> names{"acc", "comp", "abs_rel", "delta_1.25"};
+  for (auto t : options.auc_thresholds) names.push_back("auc@" + std::to_string(t));
+  const auto tmax = *std::max_element(options.auc_thresholds.begin(), options.auc_thresholds.end());
+  names.push_back("rra@" + std::to_string(tmax));
+  names.push_back("rta@" + std::to_string(tmax));
+  return names;
+}
+
+bool higher_is_better(const std::string& metric) { return !(metric == "acc" || metric == "comp" || metric == "abs_rel"); }
+
+ClipPrediction read_prediction(const std::filesystem::path& file) {
+  const auto f = io::SafetensorsFile::open(file);  // trig::Error naming the file when it is not safetensors
+  const std::string name = file.string();
+  auto need = [&](const char* key) {
+    TRIG_CHECK(f.has(key), name, key, "missing tensor (a prediction needs frame_index, depth, points, cam_from_ref)");
+    return f.tensor(key);
+  };
+  ClipPrediction p;
+  p.frame_index = need("frame_index");
+  p.depth = need("depth");
+  p.points = need("points");
+  p.cam_from_ref = need("cam_from_ref");
+  if (f.has("depth_conf")) p.depth_conf = f.tensor("depth_conf");
+  if (f.has("points_conf")) p.points_conf = f.tensor("points_conf");
+  TRIG_CHECK(p.frame_index.dim() == 1 && p.frame_index.scalar_type() == at::kLong, name, "frame_index",
+             "expected (T) int64, got ", shape_string(p.frame_index), " ", p.frame_index.scalar_type());
+  const int64_t t = p.frame_index.size(0);
+  TRIG_CHECK(t >= 1, name, "frame_index", "empty clip");
+  TRIG_CHECK(p.depth.dim() == 4 && p.depth.size(0) == t, name, "depth", "expected (T,C,H,W) with T = ", t, ", got ",
+             shape_string(p.depth));
+  TRIG_CHECK(at::isFloatingType(p.depth.scalar_type()), name, "depth", "must be floating point");
+  const auto s = p.depth.sizes();
+  TRIG_CHECK(p.points.dim() == 5 && p.points.size(0) == s[0] && p.points.size(1) == s[1] && p.points.size(2) == s[2] &&
+                 p.points.size(3) == s[3] && p.points.size(4) == 3,
+             name, "points", "expected (T,C,H,W,3) = (", s[0], ",", s[1], ",", s[2], ",", s[3], ",3), got ",
+             shape_string(p.points));
+  TRIG_CHECK(at::isFloatingType(p.points.scalar_type()), name, "points", "must be floating point");
+  TRIG_CHECK(p.cam_from_ref.dim() == 4 && p.cam_from_ref.size(0) == s[0] && p.cam_from_ref.size(1) == s[1] &&
+                 p.cam_from_ref.size(2) == 4 && p.cam_from_ref.size(3) == 4,
+             name, "cam_from_ref", "expected (T,C,4,4) = (", s[0], ",", s[1], ",4,4), got ", shape_string(p.cam_from_ref));
+  TRIG_CHECK(at::isFloatingType(p.cam_from_ref.scalar_type()), name, "cam_from_ref", "must be floating point");
+  for (const auto* conf : {&p.depth_conf, &p.points_conf}) {
+    if (conf->defined())
+      TRIG_CHECK(conf->sizes() == p.depth.sizes(), name, conf == &p.depth_conf ? "depth_conf" : "points_conf",
+                 "expected (T,C,H,W), got ", shape_string(*conf));
+  }
+  return p;
+}
+
+void write_prediction(const std::filesystem::path& file, const ClipPrediction& p) {
+  io::NamedTensors out{{"frame_index", p.frame_index.to(at::kLong)},
+                       {"depth", p.depth.to(at::kFloat)},
+                       {"points", p.points.to(at::kFloat)},
+                       {"cam_from_ref", p.cam_from_ref.to(at::kFloat)}};
+  if (p.depth_conf.defined()) out.emplace_back("depth_conf", p.depth_conf.to(at::kFloat));
+  if (p.points_conf.defined()) out.emplace_back("points_conf", p.points_conf.to(at::kFloat));
+  std::filesystem::create_directories(file.parent_path());
+  io::save_safetensors(file, out, {{"format", "trig-predictions"}});
+}
+
+std::vector<data::ClipRef> evaluation_clips(const data::Scene& scene, const EvalOptions& options, int64_t scene_index) {
+  data::ClipOptions copt;
+  copt.cameras = options.cameras;
+  const auto cameras = data::select_cameras(scene, copt);
+  const int64_t n = static_cast<int64_t>(scene.info().frames.size());
+  const int64_t span = options.clip_frames * options.frame_stride;
+  std::vector<data::ClipRef> clips;
+  for (int64_t start = 0; start < n; start += span) {
+    data::ClipRef ref;
+    ref.scene = scene_index;
+    ref.cameras = cameras;
+    for (int64_t k = 0; k < options.clip_frames && start + k * options.frame_stride < n; ++k)
+      ref.frames.push_back(start + k * options.frame_stride);
+    clips.push_back(std::move(ref));
+  }
+  return clips;
+}
+
+std::vector<data::ScenePtr> open_benchmark_scenes(const EvalOptions& options, const std::filesystem::path& data_root) {
+  std::filesystem::path root = options.root;
+  if (root.empty()) root = data_root;
+  else if (root.is_relative() && !data_root.empty()) root = data_root / root;
+  data::ReaderOptions ro;
+  ro.type = options.type;
+  ro.root = root.string();
+  ro.max_scenes = 0;
+  std::vector<std::string> wanted;
+  if (!options.split.empty()) {
+    TRIG_CHECK(std::filesystem::is_regular_file(options.split), options.split, "split",
+               "split list not found (one scene name per line)");
+    wanted = read_split_list(options.split);
+    TRIG_CHECK(!wanted.empty(), options.split, "split", "the split list names no scene");
+    if (options.type != "prepared") ro.split = options.split;  // native readers filter themselves too
+  }
+  auto scenes = data::open_scenes(ro);
+  if (!wanted.empty()) {
+    std::map<std::string, data::ScenePtr> by_name;
+    for (const auto& s : scenes) by_name[s->info().scene] = s;
+    std::vector<data::ScenePtr> picked;
+    for (const auto& name : wanted) {
+      const auto it = by_name.find(name);
+      TRIG_CHECK(it != by_name.end(), options.split, name, "scene listed in the split is not under ", root.string());
+      picked.push_back(it->second);
+    }
+    scenes = std::move(picked);
+  }
+  if (options.max_scenes > 0 && static_cast<int64_t>(scenes.size()) > options.max_scenes) scenes.resize(options.max_scenes);
+  return scenes;
+}
+
+ClipResult evaluate_clip(const data::Clip& gt, const ClipPrediction& pred, const EvalOptions& options,
+                         const std::string& source) {
+  ClipResult r;
+  r.scene = gt.scene;
+  const int64_t T = gt.depth.size(0), C = gt.depth.size(1), H = gt.depth.size(2), W = gt.depth.size(3);
+  r.frames = T;
+  r.images = T * C;
+  for (const auto& name : metric_names(options)) r.metrics[name] = kNaN;
+  TRIG_CHECK(pred.depth.sizes() == gt.depth.sizes(), source, "depth", "prediction is ", shape_string(pred.depth),
+             " but the ground-truth clip is ", shape_string(gt.depth));
+  TRIG_CHECK(pred.points.dim() == 5 && pred.points.size(4) == 3 && pred.points.sizes().slice(0, 4) == gt.depth.sizes(),
+             source, "points", "prediction is ", shape_string(pred.points), ", expected (", T, ",", C, ",", H, ",", W, ",3)");
+  TRIG_CHECK(pred.cam_from_ref.dim() == 4 && pred.cam_from_ref.size(0) == T && pred.cam_from_ref.size(1) == C, source,
+             "cam_from_ref", "prediction is ", shape_string(pred.cam_from_ref), ", expected (", T, ",", C, ",4,4)");
+  for (const auto& [name, t] : {std::pair<const char*, const at::Tensor*>{"depth", &pred.depth},
+                                {"points", &pred.points},
+                                {"cam_from_ref", &pred.cam_from_ref}}) {
+    if (!at::isfinite(*t).all().item<bool>()) {
+      r.invalid = std::string("non-finite values in ") + name;
+      return r;
+    }
+  }
+
+  // ---- ground truth ------------------------------------------------------------------------------
+  const auto K = gt.intrinsics.to(at::kDouble);                      // [T,C,3,3]
+  const auto ego_from_cam = gt.ego_from_cam.to(at::kDouble);         // [C,4,4]
+  const auto gt_cam_from_ref = data::cam_from_ref(gt).to(at::kDouble);  // [T,C,4,4]
+  const auto gt_depth = gt.depth.to(at::kDouble);
+  const auto gt_cam = geometry::points_in_cam_from_depth(gt_depth, K).view({T, C, H * W, 3});
+  const auto ego_c = ego_from_cam.unsqueeze(0).expand({T, C, 4, 4});
+  const auto gt_ray = geometry::ray_depth(geometry::transform_points(ego_c, gt_cam));  // [T,C,HW] ego ray depth
+  const auto valid = (gt_depth.view({T, C, H * W}) >= options.min_depth) & (gt_ray < options.max_ray_depth) &
+                     (gt_depth.view({T, C, H * W}) > 0);
+  r.valid_pixels = valid.sum().item<int64_t>();
+
+  // The evaluation frame: first-frame ego, RDF axes; ego0_from_ref = ego_from_cam[0] (GT rig of camera 0).
+  const auto eval_from_ref = at::matmul(geometry::rdf_from_flu(), ego_from_cam[0]);
+  const auto gt_ref_from_cam = geometry::invert_rigid(gt_cam_from_ref);
+  const auto gt_pts = geometry::transform_points(at::matmul(eval_from_ref, gt_ref_from_cam), gt_cam);  // [T,C,HW,3]
+  auto pred_ref = pred.points.to(at::kDouble).reshape({T, C, H * W, 3});
+  auto pred_depth = pred.depth.to(at::kDouble);
+
+  if (options.align == "sim3" && r.valid_pixels >= 3) {
+    const auto m = valid.reshape({-1});
+    const auto src = pred_ref.reshape({-1, 3}).index({m});
+    const auto dst = geometry::transform_points(gt_ref_from_cam, gt_cam).reshape({-1, 3}).index({m});
+    try {
+      const auto sim = geometry::umeyama_alignment(src, dst);
+      pred_ref = sim.apply(pred_ref);
+      pred_depth = pred_depth * sim.scale;
+    } catch (const c10::Error& e) {
+      r.invalid = std::string("Sim(3) alignment failed: ") + e.what_without_backtrace();
+      return r;
+    }
+  }
+  const auto pred_pts = geometry::transform_points(eval_from_ref, pred_ref);  // [T,C,HW,3]
+
+  // ---- Acc / Comp per image -----------------------------------------------------------------------
+  double acc_sum = 0, comp_sum = 0;
+  int64_t images = 0;
+  const int threads = static_cast<int>(options.threads);
+  for (int64_t t = 0; t < T; ++t) {
+    for (int64_t c = 0; c < C; ++c) {
+      const auto m = valid[t][c];
+      if (m.sum().item<int64_t>() == 0) continue;
+      const auto p = pred_pts[t][c].index({m});
+      const auto g = gt_pts[t][c].index({m});
+      const auto ac = accuracy_completeness(p, g, threads);
+      acc_sum += ac.accuracy;
+      comp_sum += ac.completeness;
+      r.image_accuracy.push_back(ac.accuracy);
+      ++images;
+    }
+  }
+  if (images > 0) {
+    r.metrics["acc"] = acc_sum / static_cast<double>(images);
+    r.metrics["comp"] = comp_sum / static_cast<double>(images);
+  }
+
+  // ---- depth: ego ray depth pooled over the clip --------------------------------------------------
+  const auto pred_cam = geometry::points_in_cam_from_depth(pred_depth, K).view({T, C, H * W, 3});
+  const auto pred_ray = geometry::ray_depth(geometry::transform_points(ego_c, pred_cam));
+  const auto dm = depth_metrics(pred_ray, gt_ray, valid);
+  r.metrics["abs_rel"] = dm.abs_rel;
+  r.metrics["delta_1.25"] = dm.delta;
+
+  // ---- pose: ego poses (ego_t_from_ref in RDF) over frame pairs -----------------------------------
+  const auto rdf_ego0 = at::matmul(geometry::rdf_from_flu(), ego_from_cam[0]);
+  const auto pred_ego = at::matmul(rdf_ego0, pred.cam_from_ref.to(at::kDouble).select(1, 0));  // [T,4,4]
+  const auto gt_ego = at::matmul(rdf_ego0, gt_cam_from_ref.select(1, 0));
+  std::vector<int64_t> frames;
+  const auto per_frame = valid.sum({1, 2});
+  for (int64_t t = 0; t < T; ++t)
+    if (per_frame[t].item<int64_t>() > options.min_pose_pixels) frames.push_back(t);
+  if (frames.size() >= 2) {
+    const auto errors = relative_pose_errors(pred_ego, gt_ego, frames);
+    r.pair_errors = errors.max_deg();
+    for (auto tau : options.auc_thresholds) r.metrics["auc@" + std::to_string(tau)] = pose_auc(r.pair_errors, tau);
+    const auto tmax = *std::max_element(options.auc_thresholds.begin(), options.auc_thresholds.end());
+    r.metrics["rra@" + std::to_string(tmax)] = accuracy_below(errors.rotation_deg, static_cast<double>(tmax));
+    r.metrics["rta@" + std::to_string(tmax)] = accuracy_below(errors.translation_deg, static_cast<double>(tmax));
+  }
+  return r;
+}
+
+BenchmarkResult aggregate(const std::string& benchmark, const std::vector<ClipResult>& clips, const EvalOptions& options) {
+  BenchmarkResult out;
+  out.benchmark = benchmark;
+  out.align = options.align;
+  out.clips = clips;
+  const auto names = metric_names(options);
+  std::vector<std::string> order;
+  std::map<std::string, std::vector<const ClipResult*>> by_scene;
+  for (const auto& c : clips) {
+    if (!by_scene.count(c.scene)) order.push_back(c.scene);
+    by_scene[c.scene].push_back(&c);
+    out.views += c.images;
+    std::vector<std::string> nan;
+    for (const auto& n : names)
+      if (!std::isfinite(c.metrics.at(n))) nan.push_back(n);
+    if (!nan.empty()) {
+      std::string line = c.scene + "/clip_" + std::to_string(c.clip) + ": ";
+      for (size_t i = 0; i < nan.size(); ++i) line += (i ? "," : "") + nan[i];
+      line += " NaN";
+      if (!c.invalid.empty()) line += " (" + c.invalid + ")";
+      else if (c.frames < 2) line += " (single-frame clip)";
+      out.nan_clips.push_back(line);
+    }
+  }
+  for (const auto& scene : order) {
+    SceneResult s;
+    s.scene = scene;
+    for (const auto* c : by_scene[scene]) {
+      ++s.clips;
+      s.frames += c->frames;
+    }
+    for (const auto& n : names) {
+      double sum = 0, weight = 0;
+      for (const auto* c : by_scene[scene]) {
+        const double v = c->metrics.at(n);
+        if (!std::isfinite(v)) continue;  // reported above, excluded here
+        sum += v * static_cast<double>(c->frames);
+        weight += static_cast<double>(c->frames);
+      }
+      s.metrics[n] = weight > 0 ? sum / weight : kNaN;
+    }
+    out.scenes.push_back(std::move(s));
+  }
+  for (const auto& n : names) {
+    double sum = 0;
+    int64_t count = 0;
+    for (const auto& s : out.scenes) {
+      if (!std::isfinite(s.metrics.at(n))) continue;
+      sum += s.metrics.at(n);
+      ++count;
+    }
+    out.metrics[n] = count > 0 ? sum / static_cast<double>(count) : kNaN;
+  }
+  return out;
+}
+
+}  // namespace trig::eval

@@ -45,6 +45,20 @@ TEST(Camera, PointsInReferenceFrame) {
   EXPECT_TRUE(at::allclose(p.view({3}), at::tensor({1.0, 0.0, 10.0}, at::kDouble)));
 }
 
+TEST(Camera, PointsInReferenceFrameBatchedOverTwoLeadingDims) {
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(4);
+  const auto depth = 1 + at::rand({2, 3, 4, 5}, gen, at::kDouble);
+  const auto k = intrinsics(3, 3, 2, 1.5);
+  std::vector<at::Tensor> poses;
+  for (int i = 0; i < 6; ++i) poses.push_back(make_transform(at::eye(3, at::kDouble), at::tensor({1.0 * i, 0.0, 0.0}, at::kDouble)));
+  const auto ref_from_cam = at::stack(poses).view({2, 3, 4, 4});
+  const auto p = points_in_ref_from_depth(depth, k, ref_from_cam);
+  ASSERT_EQ(p.sizes(), (at::IntArrayRef{2, 3, 4, 5, 3}));
+  // View (1,2) is translated by 5 m in x.
+  const auto cam = points_in_cam_from_depth(depth[1][2], k);
+  EXPECT_TRUE(at::allclose(p[1][2].select(-1, 0), cam.select(-1, 0) + 5.0));
+}
+
 TEST(Camera, ClipScale) {
   const auto eye = at::eye(4, at::kDouble);
   EXPECT_DOUBLE_EQ(clip_scale(eye.view({1, 4, 4})).item<double>(), 1.0);  // a single view

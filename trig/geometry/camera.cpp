@@ -29,9 +29,11 @@ at::Tensor points_in_ref_from_depth(const at::Tensor& depth, const at::Tensor& i
   auto shape = pts.sizes().vec();
   const int64_t h = depth.size(-2), w = depth.size(-1);
   const auto flat = pts.reshape({-1, h * w, 3});
-  auto t = ref_from_cam.to(pts.scalar_type());
-  std::vector<int64_t> tshape = {-1, 4, 4};
-  t = t.expand({flat.size(0), 4, 4}).reshape(tshape);
+  // Broadcast ref_from_cam [...,4,4] over the depth's leading dims, then flatten them.
+  std::vector<int64_t> lead(depth.sizes().begin(), depth.sizes().end() - 2);
+  lead.push_back(4);
+  lead.push_back(4);
+  const auto t = ref_from_cam.to(pts.scalar_type()).expand(lead).reshape({-1, 4, 4});
   return transform_points(t, flat).reshape(shape);
 }
 

@@ -8,6 +8,11 @@
 #include <fstream>
 
 #include "trig/core/error.h"
+#include "trig/data/datasets/ddad.h"
+#include "trig/data/datasets/kitti.h"
+#include "trig/data/datasets/nuscenes.h"
+#include "trig/data/datasets/openscene.h"
+#include "trig/data/datasets/waymo.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
@@ -306,6 +311,11 @@ void register_builtin_readers() {
     TRIG_CHECK(!scenes.empty(), o.root, "", "no prepared scenes (folders with scene.json) found");
     return scenes;
   });
+  register_nuscenes_reader();
+  register_kitti_reader();
+  register_waymo_reader();
+  register_ddad_reader();
+  register_openscene_reader();
 }
 
 }  // namespace trig::data

@@ -10,6 +10,7 @@
 #include <ATen/core/Tensor.h>
 
 #include <filesystem>
+#include <string>
 
 namespace trig::io {
 
@@ -29,5 +30,9 @@ at::Tensor read_depth_png(const std::filesystem::path& path, float scale = 256.f
 // `depth` [H,W] metres (any float dtype) -> 16-bit PNG of round(depth * scale), clamped to
 // [0, 65535/scale] m; non-finite or negative depth is written as 0 (invalid). Written atomically.
 void write_depth_png(const std::filesystem::path& path, const at::Tensor& depth, float scale = 256.f);
+
+// As read_image_rgb, from encoded bytes held in memory (e.g. the JPEG inside a Waymo record); errors
+// name `what` in place of a file.
+at::Tensor decode_image_rgb(const std::string& bytes, const std::string& what);
 
 }  // namespace trig::io

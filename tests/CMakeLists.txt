@@ -24,9 +24,13 @@ trig_add_test_binary(trig_data_tests
           data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp data/infer_test.cpp
   LIBS trig_data)
 trig_add_test_binary(trig_eval_tests
-  SOURCES eval/metrics_test.cpp eval/protocol_test.cpp
+  SOURCES eval/metrics_test.cpp eval/protocol_test.cpp eval/cli_test.cpp
   LIBS trig_eval)
 if(TARGET trig_infer)
   add_dependencies(trig_data_tests trig_infer)
   target_compile_definitions(trig_data_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_infer>")
+endif()
+if(TARGET trig_eval_tool)
+  add_dependencies(trig_eval_tests trig_eval_tool)
+  target_compile_definitions(trig_eval_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_eval_tool>")
 endif()

@@ -18,6 +18,8 @@ PACKAGES=(
   libnanoflann-dev libgloo-dev zlib1g-dev libzip-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
+  # Python PyTorch: the export test loads trig_export files with torch.jit.load
+  python3-torch
 )
 
 echo "install_deps: apt-get update"

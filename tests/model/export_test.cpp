@@ -3,7 +3,10 @@
 
 #include "tests/support/shared_data.h"
 #include "trig/core/config.h"
+#include "trig/io/torch_checkpoint.h"
 #include "trig/model/export.h"
+
+#include <cstdlib>
 
 namespace trig::model {
 namespace {
@@ -59,6 +62,34 @@ TEST(Export, TorchScriptRoundTripMatchesTheNativeModel) {
     // With autograd enabled too (the default for a user of the file): same answers, no NaN.
     const auto native = loaded.forward({inputs.begin(), inputs.end()}).toTuple()->elements()[1].toTensor();
     EXPECT_TRUE(native.isfinite().all().item<bool>());
+  }
+}
+
+TEST(Export, PythonTorchJitLoadRunsTheFileWithTheSameResults) {
+  if (std::system("/usr/bin/python3 -c 'import torch' > /dev/null 2>&1") != 0) {
+    GTEST_SKIP() << "needs Python's PyTorch (Debian package python3-torch) for torch.jit.load";
+  }
+  TrigModel model(tiny());
+  ExportSpec spec{2, 2, 28, 56, false};
+  auto traced = export_torchscript(*model, spec);
+  test::ScratchDir dir;
+  traced.save((dir / "tiny.pt").string());
+  const std::string cmd = "/usr/bin/python3 " + (test::source_dir() / "tests/python/run_torchscript.py").string() + " " +
+                          (dir / "tiny.pt").string() + " 4 28 56 " + (dir / "py_out.pt").string() + " > " +
+                          (dir / "py.log").string() + " 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << test::read_bytes(dir / "py.log");
+  // Python's inputs and outputs, read back through the project's own torch.save reader.
+  std::map<std::string, at::Tensor> py;
+  for (auto& [k, v] : io::load_state_dict(dir / "py_out.pt")) py[k] = v;
+  model->eval();
+  at::NoGradGuard g;
+  const auto native = model->forward(py.at("images"), spec.frames);
+  const std::vector<std::pair<std::string, at::Tensor>> expected = {
+      {"pose_enc", native.pose_enc}, {"depth", native.depth}, {"world_points", native.world_points},
+      {"world_points_conf", native.world_points_conf}};
+  for (const auto& [name, t] : expected) {
+    const auto diff = (py.at(name).to(at::kDouble) - t.to(at::kDouble)).abs().max().item<double>();
+    EXPECT_LE(diff / std::max(t.abs().max().item<double>(), 1e-12), 1e-5) << name;
   }
 }
 

@@ -26,6 +26,7 @@
 #include "trig/core/log.h"
 #include "trig/core/config.h"
 #include "trig/data/prepared.h"
+#include "trig/data/rig_folder.h"
 #include "trig/data/sampler.h"
 #include "trig/geometry/camera.h"
 #include "trig/geometry/pose_encoding.h"
@@ -58,7 +59,19 @@ std::string frame_file(int64_t frame, const std::string& suffix) {
 int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, const SceneArgs& a,
               c10::Device device) {
   namespace fs = std::filesystem;
-  const auto scene = trig::data::PreparedScene::open(scene_dir);
+  // A prepared scene (scene.json) or a rig folder (rig.yaml + images/<CAMERA>/...).
+  std::shared_ptr<trig::data::PreparedScene> scene;
+  bool use_prior = a.use_prior;
+  if (!fs::exists(fs::path(scene_dir) / "scene.json") && fs::exists(fs::path(scene_dir) / "rig.yaml")) {
+    auto rig = trig::data::open_rig_folder(scene_dir);
+    scene = rig.scene;
+    if (!rig.has_poses && use_prior) {
+      spdlog::info("rig.yaml gives no ego poses: running without the pose prior");
+      use_prior = false;
+    }
+  } else {
+    scene = trig::data::PreparedScene::open(scene_dir);
+  }
   const auto& info = scene->info();
   trig::data::ClipOptions clip_options;
   clip_options.frames = a.frames;
@@ -69,14 +82,14 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
   resize.width = a.width;
   resize.height = a.height;
   const fs::path out = fs::path(output) / info.scene;
-  if (!a.use_prior) spdlog::info("no camera prior: outputs are in the clip's normalised units, not metres");
+  if (!use_prior) spdlog::info("no camera prior: outputs are in the clip's normalised units, not metres");
   for (size_t k = 0; k < clips.size(); ++k) {
     const auto t0 = std::chrono::steady_clock::now();
     const auto clip = trig::data::load_clip(*scene, clips[k], resize);
     const int64_t t = clip.frames(), c = clip.cameras(), h = a.height, w = a.width;
     const auto images = clip.images.reshape({1, t * c, 3, h, w}).to(device);
     std::optional<trig::model::PriorInputs> prior;
-    if (a.use_prior) {
+    if (use_prior) {
       prior = trig::model::PriorInputs{trig::data::cam_from_ref(clip).reshape({1, t * c, 4, 4}).to(device, at::kFloat),
                                        clip.intrinsics.reshape({1, t * c, 3, 3}).to(device, at::kFloat)};
     }
@@ -100,7 +113,7 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
                                 {"cam_from_ref", cam_from_ref.to(at::kFloat)},
                                 {"depth_conf", depth_conf},
                                 {"points_conf", points_conf}},
-                               {{"scene", info.scene}, {"metric", a.use_prior ? "true" : "false"}});
+                               {{"scene", info.scene}, {"metric", use_prior ? "true" : "false"}});
     // Per view: depth (16-bit and colourised) and confidence.
     for (int64_t ti = 0; ti < t; ++ti) {
       for (int64_t ci = 0; ci < c; ++ci) {
@@ -152,7 +165,7 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
     }
     trig::io::write_tum_trajectory(out / (stem + "_" + clip.camera_names[0] + ".tum"), trajectory);
     trig::io::write_file_atomic(out / (stem + "_poses.json"),
-                                nlohmann::json{{"scene", info.scene}, {"metric", a.use_prior}, {"views", poses}}.dump(1) + "\n");
+                                nlohmann::json{{"scene", info.scene}, {"metric", use_prior}, {"views", poses}}.dump(1) + "\n");
     if (a.colmap) {
       colmap.points = flat_points;
       colmap.colors = colors;
@@ -183,7 +196,7 @@ int main(int argc, char** argv) {
   bool no_prior = false;
   app.add_option("--weights,--checkpoint", weights, "Model weights (.safetensors, .pt or .pth)")->required();
   auto* tensors_opt = app.add_option("--tensors", tensors, "Input safetensors with `images` (B,S,3,H,W)");
-  auto* scene_opt = app.add_option("--scene", scene_dir, "A prepared scene folder (with scene.json)");
+  auto* scene_opt = app.add_option("--scene", scene_dir, "A prepared scene folder (scene.json) or a rig folder (rig.yaml)");
   tensors_opt->excludes(scene_opt);
   app.add_option("--output", output, "Output safetensors (--tensors) or folder (--scene)")->required();
   app.add_option("--height", scene_args.height, "--scene: model input height (multiple of 14)");

@@ -3,9 +3,11 @@
 #include <nlohmann/json.hpp>
 
 #include <fstream>
+#include <sstream>
 
 #include "tests/support/shared_data.h"
 #include "trig/data/prepared.h"
+#include "trig/data/rig_folder.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/image.h"
 
@@ -165,6 +167,61 @@ TEST(Prepared, BadSceneJsonGivesClearErrors) {
   expect_error([&] { scene->image(2, 1); }, "000002.png", "but scene.json declares 12x8");
   io::write_image(dir / "depth/CAM_FRONT/000001.png", at::zeros({8, 12}));
   expect_error([&] { scene->depth(1, 0); }, "depth/CAM_FRONT/000001.png", "16-bit");
+}
+
+namespace {
+std::string matrix_yaml(const Eigen::MatrixXd& m) {
+  std::ostringstream os;
+  os.precision(17);
+  os << "[";
+  for (int i = 0; i < m.rows(); ++i) {
+    os << (i ? ", [" : "[");
+    for (int j = 0; j < m.cols(); ++j) os << (j ? ", " : "") << m(i, j);
+    os << "]";
+  }
+  os << "]";
+  return os.str();
+}
+}  // namespace
+
+TEST(RigFolder, ImagesPlusRigYamlGiveTheSameScene) {
+  ScratchDir dir;
+  std::vector<at::Tensor> images, depths;
+  write_scene(dir.path(), images, depths);
+  const auto prepared = PreparedScene::open(dir.path());
+  const auto& info = prepared->info();
+  std::string yaml = "dataset: mine\nscene: drive\ncameras:\n";
+  for (const auto& c : info.cameras) {
+    yaml += "  - {name: " + c.name + ", K: " + matrix_yaml(c.K) + ", ego_from_cam: " + matrix_yaml(c.ego_from_cam) + "}\n";
+  }
+  test::write_bytes(dir / "rig.yaml", yaml);
+  auto rig = open_rig_folder(dir.path());
+  EXPECT_FALSE(rig.has_poses);
+  const auto& r = rig.scene->info();
+  ASSERT_EQ(r.cameras.size(), 2u);
+  ASSERT_EQ(r.frames.size(), 3u);
+  EXPECT_EQ(r.scene, "drive");
+  EXPECT_EQ(r.cameras[1].width, 12);
+  EXPECT_TRUE(r.cameras[1].K.isApprox(info.cameras[1].K, 1e-15));
+  EXPECT_TRUE(r.cameras[0].ego_from_cam.isApprox(info.cameras[0].ego_from_cam, 1e-15));
+  EXPECT_EQ(r.frames[1].timestamp_us, 500000);  // fps 2 by default
+  EXPECT_TRUE(at::equal(rig.scene->image(2, 1), prepared->image(2, 1)));
+  // With poses.
+  yaml += "frames:\n";
+  for (const auto& f : info.frames) {
+    yaml += "  - {timestamp_us: " + std::to_string(f.timestamp_us) + ", world_from_ego: " + matrix_yaml(f.world_from_ego) + "}\n";
+  }
+  test::write_bytes(dir / "rig.yaml", yaml);
+  rig = open_rig_folder(dir.path());
+  EXPECT_TRUE(rig.has_poses);
+  EXPECT_DOUBLE_EQ(rig.scene->info().frames[2].world_from_ego(0, 3), 10.0);
+  // Strict: an unknown key, a bad matrix, a frame count that does not match the images.
+  test::write_bytes(dir / "rig.yaml", yaml + "fsp: 3\n");
+  expect_error([&] { open_rig_folder(dir.path()); }, "rig.yaml", "did you mean 'fps'");
+  test::write_bytes(dir / "rig.yaml", "cameras:\n  - {name: CAM_FRONT, K: [[1, 0], [0, 1]], ego_from_cam: []}\n");
+  expect_error([&] { open_rig_folder(dir.path()); }, "rig.yaml", "cameras[0].K: expected a 3x3 matrix");
+  test::write_bytes(dir / "rig.yaml", yaml.substr(0, yaml.rfind("  - {timestamp_us")));
+  expect_error([&] { open_rig_folder(dir.path()); }, "rig.yaml", "lists 2 frames but every camera folder holds 3");
 }
 
 TEST(Prepared, WriterRejectsBadFrames) {

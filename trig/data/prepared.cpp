@@ -215,6 +215,13 @@ std::shared_ptr<PreparedScene> PreparedScene::open(const fs::path& dir, bool che
   return scene;
 }
 
+std::shared_ptr<PreparedScene> PreparedScene::from_info(const fs::path& dir, SceneInfo info) {
+  auto scene = std::shared_ptr<PreparedScene>(new PreparedScene());
+  scene->root_ = dir;
+  scene->info_ = std::move(info);
+  return scene;
+}
+
 at::Tensor PreparedScene::image(size_t frame, size_t camera) const {
   TORCH_CHECK(frame < info_.frames.size() && camera < info_.cameras.size(), "PreparedScene::image: view out of range");
   const auto path = root_ / info_.frames[frame].images[camera];

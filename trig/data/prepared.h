@@ -30,6 +30,8 @@ class PreparedScene : public Scene {
  public:
   // Opens <dir>/scene.json; with check_files, also verifies that every named file exists.
   static std::shared_ptr<PreparedScene> open(const std::filesystem::path& dir, bool check_files = true);
+  // A scene whose description comes from elsewhere (e.g. a rig folder); file names relative to `dir`.
+  static std::shared_ptr<PreparedScene> from_info(const std::filesystem::path& dir, SceneInfo info);
   const SceneInfo& info() const override { return info_; }
   at::Tensor image(size_t frame, size_t camera) const override;
   at::Tensor depth(size_t frame, size_t camera) const override;

@@ -16,6 +16,7 @@
 
 #include "tools/common/cli.h"
 #include "trig/core/config.h"
+#include "trig/core/error.h"
 #include "trig/data/loader.h"
 #include "trig/data/sampler.h"
 #include "trig/model/aggregator.h"
@@ -79,6 +80,8 @@ int main(int argc, char** argv) {
   loader->add_option("--root", data_root, "Dataset root")->required();
   loader->add_option("--workers", workers, "Loader threads");
   loader->add_option("--frames", frames, "T per clip");
+  std::vector<std::string> reader_options;
+  loader->add_option("--reader-option", reader_options, "Reader-specific setting key=value (repeatable)");
   bool backward = false;
   forward->add_flag("--backward", backward, "Time a training step instead: forward + backward of a loss on every output");
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device) {
@@ -92,6 +95,11 @@ int main(int argc, char** argv) {
       trig::data::ReaderOptions ro;
       ro.type = data_type;
       ro.root = data_root;
+      for (const auto& kv : reader_options) {
+        const auto eq = kv.find('=');
+        if (eq == std::string::npos || eq == 0) throw trig::Error("", "--reader-option", "expected key=value, got '" + kv + "'");
+        ro.extra[kv.substr(0, eq)] = kv.substr(eq + 1);
+      }
       const auto scenes = trig::data::open_scenes(ro);
       trig::data::ClipOptions co;
       co.frames = frames;

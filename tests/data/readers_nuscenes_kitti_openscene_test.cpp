@@ -302,6 +302,12 @@ TEST(NuScenesReader, SplitListsScenesAndOptions) {
   o.split.clear();
   o.extra = {{"exclude", (dir / "val.txt").string()}};
   expect_error([&] { open_nuscenes(o); }, dir.path().string(), "no nuScenes scenes selected");
+  o.extra = {{"exclude", (dir / "other.txt").string() + "," + (dir / "val.txt").string()}};
+  expect_error([&] { open_nuscenes(o); }, dir.path().string(), "no nuScenes scenes selected");
+  o.extra = {{"exclude", (dir / "other.txt").string()}};
+  EXPECT_EQ(open_nuscenes(o).size(), 1u);
+  o.extra = {{"exclude", (dir / "missing.txt").string()}};
+  expect_error([&] { open_nuscenes(o); }, (dir / "missing.txt").string(), "scene-list file not found");
   expect_error([&] { ds.open({{"verison", "v1.0-mini"}}); }, dir.path().string(), "did you mean 'version'");
   expect_error([&] { ds.open({{"version", "v1.0-trainval"}}); }, (dir / "v1.0-trainval").string(), "not found");
   write_bytes(dir / "dup.txt", "scene-0001\nscene-0001\n");
@@ -387,6 +393,27 @@ TEST(NuScenesReader, BadTablesAreErrorsNamingFileAndField) {
   // An image whose size differs from sample_data's.
   io::write_image(image, at::zeros({3, 10, 16}));
   expect_error([&] { scene->image(1, 3); }, image.string(), "declares 16x9");
+}
+
+TEST(NuScenesReader, SplitListsOfTheRepository) {
+  using reader_support::read_scene_list;
+  const fs::path dir = test::source_dir() / "datasets";
+  const auto val = read_scene_list(dir / "nuscenes/splits/val.txt");
+  EXPECT_EQ(val.size(), 150u);  // the devkit's splits.val
+  EXPECT_EQ(val.front(), "scene-0003");
+  EXPECT_EQ(val.back(), "scene-1073");
+  const auto mini_val = read_scene_list(dir / "nuscenes/splits/mini_val.txt");
+  EXPECT_EQ(mini_val, (std::vector<std::string>{"scene-0103", "scene-0916"}));
+  for (const auto& name : mini_val) EXPECT_NE(std::find(val.begin(), val.end(), name), val.end());
+  EXPECT_EQ(read_scene_list(dir / "nuscenes/splits/mini_train.txt").size(), 8u);
+  const auto kitti_val = read_scene_list(dir / "kitti/splits/val.txt");
+  EXPECT_EQ(kitti_val.size(), 13u);
+  // DVGT's missing comma joined these two; here they are separate entries.
+  const auto excluded = read_scene_list(dir / "kitti/splits/excluded.txt");
+  EXPECT_EQ(excluded.size(), 5u);
+  EXPECT_NE(std::find(excluded.begin(), excluded.end(), "2011_09_29_drive_0108_sync"), excluded.end());
+  EXPECT_NE(std::find(excluded.begin(), excluded.end(), "2011_09_26_drive_0093_sync"), excluded.end());
+  for (const auto& name : excluded) EXPECT_EQ(std::find(kitti_val.begin(), kitti_val.end(), name), kitti_val.end());
 }
 
 TEST(DataNuScenes, FixtureSceneHasTheTablesCalibration) {
@@ -998,6 +1025,8 @@ TEST(OpenScenePickle, ArraysFromBuffersListsAndScalars) {
   expect_error([] { to_numpy_array(np_frombuffer(f64_bytes({1, 2, 3}), "f8", {2, 2}, "C"), "f.pkl", "cams.K"); }, "f.pkl",
                "cams.K: numpy data has 24 bytes, but 4 elements of f8 need 32");
   expect_error([] { to_numpy_array(np_frombuffer("", "c16", {0}, "C"), "f.pkl", "x"); }, "f.pkl", "unsupported");
+  expect_error([] { to_numpy_array(np_frombuffer("", "f8", {int64_t(1) << 31, int64_t(1) << 31}, "C"), "f.pkl", "x"); }, "f.pkl",
+               "implausibly large");
   expect_error([] { to_matrix(np_frombuffer(f64_bytes({1, 2, 3}), "f8", {3}, "C"), "f.pkl", "t", 4, 1); }, "f.pkl",
                "t: expected a numeric array of shape (4,), got shape (3,) of f8");
   expect_error([] { to_numpy_array(PickleValue::string("x"), "f.pkl", "y"); }, "f.pkl", "expected a numpy array, got str");
@@ -1107,6 +1136,25 @@ TEST(PcdReader, BadFilesAreErrorsNamingFileAndField) {
   write_bytes(f, "FIELDS a b c\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n1 2 3\n");
   const auto cloud = read_pcd(f);
   expect_error([&] { cloud.xyz(f.string()); }, f.string(), "no 'x' field");
+}
+
+TEST(PcdReader, EveryTruncationIsAnErrorNeverACrash) {
+  ScratchDir dir;
+  const std::vector<std::array<float, 4>> pts = {{1.5f, -2.25f, 0.5f, 10.f}, {20.f, 3.f, -1.f, 255.f}};
+  const std::string binary = pcd_header("binary", 2) + pcd_binary_records(pts);
+  const std::string ascii = pcd_header("ascii", 2) + "1.5 -2.25 0.5 10 0\n20 3 -1 255 7\n";
+  for (const std::string* whole : {&binary, &ascii}) {
+    for (size_t n = 0; n < whole->size(); ++n) {
+      const fs::path f = dir / ("cut_" + std::to_string(n) + ".pcd");
+      write_bytes(f, whole->substr(0, n));
+      try {
+        const auto cloud = read_pcd(f);
+        EXPECT_EQ(cloud.data.size(0), 2);  // a cut inside the last number of an ascii file still parses
+      } catch (const Error& e) {
+        EXPECT_NE(std::string(e.what()).find(f.string()), std::string::npos) << e.what();
+      }
+    }
+  }
 }
 
 // ---- undistortion -------------------------------------------------------------------------------

@@ -121,9 +121,10 @@ SceneSelection SceneSelection::parse(const ReaderOptions& options, ExtraOptions&
     name = name.substr(first, name.find_last_not_of(" \t") - first + 1);
     if (seen.insert(name).second) s.wanted.push_back(name);
   }
-  const std::string exclude = extra.get_string("exclude", "");
-  if (!exclude.empty()) {
-    for (auto& name : read_scene_list(exclude)) s.excluded.insert(name);
+  std::stringstream excludes(extra.get_string("exclude", ""));
+  for (std::string file; std::getline(excludes, file, ',');) {
+    if (file.find_first_not_of(" \t") == std::string::npos) continue;
+    for (auto& name : read_scene_list(file)) s.excluded.insert(name);
   }
   const std::string on_missing = extra.get_string("on_missing", "error");
   TRIG_CHECK(on_missing == "error" || on_missing == "skip", options.root, "on_missing", "must be 'error' or 'skip', got '",

@@ -18,7 +18,7 @@
 // max_scenes; extra keys (unknown keys are errors):
 //   version               table folder, e.g. "v1.0-trainval"; default: the only v1.0-* folder in root
 //   scenes                comma-separated scene names (instead of / in addition to split)
-//   exclude               a scene-list file of scenes to drop (e.g. val.txt on trainval = train)
+//   exclude               scene-list file(s), comma-separated, of scenes to drop (val.txt on trainval = train)
 //   on_missing            "error" (default) or "skip": what to do with a listed scene that is absent
 //   check_files           "true" (default): every image and LiDAR file must exist at open
 //   allow_trimmed_tables  "false" (default). "true" accepts hand-trimmed tables (the fixture in
@@ -113,8 +113,8 @@ class ExtraOptions {
   std::set<std::string> known_;
 };
 
-// Which scenes to open: `split` (a list file), extra "scenes" (comma-separated), extra "exclude"
-// (a list file), extra "on_missing" (error|skip), and max_scenes.
+// Which scenes to open: `split` (a list file), extra "scenes" (comma-separated names), extra
+// "exclude" (comma-separated list files), extra "on_missing" (error|skip), and max_scenes.
 struct SceneSelection {
   std::vector<std::string> wanted;  // empty = all
   std::set<std::string> excluded;

@@ -135,9 +135,13 @@ Dtype parse_dtype(const PickleValue& v, const std::string& file, const std::stri
 std::vector<int64_t> parse_shape(const PickleValue& v, const std::string& file, const std::string& field) {
   if (!v.is(K::Tuple) && !v.is(K::List)) fail_at(file, field, "numpy shape must be a tuple, got " + kind_name(v));
   std::vector<int64_t> shape;
+  int64_t numel = 1;
   for (const auto& s : v.as_sequence()) {
     if (!s.is(K::Int) || s.as_int() < 0) fail_at(file, field, "numpy shape entries must be non-negative integers");
     shape.push_back(s.as_int());
+    // Guards the element count (and its byte size) against overflow on hostile input.
+    if (s.as_int() > 0 && numel > (int64_t(1) << 40) / s.as_int()) fail_at(file, field, "implausibly large numpy shape");
+    numel *= s.as_int();
   }
   return shape;
 }
@@ -906,9 +910,21 @@ at::Tensor OpenSceneScene::image(size_t frame, size_t camera) const {
 
 at::Tensor OpenSceneScene::depth(size_t frame, size_t camera) const {
   const auto& cam = info_.cameras.at(camera);
-  const auto cloud = read_pcd(lidar_path(frame));
-  const auto in_cam = transform_points(cam_from_lidar(frame, camera), cloud.xyz(lidar_path(frame).string()));
+  const auto in_cam = transform_points(cam_from_lidar(frame, camera), lidar_points(frame));
   return depth_from_points(in_cam, cam.K, cam.width, cam.height);
+}
+
+at::Tensor OpenSceneScene::lidar_points(size_t frame) const {
+  {
+    std::lock_guard<std::mutex> lock(cloud_mutex_);
+    if (cloud_frame_ == frame) return cloud_xyz_;
+  }
+  const auto& path = lidar_path(frame);
+  at::Tensor xyz = read_pcd(path).xyz(path.string());
+  std::lock_guard<std::mutex> lock(cloud_mutex_);
+  cloud_frame_ = frame;
+  cloud_xyz_ = xyz;
+  return xyz;
 }
 
 const Eigen::Matrix4d& OpenSceneScene::cam_from_lidar(size_t frame, size_t camera) const {

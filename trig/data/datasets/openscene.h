@@ -34,6 +34,7 @@
 
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -134,10 +135,16 @@ class OpenSceneScene : public Scene {
     std::vector<std::filesystem::path> images;
     std::vector<Eigen::Matrix4d> cam_from_lidar, ego_from_cam;
   };
+  // The lidar points of the frame read last (the 8 cameras of a frame share one .pcd).
+  at::Tensor lidar_points(size_t frame) const;
+
   SceneInfo info_;
   std::string log_name_;
   std::vector<Undistortion> undistort_;
   std::vector<Frame> frames_;
+  mutable std::mutex cloud_mutex_;
+  mutable size_t cloud_frame_ = static_cast<size_t>(-1);
+  mutable at::Tensor cloud_xyz_;
 };
 
 // Opens the scenes of every log pickle selected by `options` (logs sorted by file name).

@@ -21,13 +21,13 @@ if(TARGET trig_convert)
 endif()
 trig_add_test_binary(trig_data_tests
   SOURCES data/prepared_test.cpp data/synth_test.cpp data/transforms_test.cpp data/loader_test.cpp
-          data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp data/infer_test.cpp
+          data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp data/infer_test.cpp data/prepare_tool_test.cpp
   LIBS trig_data)
 trig_add_test_binary(trig_eval_tests
   SOURCES eval/metrics_test.cpp eval/protocol_test.cpp eval/cli_test.cpp
   LIBS trig_eval)
 if(TARGET trig_infer)
-  add_dependencies(trig_data_tests trig_infer)
+  add_dependencies(trig_data_tests trig_infer trig_prepare)
   target_compile_definitions(trig_data_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_infer>")
 endif()
 if(TARGET trig_eval_tool)

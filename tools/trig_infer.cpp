@@ -23,6 +23,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tools/common/cli.h"
+#include "tools/common/progress.h"
 #include "trig/core/log.h"
 #include "trig/core/config.h"
 #include "trig/data/prepared.h"
@@ -83,6 +84,8 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
   resize.height = a.height;
   const fs::path out = fs::path(output) / info.scene;
   if (!use_prior) spdlog::info("no camera prior: outputs are in the clip's normalised units, not metres");
+  trig::tools::Progress progress(info.scene, static_cast<int64_t>(clips.size()));
+  int64_t views_done = 0;
   for (size_t k = 0; k < clips.size(); ++k) {
     const auto t0 = std::chrono::steady_clock::now();
     const auto clip = trig::data::load_clip(*scene, clips[k], resize);
@@ -171,9 +174,11 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
       colmap.colors = colors;
       trig::io::write_colmap_text(out / "colmap" / stem, colmap);
     }
-    spdlog::info("[{}/{}] {} frames {}..{}: {} views, {} points, {:.1f} s", k + 1, clips.size(), info.scene,
-                 clips[k].frames.front(), clips[k].frames.back(), t * c, flat_points.size(0),
-                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    spdlog::debug("[{}/{}] {} frames {}..{}: {} views, {} points, {:.1f} s", k + 1, clips.size(), info.scene,
+                  clips[k].frames.front(), clips[k].frames.back(), t * c, flat_points.size(0),
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    views_done += t * c;
+    progress.update(static_cast<int64_t>(k + 1), views_done);
   }
   spdlog::info("wrote {} clip(s) to {}", clips.size(), out.string());
   return 0;

@@ -20,6 +20,7 @@ at::Tensor randn(at::IntArrayRef shape, uint64_t seed) {
 }
 
 Block small_block() {
+  at::manual_seed(7);  // a fixed block, so that no attention weight is accidentally negligible
   BlockOptions o;
   o.dim = 16;
   o.num_heads = 2;
@@ -34,7 +35,7 @@ std::set<int64_t> changed_views(const at::Tensor& a, const at::Tensor& b) {
   std::set<int64_t> out;
   const auto diff = (a - b).abs().amax({1, 2});
   for (int64_t i = 0; i < diff.size(0); ++i) {
-    if (diff[i].item<double>() > 1e-7) out.insert(i);
+    if (diff[i].item<double>() > 0) out.insert(i);  // unmixed views stay bit-identical
   }
   return out;
 }
@@ -96,7 +97,7 @@ TEST(AttentionKinds, EachKindMixesExactlyTheViewsItShould) {
   const int64_t t = 3, c = 2, s = t * c;  // views s = t·C + c
   const auto x = randn({s, 7, 16}, 3);
   auto y = x.clone();
-  y[2] += 1.0;  // perturb view (t=1, c=0)
+  y[2] += 3.0;  // perturb view (t=1, c=0)
   const auto pos = patch_positions(s, 2, 3, 1, c10::kCPU);
   auto run = [&](BlockKind k, const at::Tensor& in) { return run_block(*block, k, in, pos, 1, t); };
   EXPECT_EQ(changed_views(run(BlockKind::kFrame, x), run(BlockKind::kFrame, y)), (std::set<int64_t>{2}));

@@ -57,11 +57,9 @@ void encode_and_write(const std::filesystem::path& path, const cv::Mat& img, con
   write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(out.data()), out.size()));
 }
 
-}  // namespace
-
-at::Tensor read_image_rgb(const std::filesystem::path& path) {
-  const std::string name = path.string();
-  cv::Mat img = decode(name, read_file(path), cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
+// Encoded bytes -> [3,H,W] float RGB in [0,1]; `name` labels errors.
+at::Tensor decode_rgb(const std::string& bytes, const std::string& name) {
+  cv::Mat img = decode(name, bytes, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
   const int depth = img.depth();
   if (depth != CV_8U && depth != CV_16U) TRIG_FAIL(name, "", "unsupported pixel type: ", depth_name(depth), " (8- or 16-bit expected)");
   cv::Mat rgb;
@@ -85,6 +83,10 @@ at::Tensor read_image_rgb(const std::filesystem::path& path) {
   }
   return hwc.permute({2, 0, 1}).to(at::kFloat).div_(sixteen ? 65535.f : 255.f).contiguous();
 }
+
+}  // namespace
+
+at::Tensor read_image_rgb(const std::filesystem::path& path) { return decode_rgb(read_file(path), path.string()); }
 
 void write_image(const std::filesystem::path& path, const at::Tensor& image) {
   const std::string name = path.string();
@@ -150,29 +152,6 @@ void write_depth_png(const std::filesystem::path& path, const at::Tensor& depth,
   encode_and_write(path, img);
 }
 
-at::Tensor decode_image_rgb(const std::string& bytes, const std::string& what) {
-  cv::Mat img = decode(what, bytes, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
-  const int depth = img.depth();
-  if (depth != CV_8U && depth != CV_16U) TRIG_FAIL(what, "", "unsupported pixel type: ", depth_name(depth), " (8- or 16-bit expected)");
-  cv::Mat rgb;
-  switch (img.channels()) {
-    case 1: cv::cvtColor(img, rgb, cv::COLOR_GRAY2RGB); break;
-    case 3: cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB); break;
-    case 4: cv::cvtColor(img, rgb, cv::COLOR_BGRA2RGB); break;
-    default: TRIG_FAIL(what, "", "unsupported channel count ", img.channels());
-  }
-  if (!rgb.isContinuous()) rgb = rgb.clone();
-  const int64_t h = rgb.rows, w = rgb.cols;
-  const bool sixteen = depth == CV_16U;
-  at::Tensor hwc;
-  if (sixteen) {
-    cv::Mat wide;
-    rgb.convertTo(wide, CV_32S);
-    hwc = at::from_blob(wide.data, {h, w, 3}, at::kInt).clone();
-  } else {
-    hwc = at::from_blob(rgb.data, {h, w, 3}, at::kByte).clone();
-  }
-  return hwc.permute({2, 0, 1}).to(at::kFloat).div_(sixteen ? 65535.f : 255.f).contiguous();
-}
+at::Tensor decode_image_rgb(const std::string& bytes, const std::string& what) { return decode_rgb(bytes, what); }
 
 }  // namespace trig::io

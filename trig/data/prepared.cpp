@@ -16,6 +16,7 @@
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/data/json_kind.h"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -26,17 +27,7 @@ namespace {
 constexpr const char* kFormat = "trig-scene";
 constexpr int kVersion = 1;
 
-const char* kind_of(const json& j) {
-  switch (j.type()) {
-    case json::value_t::null: return "null";
-    case json::value_t::boolean: return "a boolean";
-    case json::value_t::string: return "a string";
-    case json::value_t::array: return "a list";
-    case json::value_t::object: return "an object";
-    case json::value_t::number_float: return "a float";
-    default: return "an integer";
-  }
-}
+const char* kind_of(const json& j) { return json_kind(j); }
 
 struct Ctx {
   std::string file;

@@ -23,6 +23,7 @@
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/data/json_kind.h"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -151,17 +152,7 @@ std::vector<std::string> split_list(const std::string& s) {
   return out;
 }
 
-const char* kind_of(const json& j) {
-  switch (j.type()) {
-    case json::value_t::null: return "null";
-    case json::value_t::boolean: return "a boolean";
-    case json::value_t::string: return "a string";
-    case json::value_t::array: return "a list";
-    case json::value_t::object: return "an object";
-    case json::value_t::number_float: return "a float";
-    default: return "an integer";
-  }
-}
+const char* kind_of(const json& j) { return json_kind(j); }
 
 std::string join(const std::string& where, const std::string& key) { return where.empty() ? key : where + "." + key; }
 

@@ -18,6 +18,7 @@
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/data/json_kind.h"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -169,18 +170,7 @@ namespace {
 using reader_support::ExtraOptions;
 using reader_support::SceneSelection;
 
-const char* kind_of(const json& j) {
-  switch (j.type()) {
-    case json::value_t::null: return "null";
-    case json::value_t::boolean: return "a boolean";
-    case json::value_t::string: return "a string";
-    case json::value_t::array: return "a list";
-    case json::value_t::object: return "an object";
-    case json::value_t::number_float: return "a float";
-    case json::value_t::discarded: return "nothing";
-    default: return "an integer";
-  }
-}
+const char* kind_of(const json& j) { return json_kind(j); }
 
 // One record (JSON object) of a table, with typed getters whose errors name file, index and key.
 class Record {

@@ -24,6 +24,7 @@
 #include "trig/io/file.h"
 #include "trig/io/image.h"
 #include "trig/data/json_kind.h"
+#include "trig/data/datasets/text.h"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -129,28 +130,6 @@ at::Tensor undistort_image(const at::Tensor& image, const Eigen::Matrix3d& K, co
 namespace ddad {
 namespace {
 
-std::string upper(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
-  return s;
-}
-
-std::string trim(const std::string& s) {
-  const auto b = s.find_first_not_of(" \t\r\n");
-  if (b == std::string::npos) return "";
-  const auto e = s.find_last_not_of(" \t\r\n");
-  return s.substr(b, e - b + 1);
-}
-
-std::vector<std::string> split_list(const std::string& s) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    item = trim(item);
-    if (!item.empty()) out.push_back(item);
-  }
-  return out;
-}
 
 const char* kind_of(const json& j) { return json_kind(j); }
 

@@ -34,3 +34,11 @@ if(TARGET trig_eval_tool)
   add_dependencies(trig_eval_tests trig_eval_tool)
   target_compile_definitions(trig_eval_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_eval_tool>")
 endif()
+trig_add_test_binary(trig_train_tests
+  SOURCES train/losses_test.cpp train/optim_test.cpp train/trainer_test.cpp train/scalar_log_test.cpp
+          train/distributed_test.cpp
+  LIBS trig_train)
+if(TARGET trig_train_tool)
+  add_dependencies(trig_train_tests trig_train_tool)
+  target_compile_definitions(trig_train_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_train_tool>")
+endif()

@@ -20,3 +20,8 @@ target_link_libraries(trig_eval_tool PRIVATE trig_tools_common trig_eval)
 target_compile_definitions(trig_eval_tool PRIVATE TRIG_VERSION="${PROJECT_VERSION}")
 set_target_properties(trig_eval_tool PROPERTIES OUTPUT_NAME trig_eval)
 trig_tool(trig_export trig_model)
+# As trig_eval: the library is trig_train, the executable target trig_train_tool (binary: trig_train).
+add_executable(trig_train_tool trig_train.cpp)
+target_link_libraries(trig_train_tool PRIVATE trig_tools_common trig_train)
+target_compile_definitions(trig_train_tool PRIVATE TRIG_VERSION="${PROJECT_VERSION}")
+set_target_properties(trig_train_tool PROPERTIES OUTPUT_NAME trig_train)

@@ -18,7 +18,7 @@ trig_library(trig_geometry
   PUBLIC_LIBS trig_core Eigen3::Eigen)
 
 trig_library(trig_io
-  SOURCES io/file.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/geometry_files.cpp io/colormap.cpp
+  SOURCES io/file.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp
   PUBLIC_LIBS trig_geometry nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 
@@ -37,3 +37,34 @@ find_package(nanoflann REQUIRED)
 trig_library(trig_eval
   SOURCES eval/metrics.cpp eval/protocol.cpp eval/report.cpp
   PUBLIC_LIBS trig_data nanoflann::nanoflann)
+
+# Scalar logs (CSV, TensorBoard events, loss plot): no LibTorch headers, so it compiles fast.
+trig_library(trig_train_log
+  SOURCES train/scalar_log.cpp
+  PUBLIC_LIBS trig_io)
+
+# Distributed training on c10d. ProcessGroupGloo needs gloo's headers (libgloo-dev); ProcessGroupNCCL
+# needs a CUDA LibTorch and nccl.h. Without either, a multi-process run fails with a clear error.
+trig_library(trig_train_dist
+  SOURCES train/distributed.cpp
+  PUBLIC_LIBS trig_core)
+find_path(TRIG_C10D_INCLUDE_DIR torch/csrc/distributed/c10d/ProcessGroupGloo.hpp HINTS ${TORCH_INCLUDE_DIRS})
+find_path(TRIG_GLOO_INCLUDE_DIR gloo/context.h HINTS ${TORCH_INCLUDE_DIRS})
+if(TRIG_C10D_INCLUDE_DIR AND TRIG_GLOO_INCLUDE_DIR)
+  target_compile_definitions(trig_train_dist PRIVATE USE_C10D_GLOO TRIG_WITH_C10D_GLOO)
+  target_include_directories(trig_train_dist PRIVATE ${TRIG_GLOO_INCLUDE_DIR})
+  message(STATUS "trig: distributed training with ProcessGroupGloo")
+endif()
+if(TORCH_CUDA_LIBRARIES AND TRIG_C10D_INCLUDE_DIR)
+  find_path(TRIG_NCCL_INCLUDE_DIR nccl.h HINTS ${TORCH_INCLUDE_DIRS} ${CUDAToolkit_INCLUDE_DIRS} ENV NCCL_ROOT
+            PATH_SUFFIXES include)
+  if(TRIG_NCCL_INCLUDE_DIR)
+    target_compile_definitions(trig_train_dist PRIVATE USE_C10D_NCCL TRIG_WITH_C10D_NCCL)
+    target_include_directories(trig_train_dist PRIVATE ${TRIG_NCCL_INCLUDE_DIR})
+    message(STATUS "trig: distributed training with ProcessGroupNCCL")
+  endif()
+endif()
+
+trig_library(trig_train
+  SOURCES train/losses.cpp train/optim.cpp train/checkpoint.cpp train/trainer.cpp
+  PUBLIC_LIBS trig_data trig_train_log trig_train_dist)

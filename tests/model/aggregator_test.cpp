@@ -170,6 +170,44 @@ TEST(PosePrior, ZeroAdaptersChangeNothingAtInitAndGradientsReachThem) {
   for (const auto& p : model->aggregator->patch_embed->parameters()) EXPECT_FALSE(p.requires_grad());
 }
 
+TEST(Training, CheckpointedActivationsGiveTheSameGradients) {
+  // The same tiny model (same seed) with and without activation checkpointing: identical loss and
+  // gradients for every parameter, since the recomputation repeats the same operations.
+  auto o = tiny_options();
+  o.backbone.frozen = false;
+  o.dpt.frames_chunk_size = 4;  // two chunks of the 6 views: each chunk is checkpointed apart
+  at::manual_seed(11);
+  TrigModel plain(o);
+  o.checkpoint_activations = true;
+  at::manual_seed(11);
+  TrigModel recomputed(o);
+  const int64_t t = 2, c = 3, s = t * c, h = 28, w = 56;
+  const auto images = at::rand({1, s, 3, h, w});
+  const PriorInputs prior{rig_poses(t, c), intrinsics(s, h, w)};
+  std::vector<double> losses;
+  for (auto* m : {&plain, &recomputed}) {
+    (*m)->train();
+    const auto out = (*m)->forward(images, t, prior);
+    const auto loss = out.depth.mean() + out.world_points.pow(2).mean() + out.depth_conf.mean() + out.pose_enc_list[0].sum() +
+                      out.pose_enc.pow(2).sum();
+    loss.backward();
+    losses.push_back(loss.item<double>());
+  }
+  EXPECT_EQ(losses[0], losses[1]);
+  const auto a = plain->named_parameters(), b = recomputed->named_parameters();
+  int64_t with_grad = 0;
+  for (const auto& item : a) {
+    const auto& ga = item.value().grad();
+    const auto& gb = b[item.key()].grad();
+    ASSERT_EQ(ga.defined(), gb.defined()) << item.key();
+    if (!ga.defined()) continue;
+    ++with_grad;
+    const double scale = std::max(1e-12, ga.abs().max().item<double>());
+    EXPECT_LE((ga - gb).abs().max().item<double>() / scale, 1e-5) << item.key();
+  }
+  EXPECT_GT(with_grad, 300);
+}
+
 TEST(PosePrior, DroppedPriorEqualsTheNonePath) {
   auto o = tiny_options();
   o.prior.dropout = 1.0;  // always drop while training

@@ -35,7 +35,8 @@ std::vector<std::vector<ScenePtr>> open_datasets(const DataOptions& options) {
   return out;
 }
 
-std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first) {
+std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first, int64_t rank, int64_t world_size) {
+  TRIG_CHECK(world_size >= 1 && rank >= 0 && rank < world_size, "", "rank", "rank ", rank, " outside a world of ", world_size);
   auto datasets = open_datasets(options);
   std::vector<double> weights;
   for (const auto& d : options.datasets) weights.push_back(d.weight);
@@ -43,7 +44,8 @@ std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int
   const auto resize = options.resize;
   const auto jitter = options.jitter;
   const auto seed = static_cast<uint64_t>(options.seed);
-  auto produce = [sampler, resize, jitter, seed](int64_t k) {
+  auto produce = [sampler, resize, jitter, seed, rank, world_size](int64_t j) {
+    const int64_t k = j * world_size + rank;
     const auto ref = sampler->sample(k);
     auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, resize);
     if (jitter.probability > 0) {

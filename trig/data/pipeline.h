@@ -61,8 +61,10 @@ struct DataOptions {
 std::vector<std::vector<ScenePtr>> open_datasets(const DataOptions& options);
 
 // The endless training stream: sample k = load_clip(sampler.sample(k)) with colour jitter seeded by
-// (seed, k). Starts at sample `first` (resume).
-std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first = 0);
+// (seed, k). With several ranks, rank r reads the disjoint shard k = j·world_size + r (j = 0, 1, …),
+// so that the ranks together read exactly the single-process stream. `first` is the first j (resume).
+std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first = 0, int64_t rank = 0,
+                                                 int64_t world_size = 1);
 
 // Every clip of every dataset once, in order (non-overlapping by default), for evaluation.
 std::unique_ptr<ClipLoader> make_evaluation_loader(const DataOptions& options);

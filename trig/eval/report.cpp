@@ -1,27 +1,18 @@
 #include "trig/eval/report.h"
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <sstream>
 
 #include "trig/core/error.h"
 #include "trig/eval/metrics.h"
 #include "trig/io/file.h"
+#include "trig/io/plot.h"
 
 namespace trig::eval {
 namespace {
-
-std::string fmt(double v, int digits) {
-  if (!std::isfinite(v)) return "nan";
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), "%.*f", digits, v);
-  return buf;
-}
 
 nlohmann::json number(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
@@ -33,9 +24,9 @@ nlohmann::json metrics_json(const std::map<std::string, double>& m) {
 
 // Metric value for tables: Acc/Comp in metres (3 decimals), AbsRel 3, δ as %, AUC/RRA/RTA as %.
 std::string table_value(const std::string& name, double v) {
-  if (name == "delta_1.25") return fmt(100.0 * v, 2);
-  if (name == "acc" || name == "comp" || name == "abs_rel") return fmt(v, 3);
-  return fmt(v, 2);
+  if (name == "delta_1.25") return io::format_fixed(100.0 * v, 2);
+  if (name == "acc" || name == "comp" || name == "abs_rel") return io::format_fixed(v, 3);
+  return io::format_fixed(v, 2);
 }
 
 std::string label(const std::string& name) {
@@ -64,41 +55,6 @@ std::string table(const std::string& title, const std::vector<std::string>& metr
 }
 
 void write_text(const std::filesystem::path& file, const std::string& text) { io::write_file_atomic(file, text); }
-
-void write_png(const std::filesystem::path& file, const cv::Mat& image) {
-  std::vector<uchar> bytes;
-  TRIG_CHECK(cv::imencode(".png", image, bytes), file.string(), "", "PNG encoding failed");
-  io::write_file_atomic(file, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
-}
-
-// A plot canvas: white, with the plot area inside margins, axes, ticks and labels.
-struct Canvas {
-  cv::Mat image{480, 640, CV_8UC3, cv::Scalar(255, 255, 255)};
-  int left = 70, right = 20, top = 40, bottom = 60;
-  double x0 = 0, x1 = 1, y0 = 0, y1 = 1;
-  int px(double x) const { return left + static_cast<int>(std::lround((x - x0) / (x1 - x0) * (image.cols - left - right))); }
-  int py(double y) const { return image.rows - bottom - static_cast<int>(std::lround((y - y0) / (y1 - y0) * (image.rows - top - bottom))); }
-  void axes(const std::string& title, const std::string& xl, const std::string& yl, int xticks, int yticks) {
-    const cv::Scalar black(0, 0, 0), grey(210, 210, 210);
-    for (int i = 0; i <= xticks; ++i) {
-      const double x = x0 + (x1 - x0) * i / xticks;
-      cv::line(image, {px(x), py(y0)}, {px(x), py(y1)}, grey, 1);
-      cv::putText(image, fmt(x, x1 - x0 >= xticks ? 0 : 2), {px(x) - 12, py(y0) + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
-    }
-    for (int i = 0; i <= yticks; ++i) {
-      const double y = y0 + (y1 - y0) * i / yticks;
-      cv::line(image, {px(x0), py(y)}, {px(x1), py(y)}, grey, 1);
-      cv::putText(image, fmt(y, y1 - y0 >= yticks ? 0 : 2), {8, py(y) + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
-    }
-    cv::line(image, {px(x0), py(y0)}, {px(x1), py(y0)}, black, 1);
-    cv::line(image, {px(x0), py(y0)}, {px(x0), py(y1)}, black, 1);
-    cv::putText(image, title, {left, 25}, cv::FONT_HERSHEY_SIMPLEX, 0.6, black, 1, cv::LINE_AA);
-    cv::putText(image, xl, {image.cols / 2 - 60, image.rows - 15}, cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1, cv::LINE_AA);
-    cv::putText(image, yl, {left + 5, top + 15}, cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1, cv::LINE_AA);
-  }
-};
-
-const cv::Scalar kColours[] = {{200, 80, 30}, {40, 40, 220}, {40, 160, 40}, {160, 40, 160}, {20, 140, 220}, {90, 90, 90}};
 
 }  // namespace
 
@@ -168,7 +124,7 @@ std::string results_csv(const std::vector<BenchmarkResult>& results, const EvalO
   os << "\n";
   for (const auto& r : results) {
     os << r.benchmark << "," << r.scenes.size() << "," << r.clips.size() << "," << r.views << "," << r.nan_clips.size();
-    for (const auto& n : names) os << "," << fmt(r.metrics.at(n), 6);
+    for (const auto& n : names) os << "," << io::format_fixed(r.metrics.at(n), 6);
     os << "\n";
   }
   return os.str();
@@ -183,7 +139,7 @@ std::string scenes_csv(const std::vector<BenchmarkResult>& results, const EvalOp
   for (const auto& r : results)
     for (const auto& s : r.scenes) {
       os << r.benchmark << "," << s.scene << "," << s.clips << "," << s.frames;
-      for (const auto& n : names) os << "," << fmt(s.metrics.at(n), 6);
+      for (const auto& n : names) os << "," << io::format_fixed(s.metrics.at(n), 6);
       os << "\n";
     }
   return os.str();
@@ -198,7 +154,7 @@ std::string clips_csv(const std::vector<BenchmarkResult>& results, const EvalOpt
   for (const auto& r : results)
     for (const auto& c : r.clips) {
       os << r.benchmark << "," << c.scene << "," << c.clip << "," << c.frames << "," << c.valid_pixels;
-      for (const auto& n : names) os << "," << fmt(c.metrics.at(n), 6);
+      for (const auto& n : names) os << "," << io::format_fixed(c.metrics.at(n), 6);
       os << ",\"" << c.invalid << "\"\n";
     }
   return os.str();
@@ -206,7 +162,7 @@ std::string clips_csv(const std::vector<BenchmarkResult>& results, const EvalOpt
 
 void plot_pose_accuracy(const std::filesystem::path& file, const std::vector<BenchmarkResult>& results,
                         int64_t max_threshold) {
-  Canvas c;
+  io::PlotCanvas c;
   c.x1 = static_cast<double>(max_threshold);
   c.y1 = 100;
   c.axes("Pose accuracy vs threshold (max(RRA, RTA))", "threshold (degrees)", "% of frame pairs", std::min<int>(6, static_cast<int>(max_threshold)), 5);
@@ -214,7 +170,7 @@ void plot_pose_accuracy(const std::filesystem::path& file, const std::vector<Ben
   for (const auto& r : results) {
     std::vector<double> errors;
     for (const auto& clip : r.clips) errors.insert(errors.end(), clip.pair_errors.begin(), clip.pair_errors.end());
-    const auto colour = kColours[k % 6];
+    const auto colour = io::kPlotColours[k % io::kPlotColours.size()];
     if (!errors.empty()) {
       const auto curve = accuracy_curve(errors, max_threshold);
       for (size_t i = 1; i < curve.size(); ++i)
@@ -225,7 +181,7 @@ void plot_pose_accuracy(const std::filesystem::path& file, const std::vector<Ben
                 cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
     ++k;
   }
-  write_png(file, c.image);
+  io::write_png(file, c.image);
 }
 
 void plot_histogram(const std::filesystem::path& file, const std::vector<double>& values, double max_value, int64_t bins,
@@ -238,7 +194,7 @@ void plot_histogram(const std::filesystem::path& file, const std::vector<double>
     counts[static_cast<size_t>(b)] += 1;
   }
   const double top = std::max(1.0, *std::max_element(counts.begin(), counts.end()));
-  Canvas c;
+  io::PlotCanvas c;
   c.x1 = max_value;
   c.y1 = top;
   c.axes(title + " (n = " + std::to_string(values.size()) + ", last bin includes overflow)", x_label, "count", 5, 4);
@@ -247,7 +203,7 @@ void plot_histogram(const std::filesystem::path& file, const std::vector<double>
     const double e = max_value * static_cast<double>(b + 1) / static_cast<double>(bins);
     cv::rectangle(c.image, {c.px(a) + 1, c.py(counts[b])}, {c.px(e) - 1, c.py(0)}, cv::Scalar(200, 120, 40), cv::FILLED);
   }
-  write_png(file, c.image);
+  io::write_png(file, c.image);
 }
 
 std::vector<std::filesystem::path> write_reports(const std::filesystem::path& dir, const std::vector<BenchmarkResult>& results,

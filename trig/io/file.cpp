@@ -158,6 +158,11 @@ void write_file_atomic(const std::filesystem::path& path, const std::function<vo
     }
   }
   // Make the rename itself durable. The data is already safe; a failure here is still reported.
+  fsync_directory(folder, name);
+}
+
+void fsync_directory(const std::filesystem::path& folder, const std::string& context) {
+  const std::string name = context.empty() ? folder.string() : context;
   const int dir_fd = ::open(folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (dir_fd < 0) TRIG_FAIL(name, "", "cannot open folder for fsync: ", errno_text(errno));
   const int rc = ::fsync(dir_fd);

@@ -52,5 +52,8 @@ using ByteSink = std::function<void(const void* data, std::size_t size)>;
 // (a trig::Error as-is; any other std::exception wrapped in a trig::Error naming the file).
 void write_file_atomic(const std::filesystem::path& path, const std::function<void(const ByteSink&)>& produce);
 void write_file_atomic(const std::filesystem::path& path, std::string_view bytes);
+// fsyncs a folder so that renames and creations inside it are durable; errors name `context` (or
+// the folder).
+void fsync_directory(const std::filesystem::path& folder, const std::string& context = "");
 
 }  // namespace trig::io

@@ -36,6 +36,12 @@ class MappedFile;
 
 // Name -> value, in a chosen order (state dicts, predictions).
 using NamedTensors = std::vector<std::pair<std::string, at::Tensor>>;
+// The tensor called `name` in `tensors`, or nullptr (a linear search: for lookups outside hot loops).
+inline const at::Tensor* find_tensor(const NamedTensors& tensors, const std::string& name) {
+  for (const auto& [k, v] : tensors)
+    if (k == name) return &v;
+  return nullptr;
+}
 
 struct SafetensorsInfo {
   at::ScalarType dtype;

@@ -235,7 +235,13 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
                                            : kind == BlockKind::kRigFrame ? rig_frame_blocks
                                                                           : global_blocks;
       auto* blk = group->operator[](std::to_string(l))->as<BlockImpl>();
-      tokens = run_block(*blk, kind, tokens, pos, b, t);
+      if (options_.checkpoint_activations && is_training() && at::GradMode::is_enabled() && tokens.requires_grad()) {
+        tokens = checkpoint([blk, kind, b, t](const std::vector<at::Tensor>& in) {
+                   return std::vector<at::Tensor>{run_block(*blk, kind, in[0], in[1], b, t)};
+                 }, {tokens, pos})[0];
+      } else {
+        tokens = run_block(*blk, kind, tokens, pos, b, t);
+      }
       if (kind == BlockKind::kFrame || kind == BlockKind::kRigFrame) {
         // OmniVGGT's injection after every frame-attention block, into the camera token only.
         if (num_sites_ > 0) {

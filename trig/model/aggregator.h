@@ -47,6 +47,7 @@ struct AggregatorOptions {
   PriorType prior = PriorType::kDecoupled;
   DinoOptions dino;
   AttentionKernel kernel = AttentionKernel::kAuto;
+  bool checkpoint_activations = false;  // training: recompute each block in the backward pass
 };
 
 // The blocks each layer runs, in order.

@@ -1,4 +1,5 @@
 #include "trig/model/dpt_head.h"
+#include "trig/model/layers.h"
 
 #include <ATen/ATen.h>
 #include <torch/nn/modules/activation.h>
@@ -210,11 +211,27 @@ std::pair<at::Tensor, at::Tensor> DptHeadImpl::forward(const std::vector<at::Ten
               " patches of a ", height, "x", width, " image");
 
   const int64_t s = first.size(1);
-  const int64_t chunk = options_.frames_chunk_size;
-  if (chunk <= 0 || chunk >= s) return forward_frames(layer_tokens, height, width, patch_start_idx, 0, s);
+  const int64_t chunk = options_.frames_chunk_size <= 0 ? s : std::min(options_.frames_chunk_size, s);
+  const bool recompute = options_.checkpoint_activations && is_training() && at::GradMode::is_enabled() && first.requires_grad();
+  auto run = [&](int64_t start, int64_t count) -> std::pair<at::Tensor, at::Tensor> {
+    if (!recompute) return forward_frames(layer_tokens, height, width, patch_start_idx, start, count);
+    // Only the tapped layers are inputs; the others stay undefined in the recomputation.
+    const auto& idx = options_.intermediate_layer_idx;
+    std::vector<at::Tensor> taps;
+    for (auto i : idx) taps.push_back(layer_tokens[i]);
+    const auto n_layers = layer_tokens.size();
+    auto out = checkpoint([this, idx, n_layers, height, width, patch_start_idx, start, count](const std::vector<at::Tensor>& in) {
+      std::vector<at::Tensor> layers(n_layers);
+      for (size_t k = 0; k < idx.size(); ++k) layers[idx[k]] = in[k];
+      auto [v, c] = forward_frames(layers, height, width, patch_start_idx, start, count);
+      return std::vector<at::Tensor>{v, c};
+    }, taps);
+    return std::make_pair(out[0], out[1]);
+  };
+  if (chunk >= s) return run(0, s);
   std::vector<at::Tensor> values, confidence;
   for (int64_t start = 0; start < s; start += chunk) {
-    auto [v, c] = forward_frames(layer_tokens, height, width, patch_start_idx, start, std::min(chunk, s - start));
+    auto [v, c] = run(start, std::min(chunk, s - start));
     values.push_back(std::move(v));
     confidence.push_back(std::move(c));
   }

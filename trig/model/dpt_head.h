@@ -97,6 +97,7 @@ struct DptHeadOptions {
   std::vector<int64_t> intermediate_layer_idx{4, 11, 17, 23};
   bool pos_embed = true;
   int64_t frames_chunk_size = 8;  // frames per chunk (memory only; the numbers do not change); <= 0: all
+  bool checkpoint_activations = false;  // training: recompute each frame chunk in the backward pass
 };
 
 class DptHeadImpl : public torch::nn::Module {

@@ -2,6 +2,7 @@
 
 #include <ATen/ATen.h>
 #include <c10/core/impl/LocalDispatchKeySet.h>
+#include <torch/csrc/autograd/autograd.h>
 #include <torch/csrc/autograd/custom_function.h>
 
 #include <atomic>
@@ -106,6 +107,56 @@ at::Tensor chunked_attention(const at::Tensor& q_in, const at::Tensor& k_in, con
   }
   return chunked_forward(q, k, v).view({b, h, nq, d});
 }
+
+struct CheckpointHolder : torch::CustomClassHolder {
+  CheckpointFunction fn;
+};
+
+struct Checkpointed : public torch::autograd::Function<Checkpointed> {
+  static torch::autograd::variable_list forward(torch::autograd::AutogradContext* ctx, c10::intrusive_ptr<CheckpointHolder> holder,
+                                                at::TensorList input_list) {
+    // A TensorList (not a std::vector) so that autograd sees each input as a variable.
+    const std::vector<at::Tensor> inputs(input_list.begin(), input_list.end());
+    ctx->saved_data["fn"] = c10::IValue::make_capsule(holder);
+    ctx->save_for_backward(inputs);
+    return holder->fn(inputs);  // custom-function forwards run without grad: nothing is kept
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx, torch::autograd::variable_list grads) {
+    const auto capsule = ctx->saved_data["fn"].toCapsule();
+    const auto& fn = static_cast<CheckpointHolder*>(capsule.get())->fn;
+    std::vector<at::Tensor> inputs;
+    for (const auto& s : ctx->get_saved_variables())
+      inputs.push_back(s.defined() && s.requires_grad() ? s.detach().requires_grad_(true) : s);
+    std::vector<at::Tensor> outputs;
+    {
+      at::AutoGradMode enable(true);
+      outputs = fn(inputs);
+    }
+    std::vector<at::Tensor> roots, root_grads;
+    for (size_t i = 0; i < outputs.size(); ++i) {
+      if (outputs[i].requires_grad() && grads[i].defined()) {
+        roots.push_back(outputs[i]);
+        root_grads.push_back(grads[i]);
+      }
+    }
+    if (!roots.empty()) torch::autograd::backward(roots, root_grads);
+    torch::autograd::variable_list result{at::Tensor()};  // for `holder`
+    for (const auto& x : inputs) result.push_back(x.defined() && x.requires_grad() ? x.grad() : at::Tensor());
+    return result;
+  }
+};
+
+}  // namespace
+
+std::vector<at::Tensor> checkpoint(const CheckpointFunction& fn, const std::vector<at::Tensor>& inputs) {
+  if (!at::GradMode::is_enabled()) return fn(inputs);
+  auto holder = c10::make_intrusive<CheckpointHolder>();
+  holder->fn = fn;
+  return Checkpointed::apply(holder, at::TensorList(inputs));
+}
+
+namespace {
 
 at::Tensor rotate_half(const at::Tensor& x) {
   const int64_t half = x.size(-1) / 2;

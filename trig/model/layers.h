@@ -13,6 +13,8 @@
 #include <torch/nn/pimpl.h>
 
 #include <cstdint>
+#include <functional>
+#include <vector>
 
 namespace trig::model {
 
@@ -38,6 +40,15 @@ at::Tensor rope_2d(const at::Tensor& x, const at::Tensor& positions, double freq
 // Positions for frames laid out as [num_special tokens at (0,0), then hp×wp patches in raster order at
 // (row+1, col+1)] (VGGT's aggregator) -> [batch, num_special + hp·wp, 2] int64.
 at::Tensor patch_positions(int64_t batch, int64_t hp, int64_t wp, int64_t num_special, c10::Device device);
+
+// Activation checkpointing (torch.utils.checkpoint's re-entrant form): runs fn(inputs) keeping none of
+// its intermediate activations and recomputes them during the backward pass, trading one extra
+// forward for memory (VGGT trains with it). Gradients reach the inputs and every parameter fn uses
+// (accumulated into .grad by the inner backward). fn must be deterministic (no dropout, no RNG), and
+// at least one input must require grad, otherwise no gradient flows (as in PyTorch). Outside grad
+// mode this is just fn(inputs).
+using CheckpointFunction = std::function<std::vector<at::Tensor>(const std::vector<at::Tensor>&)>;
+std::vector<at::Tensor> checkpoint(const CheckpointFunction& fn, const std::vector<at::Tensor>& inputs);
 
 struct AttentionOptions {
   int64_t dim = 1024;

@@ -74,6 +74,7 @@ TrigModelImpl::TrigModelImpl(const ModelOptions& o) : options_(o) {
   ao.rig_layers = o.rig_layers;
   ao.prior = parse_prior_type(o.prior.type);
   ao.kernel = kernel;
+  ao.checkpoint_activations = o.checkpoint_activations;
   ao.dino.img_size = o.img_size;
   ao.dino.patch_size = o.patch_size;
   ao.dino.embed_dim = o.embed_dim;
@@ -102,6 +103,7 @@ TrigModelImpl::TrigModelImpl(const ModelOptions& o) : options_(o) {
   dpt.out_channels = o.dpt.out_channels;
   dpt.intermediate_layer_idx = o.dpt.layers;
   dpt.frames_chunk_size = o.dpt.frames_chunk_size;
+  dpt.checkpoint_activations = o.checkpoint_activations;
   if (o.dpt.points) {
     auto p = dpt;
     p.output_dim = 4;

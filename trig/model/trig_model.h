@@ -101,6 +101,9 @@ struct ModelOptions {
 
   std::string attention = "auto";  // auto | chunked | materialized
   int64_t attention_chunk_mb = 64;
+  // Training only: recompute every aggregator block and DPT frame chunk in the backward pass instead of
+  // keeping their activations (the numbers do not change; memory falls, time grows by ~one forward).
+  bool checkpoint_activations = false;
 
   template <class V>
   void visit(V&& v) {
@@ -123,6 +126,7 @@ struct ModelOptions {
     v("prior", prior);
     v("attention", attention);
     v("attention_chunk_mb", attention_chunk_mb);
+    v("checkpoint_activations", checkpoint_activations);
   }
   void check() const;  // throws trig::Error naming the field
 };

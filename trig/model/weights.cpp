@@ -86,6 +86,13 @@ void load_state_dict(torch::nn::Module& module, const NamedTensors& tensors, con
 }
 
 NamedTensors read_weights(const std::filesystem::path& path) {
+  // A training checkpoint folder (trig/train/checkpoint.h) holds the weights as model.safetensors.
+  if (std::filesystem::is_directory(path)) {
+    const auto model = path / "model.safetensors";
+    TRIG_CHECK(std::filesystem::is_regular_file(model), path.string(), "",
+               "is a folder but not a training checkpoint (no model.safetensors in it)");
+    return io::SafetensorsFile::open(model).load_all();
+  }
   const auto ext = path.extension().string();
   if (ext == ".safetensors") return io::SafetensorsFile::open(path).load_all();
   if (ext == ".pt" || ext == ".pth" || ext == ".bin") return io::load_state_dict(path);

@@ -22,7 +22,8 @@ NamedTensors state_dict(const torch::nn::Module& module);
 void load_state_dict(torch::nn::Module& module, const NamedTensors& tensors, const std::string& source);
 
 // Reads a weights file: `.safetensors` natively, `.pt` / `.pth` / `.bin` through the PyTorch
-// checkpoint reader (the state dict, or its "model"/"state_dict" entry).
+// checkpoint reader (the state dict, or its "model"/"state_dict" entry); a training checkpoint
+// folder (step_XXXXXXXX/) through its model.safetensors.
 NamedTensors read_weights(const std::filesystem::path& path);
 
 // Writes the module's state dict as safetensors (atomically), with optional metadata.

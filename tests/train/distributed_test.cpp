@@ -1,0 +1,576 @@
+// Distributed layer: environment parsing, the single-process identities, and real 2-rank runs over
+// loopback. The 2-rank tests start this binary twice more (posix_spawn of /proc/self/exe, no fork of a
+// threaded process) running only DistWorker.Run, which does nothing unless TRIG_DIST_WORKER=1.
+
+#include <ATen/ATen.h>
+#include <ATen/Parallel.h>
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "tests/support/shared_data.h"
+#include "trig/core/error.h"
+#include "trig/train/distributed.h"
+
+extern char** environ;
+
+namespace trig::train {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using std::chrono::milliseconds;
+
+double seconds_since(Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+// The variable a trig::Error names, or "" when `fn` does not throw one.
+template <class Fn>
+std::string error_field(Fn&& fn) {
+  try {
+    fn();
+  } catch (const Error& e) {
+    return e.field();
+  }
+  return "";
+}
+
+// ---------------------------------------------------------------------------------------------------
+// DistributedEnv
+
+TEST(DistributedEnv, DefaultsToOneProcess) {
+  const auto env = DistributedEnv::from_variables({});
+  EXPECT_EQ(env.rank, 0);
+  EXPECT_EQ(env.world_size, 1);
+  EXPECT_EQ(env.local_rank, 0);
+  EXPECT_EQ(env.master_addr, "127.0.0.1");
+  EXPECT_EQ(env.master_port, 29500);
+  EXPECT_FALSE(env.distributed());
+}
+
+TEST(DistributedEnv, TorchrunVariables) {
+  const auto env = DistributedEnv::from_variables({{"RANK", "5"},
+                                                   {"WORLD_SIZE", "8"},
+                                                   {"LOCAL_RANK", "1"},
+                                                   {"MASTER_ADDR", "node-17"},
+                                                   {"MASTER_PORT", "1234"},
+                                                   // torchrun inside an srun step: torchrun's values win
+                                                   {"SLURM_PROCID", "0"},
+                                                   {"SLURM_NTASKS", "2"},
+                                                   {"SLURM_LOCALID", "0"}});
+  EXPECT_EQ(env.rank, 5);
+  EXPECT_EQ(env.world_size, 8);
+  EXPECT_EQ(env.local_rank, 1);
+  EXPECT_EQ(env.master_addr, "node-17");
+  EXPECT_EQ(env.master_port, 1234);
+  EXPECT_TRUE(env.distributed());
+}
+
+TEST(DistributedEnv, SlurmFallback) {
+  const auto env = DistributedEnv::from_variables(
+      {{"SLURM_PROCID", "3"}, {"SLURM_NTASKS", "4"}, {"SLURM_LOCALID", "3"}, {"MASTER_ADDR", "10.0.0.2"}});
+  EXPECT_EQ(env.rank, 3);
+  EXPECT_EQ(env.world_size, 4);
+  EXPECT_EQ(env.local_rank, 3);
+  EXPECT_EQ(env.master_addr, "10.0.0.2");
+  EXPECT_EQ(env.master_port, 29500);
+}
+
+TEST(DistributedEnv, MalformedValuesNameTheVariable) {
+  const auto field = [](std::map<std::string, std::string> vars) {
+    return error_field([&] { DistributedEnv::from_variables(vars); });
+  };
+  EXPECT_EQ(field({{"RANK", "one"}, {"WORLD_SIZE", "2"}}), "RANK");
+  EXPECT_EQ(field({{"RANK", "1"}, {"WORLD_SIZE", "2x"}}), "WORLD_SIZE");
+  EXPECT_EQ(field({{"RANK", "0"}, {"WORLD_SIZE", "0"}}), "WORLD_SIZE");
+  EXPECT_EQ(field({{"RANK", "-1"}, {"WORLD_SIZE", "2"}}), "RANK");
+  EXPECT_EQ(field({{"RANK", "2"}, {"WORLD_SIZE", "2"}}), "RANK");          // rank out of range
+  EXPECT_EQ(field({{"RANK", ""}, {"WORLD_SIZE", "2"}}), "RANK");           // set but empty
+  EXPECT_EQ(field({{"RANK", "1"}}), "WORLD_SIZE");                         // lone rank
+  EXPECT_EQ(field({{"WORLD_SIZE", "2"}}), "RANK");                         // lone world size
+  EXPECT_EQ(field({{"LOCAL_RANK", "x"}}), "LOCAL_RANK");
+  EXPECT_EQ(field({{"MASTER_PORT", "70000"}}), "MASTER_PORT");
+  EXPECT_EQ(field({{"MASTER_PORT", "29500 "}}), "MASTER_PORT");
+  EXPECT_EQ(field({{"MASTER_ADDR", ""}}), "MASTER_ADDR");
+  EXPECT_EQ(field({{"SLURM_PROCID", "a"}, {"SLURM_NTASKS", "2"}}), "SLURM_PROCID");
+  EXPECT_EQ(field({{"SLURM_PROCID", "0"}, {"SLURM_NTASKS", "2"}, {"SLURM_LOCALID", "-3"}}), "SLURM_LOCALID");
+  // The message itself names the variable too (tools print only what()).
+  try {
+    DistributedEnv::from_variables({{"RANK", "one"}, {"WORLD_SIZE", "2"}});
+    FAIL() << "malformed RANK accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("RANK"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("one"), std::string::npos) << e.what();
+  }
+}
+
+// Sets and restores process environment variables for one test.
+class ScopedEnv {
+ public:
+  explicit ScopedEnv(const std::map<std::string, std::string>& vars) {
+    for (const char* name : {"RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT", "SLURM_PROCID",
+                             "SLURM_NTASKS", "SLURM_LOCALID"}) {
+      if (const char* old = std::getenv(name)) saved_[name] = old;
+      else saved_[name] = std::nullopt;
+      unsetenv(name);
+    }
+    for (const auto& [k, v] : vars) setenv(k.c_str(), v.c_str(), 1);
+  }
+  ~ScopedEnv() {
+    for (const auto& [k, v] : saved_) {
+      if (v) setenv(k.c_str(), v->c_str(), 1);
+      else unsetenv(k.c_str());
+    }
+  }
+
+ private:
+  std::map<std::string, std::optional<std::string>> saved_;
+};
+
+TEST(DistributedEnv, ReadsTheProcessEnvironment) {
+  {
+    ScopedEnv scoped({});
+    EXPECT_EQ(DistributedEnv::from_environment().world_size, 1);
+  }
+  {
+    ScopedEnv scoped({{"RANK", "1"}, {"WORLD_SIZE", "3"}, {"MASTER_PORT", "4321"}});
+    const auto env = DistributedEnv::from_environment();
+    EXPECT_EQ(env.rank, 1);
+    EXPECT_EQ(env.world_size, 3);
+    EXPECT_EQ(env.master_port, 4321);
+  }
+  {
+    ScopedEnv scoped({{"SLURM_PROCID", "1"}, {"SLURM_NTASKS", "zwei"}});
+    EXPECT_EQ(error_field([] { DistributedEnv::from_environment(); }), "SLURM_NTASKS");
+  }
+}
+
+// ---------------------------------------------------------------------------------------------------
+// One process
+
+TEST(Communicator, SingleProcessCollectivesAreIdentities) {
+  auto comm = Communicator::create(DistributedEnv{}, c10::Device(c10::kCPU), milliseconds(1000));
+  EXPECT_EQ(comm->rank(), 0);
+  EXPECT_EQ(comm->world_size(), 1);
+  EXPECT_EQ(comm->backend_name(), "none");
+
+  const at::Tensor a0 = at::randn({3, 4});
+  const at::Tensor b0 = at::arange(5, at::kLong);
+  std::vector<at::Tensor> tensors{a0.clone(), b0.clone()};
+  comm->broadcast(tensors);
+  EXPECT_TRUE(at::equal(tensors[0], a0));
+  EXPECT_TRUE(at::equal(tensors[1], b0));
+
+  std::vector<at::Tensor> grads{a0.clone(), a0.t().clone().t()};
+  comm->all_reduce_mean(grads, 8);
+  EXPECT_TRUE(at::equal(grads[0], a0));
+  EXPECT_TRUE(at::equal(grads[1], a0));
+
+  at::Tensor counter = at::full({1}, 7, at::kLong);
+  comm->all_reduce_sum(counter);
+  EXPECT_EQ(counter.item<int64_t>(), 7);
+
+  const at::Tensor flat = at::randn({6});
+  const at::Tensor shard = comm->reduce_scatter_mean(flat);
+  EXPECT_TRUE(at::equal(shard, flat));
+  EXPECT_FALSE(shard.is_alias_of(flat));  // a new tensor, as with several ranks
+  const at::Tensor gathered = comm->all_gather(flat);
+  EXPECT_TRUE(at::equal(gathered, flat));
+  EXPECT_FALSE(gathered.is_alias_of(flat));
+  comm->barrier();
+  EXPECT_EQ(comm->bytes_communicated(), 0);
+
+  // Misuse is caught in a single process too, not first on a cluster.
+  std::vector<at::Tensor> ints{at::ones({2}, at::kInt)};
+  EXPECT_THROW(comm->all_reduce_mean(ints), c10::Error);
+  EXPECT_THROW(comm->reduce_scatter_mean(at::ones({2, 2})), c10::Error);
+  EXPECT_THROW(comm->broadcast(tensors, 1), c10::Error);
+  std::vector<at::Tensor> undefined{at::Tensor()};
+  EXPECT_THROW(comm->all_reduce_mean(undefined), c10::Error);
+  EXPECT_THROW(comm->all_reduce_mean(grads, 0), c10::Error);
+}
+
+TEST(Communicator, RejectsBadArguments) {
+  DistributedEnv env;
+  env.rank = 2;
+  env.world_size = 2;
+  EXPECT_EQ(error_field([&] { Communicator::create(env, c10::Device(c10::kCPU), milliseconds(1000)); }), "RANK");
+  EXPECT_EQ(error_field([] { Communicator::create(DistributedEnv{}, c10::Device(c10::kCPU), milliseconds(0)); }),
+            "timeout");
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Several processes
+
+// A TCP port that was free a moment ago (bind to port 0 and ask).
+int free_port() {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  EXPECT_GE(fd, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  addr.sin_port = 0;
+  EXPECT_EQ(bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)), 0);
+  socklen_t len = sizeof(addr);
+  EXPECT_EQ(getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len), 0);
+  close(fd);
+  return ntohs(addr.sin_port);
+}
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// key=value lines a worker wrote when it finished without failures.
+std::map<std::string, std::string> read_result(const fs::path& path) {
+  std::map<std::string, std::string> out;
+  std::ifstream in(path);
+  for (std::string line; std::getline(in, line);) {
+    const auto eq = line.find('=');
+    if (eq != std::string::npos) out[line.substr(0, eq)] = line.substr(eq + 1);
+  }
+  return out;
+}
+
+struct WorkerOutcome {
+  int status = -1;                            // waitpid status
+  bool timed_out = false;                     // killed by the parent
+  std::map<std::string, std::string> result;  // empty when the worker failed
+  std::string log;
+  bool exited_ok() const { return !timed_out && WIFEXITED(status) && WEXITSTATUS(status) == 0; }
+  bool killed_by(int sig) const { return !timed_out && WIFSIGNALED(status) && WTERMSIG(status) == sig; }
+};
+
+// Runs `scenario` on ranks 0..world-1 as child processes and waits (at most `limit`) for the ranks in
+// `wait_for` (all when empty); any other rank still running after that is killed.
+std::vector<WorkerOutcome> run_workers(const std::string& scenario, int world, const fs::path& dir,
+                                       std::chrono::seconds limit, std::vector<int> wait_for = {}) {
+  const std::string exe = fs::read_symlink("/proc/self/exe").string();
+  const int port = free_port();
+  std::vector<std::string> base_env;
+  for (char** e = environ; *e != nullptr; ++e) {
+    const std::string kv = *e;
+    const std::string key = kv.substr(0, kv.find('='));
+    // Launcher and gtest sharding variables of this process must not leak into the workers.
+    if (key == "RANK" || key == "WORLD_SIZE" || key == "LOCAL_RANK" || key.rfind("MASTER_", 0) == 0 ||
+        key.rfind("SLURM_", 0) == 0 || key.rfind("GTEST_", 0) == 0 || key.rfind("TRIG_DIST_", 0) == 0) {
+      continue;
+    }
+    base_env.push_back(kv);
+  }
+  std::vector<pid_t> pids;
+  std::vector<WorkerOutcome> outcomes(world);
+  for (int r = 0; r < world; ++r) {
+    std::vector<std::string> env = base_env;
+    env.push_back("TRIG_DIST_WORKER=1");
+    env.push_back("TRIG_DIST_SCENARIO=" + scenario);
+    env.push_back("TRIG_DIST_DIR=" + dir.string());
+    env.push_back("RANK=" + std::to_string(r));
+    env.push_back("WORLD_SIZE=" + std::to_string(world));
+    env.push_back("LOCAL_RANK=" + std::to_string(r));
+    env.push_back("MASTER_ADDR=127.0.0.1");
+    env.push_back("MASTER_PORT=" + std::to_string(port));
+    std::vector<char*> envp;
+    for (auto& s : env) envp.push_back(s.data());
+    envp.push_back(nullptr);
+    std::string arg0 = exe, arg1 = "--gtest_filter=DistWorker.Run";
+    char* argv[] = {arg0.data(), arg1.data(), nullptr};
+
+    const std::string log = (dir / ("rank" + std::to_string(r) + ".log")).string();
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
+    pid_t pid = -1;
+    const int rc = posix_spawn(&pid, exe.c_str(), &actions, nullptr, argv, envp.data());
+    posix_spawn_file_actions_destroy(&actions);
+    EXPECT_EQ(rc, 0) << "posix_spawn failed";
+    pids.push_back(rc == 0 ? pid : -1);
+  }
+
+  if (wait_for.empty()) {
+    for (int r = 0; r < world; ++r) wait_for.push_back(r);
+  }
+  const auto deadline = Clock::now() + limit;
+  std::vector<bool> done(world, false);
+  const auto all_waited = [&] {
+    for (int r : wait_for) {
+      if (!done[r]) return false;
+    }
+    return true;
+  };
+  while (!all_waited() && Clock::now() < deadline) {
+    for (int r = 0; r < world; ++r) {
+      if (done[r] || pids[r] < 0) {
+        done[r] = true;
+        continue;
+      }
+      if (waitpid(pids[r], &outcomes[r].status, WNOHANG) == pids[r]) done[r] = true;
+    }
+    std::this_thread::sleep_for(milliseconds(10));
+  }
+  for (int r = 0; r < world; ++r) {
+    if (!done[r] && pids[r] >= 0) {
+      // Over the limit, or no longer needed (a worker that sleeps on purpose): kill and reap.
+      const bool expected = std::find(wait_for.begin(), wait_for.end(), r) == wait_for.end();
+      kill(pids[r], SIGKILL);
+      waitpid(pids[r], &outcomes[r].status, 0);
+      outcomes[r].timed_out = !expected;
+    }
+    const fs::path prefix = dir / ("rank" + std::to_string(r));
+    outcomes[r].log = read_text(prefix.string() + ".log");
+    outcomes[r].result = read_result(prefix.string() + ".result");
+  }
+  return outcomes;
+}
+
+std::string describe(const std::vector<WorkerOutcome>& outcomes) {
+  std::ostringstream os;
+  for (size_t r = 0; r < outcomes.size(); ++r) {
+    const auto& o = outcomes[r];
+    os << "--- rank " << r << (o.timed_out ? " (killed at the time limit)" : "") << ", status " << o.status;
+    if (WIFSIGNALED(o.status)) os << " (signal " << WTERMSIG(o.status) << ")";
+    os << " ---\n" << o.log << "\n";
+  }
+  return os.str();
+}
+
+TEST(CommunicatorTwoRanks, CollectivesMatchHandComputedValues) {
+  test::ScratchDir dir;
+  const auto start = Clock::now();
+  const auto out = run_workers("collectives", 2, dir.path(), std::chrono::seconds(60));
+  for (int r = 0; r < 2; ++r) {
+    ASSERT_TRUE(out[r].exited_ok()) << describe(out);
+    ASSERT_EQ(out[r].result.count("ok"), 1u) << "rank " << r << " did not finish\n" << describe(out);
+  }
+  // Both ranks agree on the bytes of the big all-reduce: world-independent 4 bytes per float.
+  EXPECT_EQ(out[0].result.at("big_bytes"), out[1].result.at("big_bytes"));
+  std::cout << "[ info ] all_reduce_mean of " << out[0].result.at("big_numel") << " floats, 2 ranks: "
+            << out[0].result.at("big_bytes") << " bytes counted per rank, " << out[0].result.at("big_ms")
+            << " ms; 2-rank run " << seconds_since(start) << " s\n";
+}
+
+// A rank that is killed (SIGKILL, no clean-up) right after a barrier: the survivor's next collective
+// fails with an error naming the operation and its rank, well within the timeout.
+void expect_survivor_fails(int victim) {
+  test::ScratchDir dir;
+  const std::string scenario = "peer_killed_" + std::to_string(victim);
+  const int survivor = 1 - victim;
+  const auto out = run_workers(scenario, 2, dir.path(), std::chrono::seconds(30));
+  EXPECT_TRUE(out[victim].killed_by(SIGKILL)) << describe(out);
+  ASSERT_TRUE(out[survivor].exited_ok()) << describe(out);
+  const auto& result = out[survivor].result;
+  ASSERT_EQ(result.count("ok"), 1u) << describe(out);
+  const std::string message = result.at("message");
+  EXPECT_NE(message.find("all_reduce_mean"), std::string::npos) << message;
+  EXPECT_NE(message.find("rank " + std::to_string(survivor) + " of 2"), std::string::npos) << message;
+  EXPECT_LT(std::stod(result.at("seconds")), 5.0 + 1.0) << message;  // timeout 5 s (+ slack)
+}
+
+TEST(CommunicatorTwoRanks, KilledPeerFailsTheSurvivorNotHangs) { expect_survivor_fails(1); }
+
+TEST(CommunicatorTwoRanks, KilledStoreServerFailsTheSurvivorNotHangs) { expect_survivor_fails(0); }
+
+// A rank that stays alive but never joins the collective: rank 0 gives up after its timeout.
+TEST(CommunicatorTwoRanks, SilentPeerTimesOut) {
+  test::ScratchDir dir;
+  const auto out = run_workers("silent_peer", 2, dir.path(), std::chrono::seconds(30), {0});
+  ASSERT_TRUE(out[0].exited_ok()) << describe(out);
+  ASSERT_EQ(out[0].result.count("ok"), 1u) << describe(out);
+  const std::string message = out[0].result.at("message");
+  EXPECT_NE(message.find("all_reduce_sum"), std::string::npos) << message;
+  EXPECT_NE(message.find("rank 0 of 2"), std::string::npos) << message;
+  const double seconds = std::stod(out[0].result.at("seconds"));
+  EXPECT_GT(seconds, 1.0) << message;  // it did wait ...
+  EXPECT_LT(seconds, 1.5 + 2.0) << message;  // ... but not much past the 1.5 s timeout
+}
+
+// A missing peer at start-up: create() fails after the timeout instead of waiting forever.
+TEST(CommunicatorTwoRanks, MissingPeerFailsTheRendezvous) {
+  for (int rank : {0, 1}) {
+    DistributedEnv env;
+    env.rank = rank;
+    env.world_size = 2;
+    env.master_port = free_port();
+    const auto start = Clock::now();
+    try {
+      Communicator::create(env, c10::Device(c10::kCPU), milliseconds(1000));
+      ADD_FAILURE() << "rank " << rank << " created a 2-rank communicator alone";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.field(), "rendezvous");
+      EXPECT_NE(std::string(e.what()).find("rank " + std::to_string(rank) + " of 2"), std::string::npos) << e.what();
+    }
+    EXPECT_LT(seconds_since(start), 1.0 + 3.0) << "rank " << rank;
+  }
+}
+
+// ---------------------------------------------------------------------------------------------------
+// The worker side of the 2-rank tests
+
+// f(i) for i = 0..n-1 scaled per rank: with ranks scaling by 1 and 2 the mean is 1.5 f(i), exact in
+// binary floating point for these small integers.
+at::Tensor pattern(at::IntArrayRef sizes, at::ScalarType dtype, int64_t offset, int64_t rank) {
+  int64_t numel = 1;
+  for (int64_t s : sizes) numel *= s;
+  return (at::arange(numel, at::TensorOptions().dtype(dtype)) + offset).mul_(rank + 1).view(sizes);
+}
+
+void write_result(const std::map<std::string, std::string>& values) {
+  const fs::path dir = std::getenv("TRIG_DIST_DIR");
+  const char* rank = std::getenv("RANK");
+  std::ofstream out(dir / (std::string("rank") + rank + ".result"));
+  for (const auto& [k, v] : values) out << k << "=" << v << "\n";
+  out << "ok=1\n";
+}
+
+void collectives_scenario(Communicator& comm) {
+  const int64_t r = comm.rank();
+  ASSERT_EQ(comm.world_size(), 2);
+  EXPECT_EQ(comm.backend_name(), "gloo");
+  int64_t expected_bytes = 0;
+
+  // broadcast from rank 1: mixed dtypes, a non-contiguous tensor, 16-byte buckets.
+  std::vector<at::Tensor> bcast{pattern({3, 4}, at::kFloat, 0, r), pattern({5}, at::kLong, 7, r),
+                                pattern({3, 2}, at::kDouble, 1, r).t()};
+  std::vector<at::Tensor> bcast_expected{pattern({3, 4}, at::kFloat, 0, 1), pattern({5}, at::kLong, 7, 1),
+                                         pattern({3, 2}, at::kDouble, 1, 1).t()};
+  comm.broadcast(bcast, 1, 16);
+  for (size_t i = 0; i < bcast.size(); ++i) EXPECT_TRUE(at::equal(bcast[i], bcast_expected[i])) << "broadcast " << i;
+  if (r == 1) expected_bytes += (12 * 4) + (5 * 8) + (6 * 8);
+  EXPECT_EQ(comm.bytes_communicated(), expected_bytes);
+
+  // all_reduce_mean: sizes 7, 15, 1, 0, 12 (non-contiguous) floats and 4 doubles, 24-byte buckets =
+  // 6 floats, so tensors are split across buckets and buckets span tensors.
+  std::vector<at::Tensor> grads{pattern({7}, at::kFloat, 0, r),    pattern({3, 5}, at::kFloat, 10, r),
+                                pattern({4}, at::kDouble, 3, r),   pattern({1}, at::kFloat, 40, r),
+                                pattern({0}, at::kFloat, 0, r),    pattern({4, 3}, at::kFloat, 50, r).t()};
+  std::vector<at::Tensor> means;
+  for (const auto& g : grads) means.push_back(g / static_cast<double>(r + 1) * 1.5);
+  EXPECT_FALSE(grads[5].is_contiguous());
+  const at::Tensor alias = grads[0];
+  comm.all_reduce_mean(grads, 24);
+  for (size_t i = 0; i < grads.size(); ++i) {
+    EXPECT_TRUE(at::equal(grads[i], means[i])) << "all_reduce_mean tensor " << i << ": " << grads[i];
+  }
+  EXPECT_TRUE(alias.is_same(grads[0]));  // in place
+  expected_bytes += (7 + 15 + 1 + 0 + 12) * 4 + 4 * 8;
+  EXPECT_EQ(comm.bytes_communicated(), expected_bytes);
+
+  // all_reduce_sum on an int64 counter.
+  at::Tensor counter = at::full({2}, r + 1, at::kLong);
+  comm.all_reduce_sum(counter);
+  EXPECT_TRUE(at::equal(counter, at::full({2}, 3, at::kLong))) << counter;
+  expected_bytes += 2 * 8;
+
+  // reduce_scatter_mean of 10 floats: rank r owns elements [5r, 5r + 5).
+  const at::Tensor flat = pattern({10}, at::kFloat, 0, r);
+  const at::Tensor shard = comm.reduce_scatter_mean(flat);
+  const at::Tensor shard_expected = (at::arange(5, at::kFloat) + 5 * r) * 1.5;
+  EXPECT_TRUE(at::equal(shard, shard_expected)) << shard;
+  expected_bytes += 10 * 4 / 2;
+
+  // all_gather of 1-D and 2-D shards, in rank order.
+  const at::Tensor gathered = comm.all_gather(at::arange(3, at::kFloat) + r);
+  EXPECT_TRUE(at::equal(gathered, at::tensor({0.f, 1.f, 2.f, 1.f, 2.f, 3.f}))) << gathered;
+  const at::Tensor rows = comm.all_gather(at::full({1, 2}, r, at::kLong));
+  EXPECT_TRUE(at::equal(rows, at::tensor({0, 0, 1, 1}, at::kLong).view({2, 2}))) << rows;
+  expected_bytes += 3 * 4 + 2 * 8;
+
+  comm.barrier();
+  EXPECT_EQ(comm.bytes_communicated(), expected_bytes);
+
+  // The benchmark number: one all_reduce_mean of N floats with the default 25 MiB buckets.
+  const int64_t n = int64_t{1} << 22;
+  std::vector<at::Tensor> big{at::full({n}, static_cast<float>(r), at::kFloat)};
+  const int64_t before = comm.bytes_communicated();
+  const auto start = Clock::now();
+  comm.all_reduce_mean(big);
+  const double ms = seconds_since(start) * 1e3;
+  EXPECT_TRUE(at::equal(big[0], at::full({n}, 0.5f)));
+  const int64_t big_bytes = comm.bytes_communicated() - before;
+  EXPECT_EQ(big_bytes, 4 * n);
+  if (!::testing::Test::HasFailure()) {
+    write_result({{"big_numel", std::to_string(n)}, {"big_bytes", std::to_string(big_bytes)},
+                  {"big_ms", std::to_string(ms)}});
+  }
+}
+
+// Runs `collective` and records how it failed and how long that took.
+template <class Fn>
+void expect_failure(Fn&& collective) {
+  const auto start = Clock::now();
+  try {
+    collective();
+    ADD_FAILURE() << "the collective succeeded without its peer";
+    return;
+  } catch (const Error& e) {
+    const double seconds = seconds_since(start);
+    std::string message = e.what();
+    for (char& c : message) {
+      if (c == '\n') c = ' ';
+    }
+    std::cout << "failed after " << seconds << " s: " << message << std::endl;
+    write_result({{"message", message}, {"seconds", std::to_string(seconds)}});
+  }
+}
+
+TEST(DistWorker, Run) {
+  if (std::getenv("TRIG_DIST_WORKER") == nullptr) GTEST_SKIP() << "helper process of the CommunicatorTwoRanks tests";
+  at::set_num_threads(1);
+  const char* scenario_var = std::getenv("TRIG_DIST_SCENARIO");
+  ASSERT_NE(scenario_var, nullptr) << "TRIG_DIST_SCENARIO is unset";
+  const std::string scenario = scenario_var;
+  const auto env = DistributedEnv::from_environment();
+  const milliseconds timeout(scenario == "silent_peer" ? 1500 : 5000);
+  auto comm = Communicator::create(env, c10::Device(c10::kCPU), timeout);
+  ASSERT_EQ(comm->rank(), env.rank);
+
+  if (scenario == "collectives") {
+    collectives_scenario(*comm);
+  } else if (scenario.rfind("peer_killed_", 0) == 0) {
+    const int victim = std::stoi(scenario.substr(std::string("peer_killed_").size()));
+    comm->barrier();
+    if (comm->rank() == victim) raise(SIGKILL);
+    std::vector<at::Tensor> grads{at::ones({1000})};
+    expect_failure([&] { comm->all_reduce_mean(grads); });
+    // Unusable from now on, and says so at once.
+    const auto start = Clock::now();
+    EXPECT_THROW(comm->barrier(), Error);
+    EXPECT_LT(seconds_since(start), 0.5);
+  } else if (scenario == "silent_peer") {
+    comm->barrier();
+    if (comm->rank() == 1) {
+      std::this_thread::sleep_for(std::chrono::seconds(60));  // the parent kills it
+      return;
+    }
+    at::Tensor counter = at::ones({1}, at::kLong);
+    expect_failure([&] { comm->all_reduce_sum(counter); });
+  } else {
+    FAIL() << "unknown scenario " << scenario;
+  }
+}
+
+}  // namespace
+}  // namespace trig::train

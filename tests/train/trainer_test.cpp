@@ -1,0 +1,299 @@
+// The trainer end to end on tiny synthetic scenes: exact resume, crash-safe checkpoints, skipped
+// non-finite steps, the logs, and trig_train's command line (trig/train/trainer.h, tools/trig_train).
+
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <thread>
+
+#include "tests/support/shared_data.h"
+#include "trig/data/synth.h"
+#include "trig/io/file.h"
+#include "trig/model/weights.h"
+#include "trig/train/scalar_log.h"
+#include "trig/train/trainer.h"
+
+namespace trig::train {
+namespace {
+namespace fs = std::filesystem;
+
+// One synthetic scene of 4 frames × 2 cameras, written once for the whole binary (removed at exit).
+struct SharedScenes {
+  fs::path dir = fs::temp_directory_path() / ("trig_train_test_scenes_" + std::to_string(::getpid()));
+  SharedScenes() {
+    fs::remove_all(dir);
+    data::SynthOptions o;
+    o.scenes = 1;
+    o.frames = 4;
+    o.cameras = 2;
+    o.width = 112;
+    o.height = 56;
+    o.seed = 5;
+    data::write_synthetic_scenes(dir, o);
+  }
+  ~SharedScenes() {
+    std::error_code ec;
+    fs::remove_all(dir, ec);
+  }
+};
+const fs::path& scenes_dir() {
+  static const SharedScenes scenes;
+  return scenes.dir;
+}
+
+// The tiny model at 112×56 (8×4 patches), 2-frame clips, prior dropout on (so the RNG matters).
+std::string config_text(int64_t steps, const std::string& extra_train = "") {
+  return "_base_: " + (test::source_dir() / "configs/model/tiny.yaml").string() +
+         "\n"
+         "model: {prior: {dropout: 0.3}}\n"
+         "data:\n"
+         "  seed: 1\n"
+         "  datasets: [{type: prepared, root: " + scenes_dir().string() + "}]\n"
+         "  clip: {frames: 2}\n"
+         "  resize: {width: 112, height: 56}\n"
+         "  jitter: {probability: 0.5}\n"
+         "  loader: {workers: 2, prefetch: 2}\n"
+         "train:\n"
+         "  steps: " + std::to_string(steps) + "\n"
+         "  batch_size: 1\n"
+         "  accumulation: 2\n"
+         "  checkpoint_every: 3\n"
+         "  keep_checkpoints: 5\n"
+         "  log_every: 100\n"
+         "  plot: false\n"
+         "  optim: {lr: 1.0e-3}\n" + extra_train;
+}
+
+Config make_config(int64_t steps, const std::string& extra = "") { return Config::from_string(config_text(steps, extra), "test.yaml"); }
+
+RunOptions run_options(const fs::path& out, const std::string& resume = "", int64_t stop_after = -1) {
+  RunOptions r;
+  r.output = out;
+  r.resume = resume;
+  r.stop_after = stop_after;
+  r.progress = false;
+  return r;
+}
+
+io::NamedTensors parameters_of(Trainer& t) { return model::state_dict(*t.model()); }
+
+TEST(Trainer, ResumeContinuesBitExactly) {
+  test::ScratchDir tmp;
+  // 6 steps straight.
+  Trainer straight(make_config(6), run_options(tmp.path() / "straight"));
+  const auto a = straight.run();
+  ASSERT_EQ(a.steps_done, 6);
+  ASSERT_EQ(a.losses.size(), 6u);
+  // 3 steps, stop (as an interrupted run), then a new process-like trainer resumes for the other 3.
+  {
+    Trainer first(make_config(6), run_options(tmp.path() / "split", "", 3));
+    const auto r = first.run();
+    EXPECT_TRUE(r.interrupted);
+    EXPECT_EQ(r.steps_done, 3);
+    EXPECT_EQ(r.last_checkpoint.filename().string(), "step_00000003");
+  }
+  Trainer second(make_config(6), run_options(tmp.path() / "split", "auto"));
+  EXPECT_EQ(second.state().step, 3);
+  EXPECT_EQ(second.state().samples, 6);  // 3 steps × 2 accumulated clips
+  const auto b = second.run();
+  ASSERT_EQ(b.losses.size(), 3u);
+  for (size_t i = 0; i < 3; ++i) EXPECT_EQ(a.losses[3 + i], b.losses[i]) << "step " << 3 + i;
+  const auto pa = parameters_of(straight), pb = parameters_of(second);
+  ASSERT_EQ(pa.size(), pb.size());
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(at::equal(pa[i].second, pb[i].second)) << pa[i].first;
+  // Training changed the weights (the comparison above is not trivially true).
+  Trainer fresh(make_config(6), run_options(tmp.path() / "fresh"));
+  const auto p0 = parameters_of(fresh);
+  EXPECT_FALSE(at::equal(p0.back().second, pa.back().second));
+
+  // metrics.csv of the resumed run has each step once, in order.
+  const auto cols = read_csv_columns(tmp.path() / "split" / "metrics.csv");
+  EXPECT_EQ(cols.at("step"), (std::vector<double>{0, 1, 2, 3, 4, 5}));
+  for (size_t i = 0; i < 6; ++i) EXPECT_EQ(cols.at("loss")[i], a.losses[i]);
+  // A checkpoint folder is what trig_eval / trig_infer take as --checkpoint.
+  const auto w = model::read_weights(tmp.path() / "split" / "checkpoints" / "step_00000006");
+  EXPECT_EQ(w.size(), pb.size());
+}
+
+TEST(Trainer, ResumeRefusesAnotherSchedule) {
+  test::ScratchDir tmp;
+  Trainer t(make_config(4), run_options(tmp.path(), "", 3));
+  t.run();
+  try {
+    Trainer other(make_config(8), run_options(tmp.path(), "auto"));
+    FAIL() << "a checkpoint of a 4-step schedule must not resume an 8-step one";
+  } catch (const trig::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("train.steps is 8"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Trainer, KilledCheckpointWriteLeavesThePreviousOneLoadable) {
+  test::ScratchDir tmp;
+  const auto dir = tmp.path() / "checkpoints";
+  CheckpointContents c;
+  c.state.step = 1;
+  c.state.total_steps = 10;
+  c.model = {{"w", at::arange(6, at::kFloat)}};
+  c.optimizer = {{{"w.exp_avg", at::ones({6})}}};
+  c.rng = at::detail::getDefaultCPUGenerator().get_state();
+  c.config_yaml = "train: {steps: 10}\n";
+  write_checkpoint(dir, c);
+  auto next = c;
+  next.state.step = 2;
+  next.model = {{"w", at::zeros({6})}};
+  // The child writes step 2 and is killed right after the model file is complete.
+  const pid_t pid = ::fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    write_checkpoint(dir, next, [](const std::string& name) {
+      if (name == "model.safetensors") ::raise(SIGKILL);
+    });
+    ::_exit(0);  // not reached
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL);
+  // The half-written checkpoint exists only as a temp folder; the latest complete one is step 1.
+  bool saw_temp = false;
+  for (const auto& e : fs::directory_iterator(dir)) saw_temp |= e.path().filename().string().find(".tmp-") != std::string::npos;
+  EXPECT_TRUE(saw_temp);
+  const auto latest = latest_checkpoint(dir);
+  ASSERT_TRUE(latest.has_value());
+  EXPECT_EQ(latest->filename().string(), "step_00000001");
+  const auto back = read_checkpoint(*latest);
+  EXPECT_EQ(back.state.step, 1);
+  EXPECT_TRUE(at::equal(back.model[0].second, c.model[0].second));
+  EXPECT_TRUE(at::equal(back.rng, c.rng));
+  // Pruning removes the dead writer's temp folder.
+  prune_checkpoints(dir, 3);
+  for (const auto& e : fs::directory_iterator(dir)) EXPECT_EQ(e.path().filename().string().find(".tmp-"), std::string::npos);
+}
+
+TEST(Trainer, CorruptCheckpointFilesAreNamed) {
+  test::ScratchDir tmp;
+  CheckpointContents c;
+  c.state.step = 7;
+  c.state.total_steps = 10;
+  c.model = {{"w", at::ones({2})}};
+  c.optimizer = {{{"w.exp_avg", at::ones({2})}}};
+  c.rng = at::detail::getDefaultCPUGenerator().get_state();
+  const auto folder = write_checkpoint(tmp.path(), c);
+  io::write_file_atomic(folder / "trainer_state.json", "{\"format_version\": 1, \"step\": \"seven\"}");
+  try {
+    read_checkpoint(folder);
+    FAIL();
+  } catch (const trig::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("trainer_state.json"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("step"), std::string::npos) << e.what();
+  }
+  io::write_file_atomic(folder / "trainer_state.json", "{\"format_version\": 1, \"st");
+  EXPECT_THROW(read_checkpoint(folder), trig::Error);
+  fs::remove(folder / "trainer_state.json");
+  EXPECT_FALSE(latest_checkpoint(tmp.path()).has_value()) << "a folder without its state file is not a checkpoint";
+}
+
+TEST(Trainer, NonFiniteBatchIsSkippedAndCounted) {
+  test::ScratchDir tmp;
+  Trainer t(make_config(20, "  max_nonfinite_steps: 2\n"), run_options(tmp.path()));
+  auto loader = data::make_training_loader(read_options<data::DataOptions>(make_config(20), "data"));
+  auto batch = data::collate({*loader->next()});
+  const auto before = parameters_of(t);
+  auto bad = batch;
+  bad.images = batch.images.clone();
+  bad.images.view({-1})[100] = std::numeric_limits<float>::quiet_NaN();
+  const auto r = t.train_step({bad});
+  EXPECT_TRUE(r.skipped);
+  EXPECT_EQ(t.state().skipped_steps, 1);
+  EXPECT_EQ(t.state().step, 1);
+  const auto after = parameters_of(t);
+  for (size_t i = 0; i < before.size(); ++i) EXPECT_TRUE(at::equal(before[i].second, after[i].second)) << before[i].first;
+  // A good step resets the run of failures; two bad ones in a row abort with a clear error.
+  EXPECT_FALSE(t.train_step({batch}).skipped);
+  EXPECT_EQ(t.state().nonfinite_in_a_row, 0);
+  t.train_step({bad});
+  try {
+    t.train_step({bad});
+    FAIL() << "the second non-finite step in a row must abort";
+  } catch (const trig::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("max_nonfinite_steps"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(t.state().skipped_steps, 3);
+}
+
+TEST(Trainer, ConfigErrorsNameTheKey) {
+  const auto text = config_text(5) + "trian: {steps: 3}\n";
+  try {
+    Trainer t(Config::from_string(text, "bad.yaml"), run_options("/tmp/unused"));
+    FAIL();
+  } catch (const trig::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("did you mean 'train'"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("bad.yaml"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(Trainer(Config::from_string(config_text(5, "  max_nonfinite_steps: 0\n"), "bad.yaml"), run_options("/tmp/unused")), trig::Error);
+}
+
+#ifdef TRIG_TOOLS_DIR
+// Runs a command; returns its exit status.
+int run_command(const std::string& cmd) {
+  const int rc = std::system(cmd.c_str());
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+TEST(TrainerTool, TrainsWritesLogsAndStopsCleanlyOnSigint) {
+  test::ScratchDir tmp;
+  const auto cfg = tmp.path() / "train.yaml";
+  io::write_file_atomic(cfg, config_text(40));
+  const std::string tool = std::string(TRIG_TOOLS_DIR) + "/trig_train";
+  const auto out = tmp.path() / "run";
+  // Start the tool, wait for its first metrics row, then send SIGINT.
+  const pid_t pid = ::fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    ::execl(tool.c_str(), tool.c_str(), "--config", cfg.c_str(), "--output", out.c_str(), "--threads", "1", "--no-progress",
+            "--set", "train.plot=true", "--set", "train.log_every=1", static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  bool started = false;
+  while (!started && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    std::ifstream f(out / "metrics.csv");
+    std::string line;
+    int lines = 0;
+    while (std::getline(f, line)) ++lines;
+    started = lines >= 2;
+  }
+  ASSERT_TRUE(started) << "trig_train wrote no metrics row within 120 s";
+  ::kill(pid, SIGINT);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  const auto latest = latest_checkpoint(out / "checkpoints");
+  ASSERT_TRUE(latest.has_value()) << "SIGINT must leave a checkpoint";
+  const auto state = read_checkpoint(*latest).state;
+  EXPECT_GE(state.step, 1);
+  EXPECT_LT(state.step, 40);
+  EXPECT_TRUE(fs::exists(out / "loss_curve.png"));
+  EXPECT_TRUE(fs::exists(out / "train.log"));
+  bool events = false;
+  for (const auto& e : fs::directory_iterator(out)) events |= e.path().filename().string().rfind("events.out.tfevents.", 0) == 0;
+  EXPECT_TRUE(events);
+  // Resume to the end with --stop-after to keep the test short: it continues from the checkpoint.
+  EXPECT_EQ(run_command(tool + " --config " + cfg.string() + " --output " + out.string() + " --resume auto --no-progress --threads 1 " +
+                        "--stop-after " + std::to_string(state.step + 1) + " > /dev/null 2>&1"),
+            0);
+  EXPECT_EQ(read_checkpoint(*latest_checkpoint(out / "checkpoints")).state.step, state.step + 1);
+  // A bad config: one line, non-zero exit.
+  EXPECT_NE(run_command(tool + " --config " + cfg.string() + " --set train.stepz=3 --output " + out.string() + " > /dev/null 2>&1"), 0);
+}
+#endif
+
+}  // namespace
+}  // namespace trig::train

@@ -1,0 +1,507 @@
+#include "trig/train/distributed.h"
+
+#include <ATen/ATen.h>
+#include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#ifdef TRIG_WITH_C10D_GLOO
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#endif
+#ifdef TRIG_WITH_C10D_NCCL
+#include <c10/cuda/CUDAFunctions.h>
+#include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
+#endif
+
+#include <algorithm>
+#include <charconv>
+#include <cstdlib>
+#include <functional>
+#include <limits>
+#include <optional>
+#include <thread>
+#include <utility>
+
+#include "trig/core/error.h"
+
+namespace trig::train {
+
+// ---------------------------------------------------------------------------------------------------
+// Environment
+
+namespace {
+
+using Lookup = std::function<std::optional<std::string>(const std::string&)>;
+
+struct Variable {
+  std::string name;  // the variable the value came from, for error messages
+  int64_t value = 0;
+};
+
+std::optional<Variable> read_int(const Lookup& lookup, const std::string& name, int64_t lo, int64_t hi) {
+  const auto text = lookup(name);
+  if (!text) return std::nullopt;
+  int64_t value = 0;
+  const char* begin = text->data();
+  const char* end = begin + text->size();
+  const auto [ptr, ec] = std::from_chars(begin, end, value);
+  TRIG_CHECK(!text->empty() && ec == std::errc() && ptr == end, "", name,
+             "environment variable is not an integer: '", *text, "'");
+  TRIG_CHECK(value >= lo && value <= hi, "", name, "must be in [", lo, ", ", hi, "], got ", value);
+  return Variable{name, value};
+}
+
+// torchrun's variable, else srun's.
+std::optional<Variable> read_int(const Lookup& lookup, const std::string& name, const std::string& slurm_name,
+                                 int64_t lo, int64_t hi) {
+  if (auto v = read_int(lookup, name, lo, hi)) return v;
+  return read_int(lookup, slurm_name, lo, hi);
+}
+
+DistributedEnv parse_environment(const Lookup& lookup) {
+  constexpr int64_t kMax = std::numeric_limits<int32_t>::max();  // c10d takes ranks as int
+  DistributedEnv env;
+  const auto rank = read_int(lookup, "RANK", "SLURM_PROCID", 0, kMax);
+  const auto world = read_int(lookup, "WORLD_SIZE", "SLURM_NTASKS", 1, kMax);
+  // A lone rank or world size is a broken launch; guessing the other would hang or split the job.
+  TRIG_CHECK(rank || !world, "", "RANK", "is unset (nor SLURM_PROCID) but ", world ? world->name : "", "=",
+             world ? world->value : 0, " is set; set both or neither");
+  TRIG_CHECK(world || !rank, "", "WORLD_SIZE", "is unset (nor SLURM_NTASKS) but ", rank ? rank->name : "", "=",
+             rank ? rank->value : 0, " is set; set both or neither");
+  if (rank) {
+    TRIG_CHECK(rank->value < world->value, "", rank->name, rank->value, " is not below ", world->name, "=",
+               world->value);
+    env.rank = rank->value;
+    env.world_size = world->value;
+  }
+  if (const auto local = read_int(lookup, "LOCAL_RANK", "SLURM_LOCALID", 0, kMax)) {
+    TRIG_CHECK(local->value < env.world_size, "", local->name, local->value, " is not below the world size ",
+               env.world_size);
+    env.local_rank = local->value;
+  }
+  if (const auto addr = lookup("MASTER_ADDR")) {
+    TRIG_CHECK(!addr->empty() && addr->find_first_of(" \t\n") == std::string::npos, "", "MASTER_ADDR",
+               "is not a host name or address: '", *addr, "'");
+    env.master_addr = *addr;
+  }
+  if (const auto port = read_int(lookup, "MASTER_PORT", 1, 65535)) env.master_port = port->value;
+  return env;
+}
+
+}  // namespace
+
+DistributedEnv DistributedEnv::from_environment() {
+  return parse_environment([](const std::string& name) -> std::optional<std::string> {
+    const char* value = std::getenv(name.c_str());
+    if (value == nullptr) return std::nullopt;
+    return std::string(value);
+  });
+}
+
+DistributedEnv DistributedEnv::from_variables(const std::map<std::string, std::string>& vars) {
+  return parse_environment([&vars](const std::string& name) -> std::optional<std::string> {
+    const auto it = vars.find(name);
+    if (it == vars.end()) return std::nullopt;
+    return it->second;
+  });
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Backends: thin adapters over one c10d process group. Buffers handed to them are contiguous and on
+// device(). Every call blocks until the collective is done or `timeout` has passed.
+
+struct Communicator::Backend {
+  virtual ~Backend() = default;
+  virtual const char* name() const = 0;
+  virtual c10::Device device() const = 0;
+  virtual void all_reduce_sum(at::Tensor& buffer) = 0;
+  virtual void broadcast(at::Tensor& buffer, int64_t root) = 0;
+  // Returns the sum over ranks of input.chunk(world)[rank].
+  virtual at::Tensor reduce_scatter_sum(at::Tensor& input) = 0;
+  // outputs[r] receives rank r's input.
+  virtual void all_gather(at::Tensor& input, std::vector<at::Tensor>& outputs) = 0;
+  virtual void barrier() = 0;
+};
+
+namespace {
+
+// Shared by Gloo and NCCL. Templated on the concrete group because its base class changed between
+// LibTorch versions (ProcessGroup in 1.13, Backend from 2.0) while these calls did not.
+template <class Group>
+class GroupBackend : public Communicator::Backend {
+ public:
+  GroupBackend(c10::intrusive_ptr<c10d::Store> store, c10::intrusive_ptr<Group> group, c10::Device device,
+               std::chrono::milliseconds timeout)
+      : store_(std::move(store)), group_(std::move(group)), device_(device), timeout_(timeout) {}
+  ~GroupBackend() override {
+    group_.reset();  // joins the group's threads while the store is still alive
+    store_.reset();
+  }
+
+  c10::Device device() const override { return device_; }
+
+  void all_reduce_sum(at::Tensor& buffer) override {
+    std::vector<at::Tensor> tensors{buffer};
+    c10d::AllreduceOptions opts;
+    opts.reduceOp = c10d::ReduceOp::SUM;
+    opts.timeout = timeout_;
+    wait(group_->allreduce(tensors, opts));
+  }
+
+  void broadcast(at::Tensor& buffer, int64_t root) override {
+    std::vector<at::Tensor> tensors{buffer};
+    c10d::BroadcastOptions opts;
+    opts.rootRank = root;
+    opts.timeout = timeout_;
+    wait(group_->broadcast(tensors, opts));
+  }
+
+  void all_gather(at::Tensor& input, std::vector<at::Tensor>& outputs) override {
+    std::vector<std::vector<at::Tensor>> out{outputs};
+    std::vector<at::Tensor> in{input};
+    c10d::AllgatherOptions opts;
+    opts.timeout = timeout_;
+    wait(group_->allgather(out, in, opts));
+  }
+
+ protected:
+  // Work::wait(timeout) throws when the work failed or did not finish in time.
+  void wait(const c10::intrusive_ptr<c10d::Work>& work) { work->wait(timeout_); }
+
+  c10::intrusive_ptr<c10d::Store> store_;
+  c10::intrusive_ptr<Group> group_;
+  c10::Device device_;
+  std::chrono::milliseconds timeout_;
+};
+
+#ifdef TRIG_WITH_C10D_GLOO
+class GlooBackend final : public GroupBackend<c10d::ProcessGroupGloo> {
+ public:
+  using GroupBackend::GroupBackend;
+  const char* name() const override { return "gloo"; }
+
+  // ProcessGroupGloo (1.13) does not implement reduce_scatter. An all-to-all of equal chunks sends every
+  // rank exactly the chunk it owns from each peer (the same wire volume as a ring reduce-scatter); the
+  // owner then sums the world_size received copies locally, in rank order.
+  at::Tensor reduce_scatter_sum(at::Tensor& input) override {
+    at::Tensor received = at::empty_like(input);
+    std::vector<int64_t> equal_splits;  // empty = equal chunks
+    c10d::AllToAllOptions opts;
+    opts.timeout = timeout_;
+    wait(group_->alltoall_base(received, input, equal_splits, equal_splits, opts));
+    return received.view({group_->getSize(), -1}).sum(0);
+  }
+
+  void barrier() override {
+    c10d::BarrierOptions opts;
+    opts.timeout = timeout_;
+    wait(group_->barrier(opts));
+  }
+};
+#endif
+
+#ifdef TRIG_WITH_C10D_NCCL
+class NcclBackend final : public GroupBackend<c10d::ProcessGroupNCCL> {
+ public:
+  using GroupBackend::GroupBackend;
+  const char* name() const override { return "nccl"; }
+
+  at::Tensor reduce_scatter_sum(at::Tensor& input) override {
+    at::Tensor output = at::empty({input.numel() / group_->getSize()}, input.options());
+    c10d::ReduceScatterOptions opts;
+    opts.reduceOp = c10d::ReduceOp::SUM;
+    opts.timeout = timeout_;
+    wait(group_->_reduce_scatter_base(output, input, opts));
+    return output;
+  }
+
+  // ProcessGroupNCCL's barrier guesses the GPU from the rank; a one-element all-reduce on our device
+  // synchronises the same way without the guess.
+  void barrier() override {
+    at::Tensor one = at::ones({1}, at::TensorOptions().dtype(at::kFloat).device(device_));
+    all_reduce_sum(one);
+  }
+};
+#endif
+
+bool is_loopback(const std::string& addr) {
+  return addr == "localhost" || addr.rfind("127.", 0) == 0 || addr == "::1";
+}
+
+std::string describe(const std::exception& e) {
+  if (const auto* c10_error = dynamic_cast<const c10::Error*>(&e)) return c10_error->what_without_backtrace();
+  return e.what();
+}
+
+std::unique_ptr<Communicator::Backend> make_backend(const DistributedEnv& env, c10::Device device,
+                                                    std::chrono::milliseconds timeout) {
+  const std::string where = detail::cat("rank ", env.rank, " of ", env.world_size);
+  const std::string at_addr = detail::cat(env.master_addr, ":", env.master_port);
+#if !defined(TRIG_WITH_C10D_GLOO) && defined(TRIG_WITH_C10D_NCCL)
+  TRIG_CHECK(device.is_cuda(), "", "distributed", where,
+             ": this build has ProcessGroupNCCL only (gloo headers were not found at configure time); use a CUDA device");
+#elif !defined(TRIG_WITH_C10D_GLOO)
+  TRIG_FAIL("", "distributed", where,
+            ": this build has neither ProcessGroupGloo (gloo headers were not found at configure time) nor ProcessGroupNCCL");
+#endif
+
+  // c10d 1.13 stops retrying a refused connection (rank 0 not listening yet) about a second before its
+  // timeout, so at once for short timeouts: retry until our own deadline.
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  c10::intrusive_ptr<c10d::Store> store;
+  while (!store) {
+    const auto remaining =
+        std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    try {
+      c10d::TCPStoreOptions opts;
+      opts.port = static_cast<std::uint16_t>(env.master_port);
+      opts.isServer = env.rank == 0;
+      opts.numWorkers = static_cast<std::size_t>(env.world_size);
+      opts.waitWorkers = false;  // counted below: c10d 1.13's own wait gives up silently at the timeout
+      opts.timeout = std::max(remaining, std::chrono::milliseconds(1));
+      store = c10::make_intrusive<c10d::TCPStore>(env.master_addr, opts);
+    } catch (const std::exception& e) {
+      TRIG_CHECK(deadline - std::chrono::steady_clock::now() > std::chrono::milliseconds(50), "", "rendezvous", where, ": cannot reach the rendezvous at ",
+                 at_addr, " within ", timeout.count(), " ms: ", describe(e));
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+  }
+  store->setTimeout(timeout);  // later store operations (the process group's set-up) get the full timeout
+  // Every rank counts itself in and waits for the rest, so that a missing rank is reported as such (and
+  // rank 0's store outlives every client's first contact).
+  int64_t joined = 0;
+  try {
+    store->add("trig/joined", 1);
+    while ((joined = store->add("trig/joined", 0)) < env.world_size &&
+           std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+  } catch (const std::exception& e) {
+    TRIG_FAIL("", "rendezvous", where, ": lost the rendezvous at ", at_addr, ": ", describe(e));
+  }
+  TRIG_CHECK(joined >= env.world_size, "", "rendezvous", where, ": only ", joined, " of ", env.world_size,
+             " ranks reached the rendezvous at ", at_addr, " within ", timeout.count(), " ms");
+
+  try {
+#ifdef TRIG_WITH_C10D_NCCL
+    if (device.is_cuda()) {
+      // Without blocking wait, ProcessGroupNCCL's wait() returns at once and a dead peer is only noticed
+      // by its watchdog; with it, wait(timeout) blocks and throws. An explicit user setting wins.
+      setenv("NCCL_BLOCKING_WAIT", "1", 0);
+      setenv("TORCH_NCCL_BLOCKING_WAIT", "1", 0);
+      const c10::Device gpu(c10::kCUDA, device.has_index()
+                                            ? device.index()
+                                            : static_cast<c10::DeviceIndex>(env.local_rank % c10::cuda::device_count()));
+      auto opts = c10d::ProcessGroupNCCL::Options::create();
+      opts->timeout = timeout;
+      auto group = c10::make_intrusive<c10d::ProcessGroupNCCL>(store, static_cast<int>(env.rank),
+                                                               static_cast<int>(env.world_size), opts);
+      return std::make_unique<NcclBackend>(store, group, gpu, timeout);
+    }
+#endif
+#ifdef TRIG_WITH_C10D_GLOO
+    auto opts = c10d::ProcessGroupGloo::Options::create(timeout);
+    // Loopback jobs bind to loopback: the host name may resolve to an address peers cannot reach.
+    if (const char* ifname = std::getenv("GLOO_SOCKET_IFNAME"); ifname != nullptr && *ifname != '\0') {
+      opts->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(ifname));
+    } else if (is_loopback(env.master_addr)) {
+      opts->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
+    } else {
+      opts->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+    }
+    auto group = c10::make_intrusive<c10d::ProcessGroupGloo>(store, static_cast<int>(env.rank),
+                                                             static_cast<int>(env.world_size), opts);
+    return std::make_unique<GlooBackend>(store, group, c10::Device(c10::kCPU), timeout);
+#endif
+  } catch (const std::exception& e) {
+    TRIG_FAIL("", "rendezvous", where, ": could not connect the process group through ", at_addr, " within ",
+              timeout.count(), " ms: ", describe(e));
+  }
+  TRIG_FAIL("", "distributed", where, ": no backend");  // unreachable: the checks above return or throw
+}
+
+int64_t total_bytes(const std::vector<at::Tensor>& tensors) {
+  int64_t bytes = 0;
+  for (const auto& t : tensors) bytes += static_cast<int64_t>(t.nbytes());
+  return bytes;
+}
+
+void check_defined(const std::vector<at::Tensor>& tensors, const char* op) {
+  for (size_t i = 0; i < tensors.size(); ++i) TORCH_CHECK(tensors[i].defined(), op, ": tensor ", i, " is undefined");
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------------
+// Communicator
+
+Communicator::Communicator(int64_t rank, int64_t world_size, c10::Device device, std::chrono::milliseconds timeout)
+    : rank_(rank), world_size_(world_size), device_(device), timeout_(timeout) {}
+
+Communicator::~Communicator() = default;
+
+std::shared_ptr<Communicator> Communicator::create(const DistributedEnv& env, c10::Device device,
+                                                   std::chrono::milliseconds timeout) {
+  TRIG_CHECK(env.world_size >= 1, "", "WORLD_SIZE", "must be >= 1, got ", env.world_size);
+  TRIG_CHECK(env.rank >= 0 && env.rank < env.world_size, "", "RANK", env.rank, " is not in [0, ", env.world_size,
+             ")");
+  TRIG_CHECK(env.master_port >= 1 && env.master_port <= 65535, "", "MASTER_PORT", "must be in [1, 65535], got ",
+             env.master_port);
+  TRIG_CHECK(timeout.count() > 0, "", "timeout", "must be > 0 ms, got ", timeout.count());
+  TRIG_CHECK(device.is_cpu() || device.is_cuda(), "", "device", device.str(), " is not supported (cpu or cuda)");
+  std::shared_ptr<Communicator> comm(new Communicator(env.rank, env.world_size, device, timeout));
+  if (env.world_size > 1) comm->backend_ = make_backend(env, device, timeout);
+  return comm;
+}
+
+std::string Communicator::backend_name() const { return backend_ ? backend_->name() : "none"; }
+
+template <class Fn>
+void Communicator::run(const char* op, Fn&& fn) {
+  TRIG_CHECK(!failed_, "", op, "rank ", rank_, " of ", world_size_,
+             ": the communicator is unusable after an earlier failed collective");
+  try {
+    fn();
+  } catch (const std::exception& e) {
+    failed_ = true;
+    TRIG_FAIL("", op, "rank ", rank_, " of ", world_size_, " (", backend_->name(), ", timeout ", timeout_.count(),
+              " ms): collective failed; a peer has likely died or stopped calling collectives: ", describe(e));
+  }
+}
+
+template <class Fn>
+void Communicator::for_each_bucket(std::vector<at::Tensor>& tensors, int64_t bucket_bytes, const char* op, Fn&& fn) {
+  const c10::Device dev = backend_->device();
+  // Flat contiguous work tensors on the backend's device; they alias the caller's tensors unless a copy
+  // was needed (other device, not contiguous), and then are copied back at the end.
+  std::vector<at::Tensor> flats(tensors.size());
+  for (size_t i = 0; i < tensors.size(); ++i) flats[i] = tensors[i].to(dev).contiguous().view(-1);
+
+  // Group by dtype in order of first appearance: every rank derives the same buckets from the same list.
+  std::vector<std::pair<at::ScalarType, std::vector<size_t>>> groups;
+  for (size_t i = 0; i < flats.size(); ++i) {
+    const auto dtype = flats[i].scalar_type();
+    auto it = std::find_if(groups.begin(), groups.end(), [&](const auto& g) { return g.first == dtype; });
+    if (it == groups.end()) it = groups.insert(groups.end(), {dtype, {}});
+    it->second.push_back(i);
+  }
+
+  struct Piece {
+    size_t index;
+    int64_t offset, length;
+  };
+  for (const auto& [dtype, indices] : groups) {
+    const int64_t capacity = std::max<int64_t>(1, bucket_bytes / static_cast<int64_t>(c10::elementSize(dtype)));
+    std::vector<Piece> pieces;
+    int64_t filled = 0;
+    const auto flush = [&] {
+      if (pieces.empty()) return;
+      if (pieces.size() == 1) {
+        // One slice of one tensor is already contiguous: reduce it in place, no packing.
+        at::Tensor view = flats[pieces[0].index].narrow(0, pieces[0].offset, pieces[0].length);
+        fn(view);
+      } else {
+        at::Tensor bucket = at::empty({filled}, flats[pieces[0].index].options());
+        int64_t pos = 0;
+        for (const auto& p : pieces) {
+          bucket.narrow(0, pos, p.length).copy_(flats[p.index].narrow(0, p.offset, p.length));
+          pos += p.length;
+        }
+        fn(bucket);
+        pos = 0;
+        for (const auto& p : pieces) {
+          flats[p.index].narrow(0, p.offset, p.length).copy_(bucket.narrow(0, pos, p.length));
+          pos += p.length;
+        }
+      }
+      pieces.clear();
+      filled = 0;
+    };
+    for (const size_t i : indices) {
+      const int64_t n = flats[i].numel();
+      for (int64_t offset = 0; offset < n;) {
+        const int64_t length = std::min(n - offset, capacity - filled);
+        pieces.push_back({i, offset, length});
+        filled += length;
+        offset += length;
+        if (filled == capacity) flush();
+      }
+    }
+    flush();
+  }
+
+  for (size_t i = 0; i < tensors.size(); ++i) {
+    if (!flats[i].is_alias_of(tensors[i])) tensors[i].copy_(flats[i].view(tensors[i].sizes()));
+  }
+}
+
+void Communicator::broadcast(std::vector<at::Tensor>& tensors, int64_t root, int64_t bucket_bytes) {
+  check_defined(tensors, "broadcast");
+  TORCH_CHECK(root >= 0 && root < world_size_, "broadcast: root ", root, " is not in [0, ", world_size_, ")");
+  TORCH_CHECK(bucket_bytes > 0, "broadcast: bucket_bytes must be > 0, got ", bucket_bytes);
+  if (world_size_ == 1) return;
+  for_each_bucket(tensors, bucket_bytes, "broadcast",
+                  [&](at::Tensor& bucket) { run("broadcast", [&] { backend_->broadcast(bucket, root); }); });
+  if (rank_ == root) bytes_ += total_bytes(tensors);
+}
+
+void Communicator::all_reduce_mean(std::vector<at::Tensor>& tensors, int64_t bucket_bytes) {
+  check_defined(tensors, "all_reduce_mean");
+  for (const auto& t : tensors) {
+    TORCH_CHECK(at::isFloatingType(t.scalar_type()), "all_reduce_mean: needs floating-point tensors, got ",
+                t.scalar_type());
+  }
+  TORCH_CHECK(bucket_bytes > 0, "all_reduce_mean: bucket_bytes must be > 0, got ", bucket_bytes);
+  if (world_size_ == 1) return;
+  for_each_bucket(tensors, bucket_bytes, "all_reduce_mean", [&](at::Tensor& bucket) {
+    run("all_reduce_mean", [&] { backend_->all_reduce_sum(bucket); });
+    bucket.div_(static_cast<double>(world_size_));
+  });
+  bytes_ += total_bytes(tensors);
+}
+
+void Communicator::all_reduce_sum(at::Tensor& tensor) {
+  TORCH_CHECK(tensor.defined(), "all_reduce_sum: the tensor is undefined");
+  if (world_size_ == 1) return;
+  std::vector<at::Tensor> one{tensor};
+  // One bucket holding the whole tensor.
+  const int64_t bytes = std::max<int64_t>(1, static_cast<int64_t>(tensor.nbytes()));
+  for_each_bucket(one, bytes, "all_reduce_sum",
+                  [&](at::Tensor& bucket) { run("all_reduce_sum", [&] { backend_->all_reduce_sum(bucket); }); });
+  bytes_ += static_cast<int64_t>(tensor.nbytes());
+}
+
+at::Tensor Communicator::reduce_scatter_mean(const at::Tensor& flat) {
+  TORCH_CHECK(flat.defined() && flat.dim() == 1, "reduce_scatter_mean: needs a 1-D tensor, got ",
+              flat.defined() ? flat.sizes() : at::IntArrayRef{});
+  TORCH_CHECK(flat.numel() % world_size_ == 0, "reduce_scatter_mean: numel ", flat.numel(),
+              " is not divisible by the world size ", world_size_);
+  TORCH_CHECK(at::isFloatingType(flat.scalar_type()), "reduce_scatter_mean: needs a floating-point tensor, got ",
+              flat.scalar_type());
+  if (world_size_ == 1) return flat.clone();
+  at::Tensor input = flat.to(backend_->device()).contiguous();
+  at::Tensor shard;
+  run("reduce_scatter_mean", [&] { shard = backend_->reduce_scatter_sum(input); });
+  shard.div_(static_cast<double>(world_size_));
+  bytes_ += static_cast<int64_t>(flat.nbytes()) / world_size_ * (world_size_ - 1);
+  return shard.to(flat.device());
+}
+
+at::Tensor Communicator::all_gather(const at::Tensor& shard) {
+  TORCH_CHECK(shard.defined() && shard.dim() >= 1, "all_gather: needs a tensor with at least one dim");
+  if (world_size_ == 1) return shard.clone();
+  at::Tensor input = shard.to(backend_->device()).contiguous();
+  std::vector<int64_t> sizes = shard.sizes().vec();
+  const int64_t rows = sizes[0];
+  sizes[0] *= world_size_;
+  at::Tensor gathered = at::empty(sizes, input.options());
+  std::vector<at::Tensor> outputs;
+  for (int64_t r = 0; r < world_size_; ++r) outputs.push_back(gathered.narrow(0, r * rows, rows));
+  run("all_gather", [&] { backend_->all_gather(input, outputs); });
+  bytes_ += static_cast<int64_t>(shard.nbytes());
+  return gathered.to(shard.device());
+}
+
+void Communicator::barrier() {
+  if (world_size_ == 1) return;
+  run("barrier", [&] { backend_->barrier(); });
+}
+
+}  // namespace trig::train

@@ -1,0 +1,353 @@
+#include "trig/train/trainer.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <ATen/core/grad_mode.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <limits>
+
+#include "trig/core/compat.h"
+#include "trig/core/error.h"
+#include "trig/core/log.h"
+#include "trig/model/weights.h"
+#include "trig/train/scalar_log.h"
+
+namespace trig::train {
+namespace fs = std::filesystem;
+namespace {
+
+std::atomic<bool> g_stop_requested{false};
+
+extern "C" void on_stop_signal(int) { g_stop_requested.store(true); }
+
+const std::vector<std::string> kSections = {"model", "data", "val_data", "train"};
+
+void check_sections(const Config& config) {
+  for (const auto& kv : config.root()) {
+    const auto key = kv.first.as<std::string>();
+    if (std::find(kSections.begin(), kSections.end(), key) != kSections.end()) continue;
+    const auto near = nearest_key(key, kSections);
+    TRIG_FAIL(config.origin(key), key, "unknown section of a training config (expected model, data, val_data, train)",
+              near.empty() ? "" : "; did you mean '" + near + "'?");
+  }
+  TRIG_CHECK(config.has("model"), config.name(), "model", "a training config needs a model: section");
+  TRIG_CHECK(config.has("data"), config.name(), "data", "a training config needs a data: section");
+}
+
+at::Generator cpu_generator() { return at::detail::getDefaultCPUGenerator(); }
+
+std::string format_duration(double seconds) {
+  if (!std::isfinite(seconds) || seconds < 0) return "?";
+  const auto s = static_cast<int64_t>(seconds + 0.5);
+  char buf[32];
+  if (s >= 3600) std::snprintf(buf, sizeof(buf), "%lldh%02lldm", static_cast<long long>(s / 3600), static_cast<long long>(s / 60 % 60));
+  else if (s >= 60) std::snprintf(buf, sizeof(buf), "%lldm%02llds", static_cast<long long>(s / 60), static_cast<long long>(s % 60));
+  else std::snprintf(buf, sizeof(buf), "%llds", static_cast<long long>(s));
+  return buf;
+}
+
+}  // namespace
+
+void DistributedOptions::check() const {
+  TRIG_CHECK(bucket_mb >= 1, "", "bucket_mb", "must be >= 1");
+  TRIG_CHECK(timeout_s > 0, "", "timeout_s", "must be > 0");
+}
+
+void TrainOptions::check() const {
+  TRIG_CHECK(steps >= 1, "", "steps", "must be >= 1");
+  TRIG_CHECK(batch_size >= 1, "", "batch_size", "must be >= 1");
+  TRIG_CHECK(accumulation >= 1, "", "accumulation", "must be >= 1");
+  TRIG_CHECK(log_every >= 1, "", "log_every", "must be >= 1");
+  TRIG_CHECK(val_every >= 0 && val_clips >= 0, "", "val_every", "val_every and val_clips must be >= 0");
+  TRIG_CHECK(checkpoint_every >= 1, "", "checkpoint_every", "must be >= 1");
+  TRIG_CHECK(keep_checkpoints >= 1, "", "keep_checkpoints", "must be >= 1");
+  TRIG_CHECK(max_nonfinite_steps >= 1, "", "max_nonfinite_steps", "must be >= 1");
+  check_choice(init_from, {"native", "vggt", "dinov2", "omnivggt"}, "init_from");
+}
+
+void Trainer::request_stop() { g_stop_requested.store(true); }
+
+void Trainer::install_signal_handlers() {
+  std::signal(SIGINT, on_stop_signal);
+  std::signal(SIGTERM, on_stop_signal);
+}
+
+Trainer::Trainer(const Config& config, RunOptions run) : config_(config), run_(std::move(run)) {
+  check_sections(config_);
+  options_ = read_options<TrainOptions>(config_, "train");
+  model_options_ = read_options<model::ModelOptions>(config_, "model");
+  data_options_ = read_options<data::DataOptions>(config_, "data");
+  if (config_.has("val_data")) val_options_ = read_options<data::DataOptions>(config_, "val_data");
+  TRIG_CHECK(!options_.distributed.zero1 || run_.communicator, config_.origin("train.distributed.zero1"), "train.distributed.zero1",
+             "ZeRO-1 needs a multi-process run");
+
+  // Seeding before construction makes the initial weights a function of train.seed alone.
+  at::manual_seed(options_.seed);
+  model_ = model::TrigModel(model_options_);
+  if (!options_.init.empty()) {
+    const auto weights = model::read_weights(options_.init);
+    if (options_.init_from == "native") {
+      model::load_state_dict(*model_, weights, options_.init);
+    } else {
+      const auto report = model::import_checkpoint(*model_, weights, model::parse_checkpoint_kind(options_.init_from), options_.init);
+      spdlog::info("init: {} tensors from {} ({} kept at their initial values)", report.loaded, options_.init, report.initialised.size());
+    }
+  }
+  model_->to(run_.device);
+  for (const auto& item : model_->named_parameters(true))
+    if (item.value().requires_grad()) parameters_.push_back({item.key(), item.value()});
+  optimizer_ = std::make_unique<AdamW>(parameters_, options_.optim);
+  schedule_ = std::make_unique<LearningRateSchedule>(options_.optim, options_.steps);
+  state_.total_steps = options_.steps;
+
+  if (!run_.resume.empty()) {
+    std::optional<fs::path> folder;
+    if (run_.resume == "auto") {
+      folder = latest_checkpoint(run_.output / "checkpoints");
+      if (!folder) spdlog::info("resume auto: no checkpoint in {}, starting fresh", (run_.output / "checkpoints").string());
+    } else {
+      folder = fs::path(run_.resume);
+    }
+    if (folder) resume_from(*folder);
+  }
+}
+
+Trainer::~Trainer() = default;
+
+void Trainer::resume_from(const fs::path& folder) {
+  auto c = read_checkpoint(folder);
+  const auto f = (folder / "trainer_state.json").string();
+  TRIG_CHECK(c.state.total_steps == options_.steps, f, "total_steps", "the checkpoint's schedule has ", c.state.total_steps,
+             " steps but train.steps is ", options_.steps, " (the OneCycle schedule would not continue)");
+  TRIG_CHECK(c.state.world_size == state_.world_size && c.state.zero1 == options_.distributed.zero1, f, "world_size",
+             "the checkpoint was written by ", c.state.world_size, " rank(s)", c.state.zero1 ? " with ZeRO-1" : "", "; this run has ",
+             state_.world_size, c.state.zero1 != options_.distributed.zero1 ? " and a different train.distributed.zero1" : "",
+             " (resume with the same world size and ZeRO setting)");
+  model::load_state_dict(*model_, c.model, (folder / "model.safetensors").string());
+  TRIG_CHECK(c.optimizer.size() == 1, folder.string(), "optimizer", "expected one optimizer state file");
+  optimizer_->load_state_dict(c.optimizer[0], (folder / "optimizer.safetensors").string());
+  cpu_generator().set_state(c.rng);
+  state_ = c.state;
+  spdlog::info("resumed from {} at step {} (sample {})", folder.string(), state_.step, state_.samples);
+}
+
+std::vector<std::string> Trainer::loss_term_names() const {
+  std::vector<std::string> names{"loss"};
+  if (model_options_.dpt.depth) names.insert(names.end(), {"depth_conf", "depth_reg", "depth_grad"});
+  if (model_options_.dpt.points) names.insert(names.end(), {"point_conf", "point_reg", "point_grad"});
+  if (model_options_.camera_head.enabled) {
+    if (options_.loss.pose == "decoupled") {
+      names.insert(names.end(), {"pose_traj", "pose_rig", "pose_fov", "traj_translation", "traj_rotation_deg", "rig_translation",
+                                 "rig_rotation_deg"});
+    } else {
+      names.insert(names.end(), {"pose_T", "pose_R", "pose_FL"});
+    }
+  }
+  return names;
+}
+
+at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches) {
+  const auto targets = make_targets(batch, options_.loss, run_.device);
+  model::ModelOutputs out;
+  {
+    const bool autocast = run_.device.is_cuda() && options_.bf16;
+    if (autocast) compat::set_cuda_autocast(true, at::kBFloat16);
+    out = model_->forward(targets.images, targets.frames, targets.prior);
+    if (autocast) compat::set_cuda_autocast(false, at::kBFloat16);
+  }
+  const auto terms = compute_losses(out, targets, options_.loss);
+  for (const auto& [name, value] : terms) sums[name] += value.item<double>() / static_cast<double>(micro_batches);
+  return terms.at("loss");
+}
+
+StepResult Trainer::train_step(const std::vector<data::Batch>& micro_batches) {
+  TRIG_CHECK(!micro_batches.empty(), "", "train_step", "no micro-batch");
+  StepResult r;
+  const auto sv = schedule_->at(state_.step);
+  r.lr = sv.lr;
+  model_->train();
+  for (auto& p : parameters_) p.param.mutable_grad().reset();
+  const auto n = static_cast<int64_t>(micro_batches.size());
+  for (const auto& batch : micro_batches) {
+    const auto loss = forward_loss(batch, r.terms, n);
+    if (!std::isfinite(loss.item<double>())) {
+      r.skipped = true;
+      break;
+    }
+    (loss / static_cast<double>(n)).backward();
+  }
+  if (!r.skipped) {
+    r.grad_norm = clip_grad_norm(parameters_, options_.optim.clip_grad_norm);
+    r.skipped = !std::isfinite(r.grad_norm);
+  }
+  if (r.skipped) {
+    ++state_.skipped_steps;
+    ++state_.nonfinite_in_a_row;
+    spdlog::warn("step {}: non-finite {} (loss {}), step skipped ({} in a row, {} in all)", state_.step,
+                 std::isfinite(r.terms["loss"]) ? "gradient" : "loss", r.terms["loss"], state_.nonfinite_in_a_row, state_.skipped_steps);
+    for (auto& p : parameters_) p.param.mutable_grad().reset();
+    TRIG_CHECK(state_.nonfinite_in_a_row < options_.max_nonfinite_steps, run_.output.string(), "train.max_nonfinite_steps",
+               state_.nonfinite_in_a_row, " steps in a row had a non-finite loss or gradient; stopping (the last checkpoint is intact)");
+  } else {
+    optimizer_->step(sv.lr, sv.beta1);
+    state_.nonfinite_in_a_row = 0;
+  }
+  ++state_.step;
+  return r;
+}
+
+std::map<std::string, double> Trainer::validate() {
+  std::map<std::string, double> sums;
+  if (!val_options_) return sums;
+  model_->eval();
+  at::NoGradGuard no_grad;
+  auto loader = data::make_evaluation_loader(*val_options_);
+  int64_t count = 0;
+  std::vector<std::map<std::string, double>> per_clip;
+  while (options_.val_clips == 0 || count < options_.val_clips) {
+    auto clip = loader->next();
+    if (!clip) break;
+    std::map<std::string, double> terms;
+    forward_loss(data::collate({*clip}), terms, 1);
+    per_clip.push_back(std::move(terms));
+    ++count;
+  }
+  for (const auto& terms : per_clip)
+    for (const auto& [k, v] : terms) sums["val_" + k] += v / static_cast<double>(per_clip.size());
+  model_->train();
+  return sums;
+}
+
+fs::path Trainer::save_checkpoint() {
+  CheckpointContents c;
+  c.state = state_;
+  c.model = model::state_dict(*model_);
+  for (auto& [k, v] : c.model) v = v.to(at::kCPU);
+  auto opt = optimizer_->state_dict();
+  for (auto& [k, v] : opt) v = v.to(at::kCPU);
+  c.optimizer.push_back(std::move(opt));
+  c.rng = cpu_generator().get_state();
+  c.config_yaml = config_.to_yaml();
+  const auto dir = run_.output / "checkpoints";
+  const auto folder = write_checkpoint(dir, c);
+  prune_checkpoints(dir, options_.keep_checkpoints);
+  return folder;
+}
+
+RunResult Trainer::run() {
+  RunResult result;
+  fs::create_directories(run_.output);
+  config_.save((run_.output / "config.yaml").string());
+  const int64_t world = state_.world_size;
+  TRIG_CHECK(options_.batch_size % world == 0, config_.origin("train.batch_size"), "train.batch_size", "the global batch size ",
+             options_.batch_size, " is not divisible by the ", world, " ranks");
+  const int64_t per_rank = options_.batch_size / world;
+  const int64_t per_step = options_.batch_size * options_.accumulation;
+  auto loader = data::make_training_loader(data_options_, state_.samples / world, 0, world);
+
+  std::vector<std::string> columns = loss_term_names();
+  columns.insert(columns.end(), {"lr", "grad_norm", "skipped", "step_seconds", "clips_per_second"});
+  if (val_options_ && options_.val_every > 0)
+    for (const auto& n : loss_term_names()) columns.push_back("val_" + n);
+  std::unique_ptr<CsvLog> csv;
+  std::unique_ptr<TensorBoardWriter> tb;
+  if (is_root_) {
+    const auto resume_step = state_.step > 0 ? std::optional<int64_t>(state_.step) : std::nullopt;
+    csv = std::make_unique<CsvLog>(run_.output, columns, resume_step);
+    tb = std::make_unique<TensorBoardWriter>(run_.output, resume_step);
+  }
+  spdlog::info("training {} for {} steps ({} clips of {}x{} views per step{}), {} trainable tensors ({} with weight decay), output {}",
+               model_options_.name, options_.steps, per_step, data_options_.clip.frames,
+               data_options_.clip.cameras.empty() ? std::string("all") : std::to_string(data_options_.clip.cameras.size()),
+               options_.accumulation > 1 ? ", " + std::to_string(options_.accumulation) + " accumulated" : "", parameters_.size(),
+               optimizer_->num_decay(), run_.output.string());
+
+  const auto start = std::chrono::steady_clock::now();
+  const int64_t first_step = state_.step;
+  const double elapsed_before = state_.elapsed_seconds;
+  bool saved_at_current = false;
+  const bool tty = ::isatty(STDERR_FILENO) != 0;
+  while (state_.step < options_.steps) {
+    if (g_stop_requested.load() || (run_.stop_after >= 0 && state_.step >= run_.stop_after)) {
+      result.interrupted = true;
+      break;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    std::vector<data::Batch> micro;
+    for (int64_t a = 0; a < options_.accumulation; ++a) {
+      std::vector<data::Clip> clips;
+      for (int64_t i = 0; i < per_rank; ++i) {
+        auto clip = loader->next();
+        TRIG_CHECK(clip.has_value(), "", "data", "the training stream ended");
+        clips.push_back(std::move(*clip));
+      }
+      micro.push_back(data::collate(clips));
+    }
+    const int64_t step = state_.step;
+    const auto r = train_step(micro);
+    state_.samples = loader->position() * world;
+    saved_at_current = false;
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    result.losses.push_back(r.skipped ? std::numeric_limits<double>::quiet_NaN() : r.terms.at("loss"));
+
+    std::map<std::string, double> row = r.terms;
+    row["lr"] = r.lr;
+    row["grad_norm"] = r.grad_norm;
+    row["skipped"] = r.skipped ? 1.0 : 0.0;
+    row["step_seconds"] = dt;
+    row["clips_per_second"] = static_cast<double>(per_step) / dt;
+    if (val_options_ && options_.val_every > 0 && state_.step % options_.val_every == 0) {
+      const auto val = validate();
+      row.insert(val.begin(), val.end());
+      if (val.count("val_loss")) spdlog::info("step {}: validation loss {:.5f} ({} clips)", state_.step, val.at("val_loss"), options_.val_clips);
+    }
+    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    state_.elapsed_seconds = elapsed_before + elapsed;
+    if (is_root_) {
+      csv->append(step, row);
+      tb->add_scalars(step, row);
+      const double rate = static_cast<double>(state_.step - first_step) / elapsed;
+      const double eta = static_cast<double>(options_.steps - state_.step) / rate;
+      if (run_.progress && tty) {
+        const int width = 24;
+        const int filled = static_cast<int>(width * state_.step / options_.steps);
+        std::fprintf(stderr, "\rstep %lld/%lld [%s%s] loss %.4f  lr %.2e  %.2f it/s  ETA %s   ", static_cast<long long>(state_.step),
+                     static_cast<long long>(options_.steps), std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(),
+                     row.at("loss"), r.lr, rate, format_duration(eta).c_str());
+        std::fflush(stderr);
+      }
+      if (state_.step % options_.log_every == 0 || state_.step == options_.steps) {
+        if (run_.progress && tty) std::fprintf(stderr, "\n");
+        spdlog::info("step {}/{}: loss {:.5f}  lr {:.3e}  grad {:.3f}  {:.2f} s/step  ETA {}{}", state_.step, options_.steps, row.at("loss"),
+                     r.lr, r.grad_norm, dt, format_duration(eta), r.skipped ? "  (skipped)" : "");
+      }
+    }
+    if (state_.step % options_.checkpoint_every == 0 && is_root_) {
+      result.last_checkpoint = save_checkpoint();
+      saved_at_current = true;
+      tb->flush();
+    }
+  }
+  if (run_.progress && tty && is_root_) std::fprintf(stderr, "\n");
+  if (!saved_at_current && is_root_ && state_.step > first_step) result.last_checkpoint = save_checkpoint();
+  if (result.interrupted) {
+    spdlog::info("stopped at step {}; checkpoint {} (continue with --resume auto)", state_.step, result.last_checkpoint.string());
+  }
+  if (is_root_) {
+    tb->flush();
+    if (options_.plot && state_.step > 0) {
+      std::vector<std::string> curves{"loss"};
+      if (val_options_ && options_.val_every > 0) curves.push_back("val_loss");
+      plot_loss_curve(run_.output / "metrics.csv", run_.output / "loss_curve.png", curves);
+    }
+  }
+  result.steps_done = state_.step;
+  result.skipped_steps = state_.skipped_steps;
+  return result;
+}
+
+}  // namespace trig::train

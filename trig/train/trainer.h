@@ -1,0 +1,154 @@
+#pragma once
+// The trainer behind `trig_train` (DESIGN §7, §7b). A training config has four sections:
+//   model:     configs/model/*.yaml (trig::model::ModelOptions)
+//   data:      the training stream (trig::data::DataOptions)
+//   val_data:  optional; the validation clips (every clip once, in order)
+//   train:     TrainOptions below, with loss: (LossOptions) and optim: (OptimOptions)
+//
+// One optimizer step = `accumulation` micro-batches of `batch_size` clips. The run writes into its
+// output folder: train.log (spdlog), metrics.csv (one row per step: every loss term, lr, grad norm,
+// time; validation rows too), TensorBoard event files (the same scalars), checkpoints/step_XXXXXXXX/
+// (checkpoint.h) and loss_curve.png. A run resumed from a checkpoint continues exactly: on CPU the
+// losses and parameters are bit-identical to those of an uninterrupted run.
+
+#include <atomic>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "trig/core/config.h"
+#include "trig/data/pipeline.h"
+#include "trig/model/trig_model.h"
+#include "trig/train/checkpoint.h"
+#include "trig/train/losses.h"
+#include "trig/train/optim.h"
+
+namespace trig::train {
+
+// `train.distributed`: multi-process data parallel (see docs/distributed.md).
+struct DistributedOptions {
+  bool zero1 = false;         // shard the AdamW state across ranks (DeepSpeed ZeRO stage 1)
+  int64_t bucket_mb = 25;     // gradient all-reduce bucket size
+  double timeout_s = 300;     // a collective waiting longer than this fails (a dead peer)
+  template <class V>
+  void visit(V&& v) {
+    v("zero1", zero1);
+    v("bucket_mb", bucket_mb);
+    v("timeout_s", timeout_s);
+  }
+  void check() const;
+};
+
+struct TrainOptions {
+  int64_t steps = 1000;        // optimizer steps (the OneCycle length)
+  int64_t batch_size = 1;      // clips per micro-batch (global: across all ranks)
+  int64_t accumulation = 1;    // micro-batches per optimizer step
+  int64_t seed = 0;            // model initialisation and LibTorch's generator (prior dropout)
+  std::string init;            // weights to start from; "" = random initialisation
+  std::string init_from = "native";  // native (our state dict / a checkpoint) | vggt | dinov2 | omnivggt
+  int64_t log_every = 10;      // console / train.log line every N steps (CSV and TensorBoard: every step)
+  int64_t val_every = 0;       // 0 = no validation
+  int64_t val_clips = 8;       // clips of val_data per validation (0 = all)
+  int64_t checkpoint_every = 500;
+  int64_t keep_checkpoints = 3;
+  int64_t max_nonfinite_steps = 5;  // abort after this many skipped steps in a row
+  bool bf16 = true;            // bf16 autocast on CUDA (no effect on CPU)
+  bool plot = true;            // loss_curve.png from metrics.csv at the end
+  LossOptions loss;
+  OptimOptions optim;
+  DistributedOptions distributed;
+  template <class V>
+  void visit(V&& v) {
+    v("steps", steps);
+    v("batch_size", batch_size);
+    v("accumulation", accumulation);
+    v("seed", seed);
+    v("init", init);
+    v("init_from", init_from);
+    v("log_every", log_every);
+    v("val_every", val_every);
+    v("val_clips", val_clips);
+    v("checkpoint_every", checkpoint_every);
+    v("keep_checkpoints", keep_checkpoints);
+    v("max_nonfinite_steps", max_nonfinite_steps);
+    v("bf16", bf16);
+    v("plot", plot);
+    v("loss", loss);
+    v("optim", optim);
+    v("distributed", distributed);
+  }
+  void check() const;
+};
+
+class Communicator;
+
+struct RunOptions {
+  std::filesystem::path output = "runs/train";
+  std::string resume;             // "" = fresh; "auto" = latest checkpoint in output (fresh if none); or a folder
+  c10::Device device = c10::kCPU;
+  int64_t stop_after = -1;        // stop (with a checkpoint) once this many steps are done; -1 = run to the end
+  bool progress = true;           // the console progress bar (rank 0)
+  std::shared_ptr<Communicator> communicator;  // null = single process
+};
+
+struct StepResult {
+  bool skipped = false;  // non-finite loss or gradient
+  std::map<std::string, double> terms;  // loss terms (mean over micro-batches)
+  double grad_norm = 0;
+  double lr = 0;
+};
+
+struct RunResult {
+  int64_t steps_done = 0;        // total optimizer steps completed (incl. before a resume)
+  int64_t skipped_steps = 0;
+  bool interrupted = false;      // SIGINT / SIGTERM / stop_after
+  std::filesystem::path last_checkpoint;
+  std::vector<double> losses;    // the loss of every step run in this process (NaN for skipped ones)
+};
+
+class Trainer {
+ public:
+  Trainer(const Config& config, RunOptions run);
+  ~Trainer();
+
+  RunResult run();
+
+  // One optimizer step on these micro-batches (the loop calls it; tests call it directly).
+  StepResult train_step(const std::vector<data::Batch>& micro_batches);
+
+  model::TrigModel& model() { return model_; }
+  const TrainState& state() const { return state_; }
+  const TrainOptions& options() const { return options_; }
+  // Names of the loss terms this config produces (the metrics.csv columns).
+  std::vector<std::string> loss_term_names() const;
+
+  // Asks the running loop to save a checkpoint and return (async-signal-safe).
+  static void request_stop();
+  // Installs SIGINT / SIGTERM handlers that call request_stop().
+  static void install_signal_handlers();
+
+ private:
+  void resume_from(const std::filesystem::path& folder);
+  std::filesystem::path save_checkpoint();
+  std::map<std::string, double> validate();
+  at::Tensor forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches);
+
+  Config config_;
+  RunOptions run_;
+  TrainOptions options_;
+  model::ModelOptions model_options_;
+  data::DataOptions data_options_;
+  std::optional<data::DataOptions> val_options_;
+  model::TrigModel model_{nullptr};
+  std::vector<NamedParameter> parameters_;
+  std::unique_ptr<AdamW> optimizer_;
+  std::unique_ptr<LearningRateSchedule> schedule_;
+  TrainState state_;
+  bool is_root_ = true;
+};
+
+}  // namespace trig::train

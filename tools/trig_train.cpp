@@ -6,11 +6,16 @@
 //
 // SIGINT / SIGTERM: the current step finishes, a checkpoint is written and the tool exits 0; run the
 // same command with --resume auto to continue exactly where it stopped.
+//
+// Several processes (data parallel, optionally ZeRO-1): one process per rank with RANK, WORLD_SIZE,
+// LOCAL_RANK, MASTER_ADDR, MASTER_PORT set (torchrun / SLURM conventions; scripts/launch_local.sh N
+// starts N local ranks). Only rank 0 logs and writes; see docs/distributed.md.
 
 #include "tools/common/cli.h"
 #include "trig/core/config.h"
 #include "trig/core/error.h"
 #include "trig/core/log.h"
+#include "trig/train/distributed.h"
 #include "trig/train/trainer.h"
 
 int main(int argc, char** argv) {
@@ -29,12 +34,22 @@ int main(int argc, char** argv) {
   app.add_flag("--no-progress", no_progress, "No console progress bar (log lines only)");
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
     const auto config = trig::Config::load(config_path, overrides);
+    const auto env = trig::train::DistributedEnv::from_environment();
     std::filesystem::create_directories(output);
-    if (common.log_file.empty()) {
+    if (env.rank == 0 && common.log_file.empty()) {
       // The run's own log file next to its metrics (console output stays as it is).
       trig::init_logging({common.log_level, (std::filesystem::path(output) / "train.log").string()});
     }
+    if (env.rank != 0) spdlog::set_level(spdlog::level::warn);  // rank 0 speaks for the job
     trig::train::RunOptions run;
+    if (env.distributed()) {
+      // One GPU per local rank; CPU ranks share the machine.
+      if (device.is_cuda()) device = c10::Device(c10::kCUDA, static_cast<c10::DeviceIndex>(env.local_rank));
+      const auto timeout = trig::read_options<trig::train::TrainOptions>(config, "train").distributed.timeout_s;
+      run.communicator = trig::train::Communicator::create(env, device, std::chrono::milliseconds(static_cast<int64_t>(timeout * 1000)));
+      spdlog::info("rank {} of {} ({}), {} at {}:{}", env.rank, env.world_size, run.communicator->backend_name(), device.str(),
+                   env.master_addr, env.master_port);
+    }
     run.output = output;
     run.resume = resume;
     run.device = device;

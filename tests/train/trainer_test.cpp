@@ -2,7 +2,11 @@
 // non-finite steps, the logs, and trig_train's command line (trig/train/trainer.h, tools/trig_train).
 
 #include <gtest/gtest.h>
+#include <fcntl.h>
+#include <netinet/in.h>
 #include <signal.h>
+#include <spawn.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -292,6 +296,187 @@ TEST(TrainerTool, TrainsWritesLogsAndStopsCleanlyOnSigint) {
   EXPECT_EQ(read_checkpoint(*latest_checkpoint(out / "checkpoints")).state.step, state.step + 1);
   // A bad config: one line, non-zero exit.
   EXPECT_NE(run_command(tool + " --config " + cfg.string() + " --set train.stepz=3 --output " + out.string() + " > /dev/null 2>&1"), 0);
+}
+
+// ---- several ranks: trig_train processes on loopback (Gloo) ----
+
+int free_port() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  addr.sin_port = 0;
+  ::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr));
+  socklen_t len = sizeof(addr);
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
+  const int port = ntohs(addr.sin_port);
+  ::close(fd);
+  return port;
+}
+
+extern "C" char** environ;
+
+// Starts `world` ranks of trig_train with `args`; each rank's output goes to <log_dir>/rank<r>.log.
+std::vector<pid_t> start_ranks(int world, const std::vector<std::string>& args, const fs::path& log_dir) {
+  const std::string tool = std::string(TRIG_TOOLS_DIR) + "/trig_train";
+  const int port = free_port();
+  fs::create_directories(log_dir);
+  std::vector<pid_t> pids;
+  for (int r = 0; r < world; ++r) {
+    std::vector<std::string> env;
+    for (char** e = environ; *e != nullptr; ++e) {
+      const std::string kv = *e, key = kv.substr(0, kv.find('='));
+      if (key == "RANK" || key == "WORLD_SIZE" || key == "LOCAL_RANK" || key.rfind("MASTER_", 0) == 0 || key.rfind("SLURM_", 0) == 0) continue;
+      env.push_back(kv);
+    }
+    if (world > 1) {
+      for (const auto& kv : {"RANK=" + std::to_string(r), "WORLD_SIZE=" + std::to_string(world), "LOCAL_RANK=" + std::to_string(r),
+                             std::string("MASTER_ADDR=127.0.0.1"), "MASTER_PORT=" + std::to_string(port)})
+        env.push_back(kv);
+    }
+    std::vector<char*> envp, argv;
+    for (auto& s : env) envp.push_back(s.data());
+    envp.push_back(nullptr);
+    std::vector<std::string> all{tool};
+    all.insert(all.end(), args.begin(), args.end());
+    for (auto& s : all) argv.push_back(s.data());
+    argv.push_back(nullptr);
+    const std::string log = (log_dir / ("rank" + std::to_string(r) + ".log")).string();
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
+    pid_t pid = -1;
+    EXPECT_EQ(posix_spawn(&pid, tool.c_str(), &actions, nullptr, argv.data(), envp.data()), 0);
+    posix_spawn_file_actions_destroy(&actions);
+    pids.push_back(pid);
+  }
+  return pids;
+}
+
+// Waits for every pid (at most `limit`, then kills the rest); returns the exit codes (-1: killed/signalled).
+std::vector<int> wait_ranks(const std::vector<pid_t>& pids, std::chrono::seconds limit) {
+  std::vector<int> codes(pids.size(), -2);
+  const auto deadline = std::chrono::steady_clock::now() + limit;
+  size_t done = 0;
+  while (done < pids.size() && std::chrono::steady_clock::now() < deadline) {
+    for (size_t i = 0; i < pids.size(); ++i) {
+      if (codes[i] != -2) continue;
+      int status = 0;
+      if (::waitpid(pids[i], &status, WNOHANG) == pids[i]) {
+        codes[i] = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+        ++done;
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  for (size_t i = 0; i < pids.size(); ++i) {
+    if (codes[i] != -2) continue;
+    ::kill(pids[i], SIGKILL);
+    ::waitpid(pids[i], nullptr, 0);
+    codes[i] = -3;  // timed out
+  }
+  return codes;
+}
+
+std::string read_text(const fs::path& p) {
+  std::ifstream f(p);
+  return std::string(std::istreambuf_iterator<char>(f), {});
+}
+
+// Runs a training job on `world` ranks and returns the final weights.
+io::NamedTensors train_job(int world, const fs::path& cfg, const fs::path& out, const std::vector<std::string>& extra) {
+  std::vector<std::string> args{"--config", cfg.string(), "--output", out.string(), "--no-progress", "--threads", "1"};
+  args.insert(args.end(), extra.begin(), extra.end());
+  const auto codes = wait_ranks(start_ranks(world, args, out / "logs"), std::chrono::seconds(240));
+  for (int r = 0; r < world; ++r)
+    EXPECT_EQ(codes[r], 0) << "rank " << r << ":\n" << read_text(out / "logs" / ("rank" + std::to_string(r) + ".log"));
+  const auto latest = latest_checkpoint(out / "checkpoints");
+  if (!latest) return {};
+  return model::read_weights(*latest);
+}
+
+double max_relative_difference(const io::NamedTensors& a, const io::NamedTensors& b) {
+  EXPECT_EQ(a.size(), b.size());
+  double worst = 0;
+  for (size_t i = 0; i < std::min(a.size(), b.size()); ++i) {
+    EXPECT_EQ(a[i].first, b[i].first);
+    const auto d = (a[i].second.to(at::kDouble) - b[i].second.to(at::kDouble)).abs();
+    const auto scale = a[i].second.to(at::kDouble).abs().clamp_min(1.0);
+    worst = std::max(worst, (d / scale).max().item<double>());
+  }
+  return worst;
+}
+
+TEST(TrainerDistributed, TwoRanksEqualOneRankWithAndWithoutZero1) {
+  test::ScratchDir tmp;
+  const auto cfg = tmp.path() / "train.yaml";
+  io::write_file_atomic(cfg, config_text(4, "  distributed: {timeout_s: 60}\n"));
+  // The same global batch: one rank accumulating 2 clips, or 2 ranks with one clip each.
+  const std::vector<std::string> common{"--set", "train.optim.pct_start=0.5", "--set", "model.prior.dropout=0"};
+  auto with = [&](std::vector<std::string> v) {
+    v.insert(v.begin(), common.begin(), common.end());
+    return v;
+  };
+  const auto one = train_job(1, cfg, tmp.path() / "one", with({"--set", "train.batch_size=1", "--set", "train.accumulation=2"}));
+  const auto dp = train_job(2, cfg, tmp.path() / "dp", with({"--set", "train.batch_size=2", "--set", "train.accumulation=1"}));
+  const auto zero = train_job(2, cfg, tmp.path() / "zero",
+                              with({"--set", "train.batch_size=2", "--set", "train.accumulation=1", "--set", "train.distributed.zero1=true"}));
+  ASSERT_FALSE(one.empty());
+  ASSERT_FALSE(dp.empty());
+  ASSERT_FALSE(zero.empty());
+  const double d_dp = max_relative_difference(one, dp), d_zero = max_relative_difference(one, zero);
+  std::printf("1 rank vs 2 ranks after 4 steps: max relative parameter difference %.3g (data parallel), %.3g (ZeRO-1)\n", d_dp, d_zero);
+  EXPECT_LE(d_dp, 1e-5);
+  EXPECT_LE(d_zero, 1e-5);
+  EXPECT_TRUE(fs::exists(tmp.path() / "zero" / "checkpoints" / "step_00000004" / "optimizer.rank1-of-2.safetensors"));
+
+  // Resume in both modes: 2 steps, stop, resume to 4 = the uninterrupted 2-rank runs.
+  for (const auto& [mode, reference] : {std::make_pair(std::string("false"), dp), std::make_pair(std::string("true"), zero)}) {
+    const auto out = tmp.path() / ("resume_" + mode);
+    const auto args = with({"--set", "train.batch_size=2", "--set", "train.accumulation=1", "--set", "train.distributed.zero1=" + mode});
+    auto first = args;
+    first.insert(first.end(), {"--stop-after", "2"});
+    train_job(2, cfg, out, first);
+    auto second = args;
+    second.insert(second.end(), {"--resume", "auto"});
+    const auto resumed = train_job(2, cfg, out, second);
+    const double d = max_relative_difference(reference, resumed);
+    std::printf("2 ranks, zero1=%s: resumed (2 + 2 steps) vs uninterrupted: max relative difference %.3g\n", mode.c_str(), d);
+    EXPECT_LE(d, 1e-6) << "zero1=" << mode;
+  }
+  // Another world size is refused with a clear message.
+  const auto out = tmp.path() / "resume_false";
+  const auto codes = wait_ranks(start_ranks(1, {"--config", cfg.string(), "--output", out.string(), "--resume", "auto", "--no-progress",
+                                                "--set", "train.optim.pct_start=0.5", "--set", "model.prior.dropout=0"},
+                                            out / "logs1"),
+                                std::chrono::seconds(60));
+  EXPECT_NE(codes[0], 0);
+  EXPECT_NE(read_text(out / "logs1" / "rank0.log").find("written by 2 rank(s)"), std::string::npos) << read_text(out / "logs1" / "rank0.log");
+}
+
+TEST(TrainerDistributed, KilledRankMakesTheOtherFailNotHang) {
+  test::ScratchDir tmp;
+  const auto cfg = tmp.path() / "train.yaml";
+  io::write_file_atomic(cfg, config_text(200, "  distributed: {timeout_s: 10}\n"));
+  const auto out = tmp.path() / "run";
+  const auto pids = start_ranks(2, {"--config", cfg.string(), "--output", out.string(), "--no-progress", "--threads", "1", "--set",
+                                    "train.batch_size=2", "--set", "train.accumulation=1", "--set", "train.checkpoint_every=1000"},
+                                out / "logs");
+  // Wait for the first step, then kill rank 1.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  while (std::chrono::steady_clock::now() < deadline && read_text(out / "metrics.csv").find("\n0,") == std::string::npos)
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  ::kill(pids[1], SIGKILL);
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto codes = wait_ranks({pids[0]}, std::chrono::seconds(60));
+  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ::waitpid(pids[1], nullptr, 0);
+  const auto log = read_text(out / "logs" / "rank0.log");
+  EXPECT_GT(codes[0], 0) << "rank 0 must exit with an error, not hang or be killed\n" << log;
+  std::printf("rank 1 killed: rank 0 exited with status %d after %.1f s (timeout 10 s)\n", codes[0], waited);
+  EXPECT_LT(waited, 30.0);
+  EXPECT_NE(log.find("rank 0 of 2"), std::string::npos) << log;
 }
 #endif
 

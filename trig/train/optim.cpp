@@ -167,6 +167,41 @@ void AdamW::load_state_dict(const io::NamedTensors& list, const std::string& sou
   }
 }
 
+io::NamedTensors AdamW::flat_state_dict(int64_t length) const {
+  auto exp_avg = at::zeros({length}), exp_avg_sq = at::zeros({length});
+  int64_t at = 0;
+  double step = 0;
+  for (size_t i = 0; i < slices_.size(); ++i) {
+    const int64_t n = slices_[i].length;
+    TORCH_CHECK(at + n <= length, "AdamW::flat_state_dict: ", length, " elements are fewer than the shard holds");
+    exp_avg.narrow(0, at, n).copy_(state_[i].exp_avg);
+    exp_avg_sq.narrow(0, at, n).copy_(state_[i].exp_avg_sq);
+    step = std::max(step, state_[i].step);
+    at += n;
+  }
+  return {{"exp_avg", exp_avg}, {"exp_avg_sq", exp_avg_sq}, {"step", at::scalar_tensor(step, at::kDouble)}};
+}
+
+void AdamW::load_flat_state_dict(const io::NamedTensors& tensors, const std::string& source) {
+  const auto* exp_avg = io::find_tensor(tensors, "exp_avg");
+  const auto* exp_avg_sq = io::find_tensor(tensors, "exp_avg_sq");
+  const auto* step = io::find_tensor(tensors, "step");
+  TRIG_CHECK(exp_avg && exp_avg_sq && step, source, "optimizer", "a ZeRO-1 shard needs exp_avg, exp_avg_sq and step");
+  int64_t total = 0;
+  for (const auto& s : slices_) total += s.length;
+  TRIG_CHECK(exp_avg->numel() >= total && exp_avg_sq->numel() == exp_avg->numel(), source, "exp_avg", "shard of ",
+             exp_avg->numel(), " elements, this rank's slices hold ", total, " (a different model or world size)");
+  at::NoGradGuard no_grad;
+  int64_t at = 0;
+  for (size_t i = 0; i < slices_.size(); ++i) {
+    const int64_t n = slices_[i].length;
+    state_[i].exp_avg.copy_(exp_avg->narrow(0, at, n));
+    state_[i].exp_avg_sq.copy_(exp_avg_sq->narrow(0, at, n));
+    state_[i].step = step->item<double>();
+    at += n;
+  }
+}
+
 int64_t AdamW::num_decay() const {
   int64_t n = 0;
   for (const auto& s : slices_) n += decays(s.parameter) ? 1 : 0;

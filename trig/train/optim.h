@@ -110,6 +110,13 @@ class AdamW {
   // Strict: every slice's tensors must be present with the right sizes; errors name `source`.
   void load_state_dict(const io::NamedTensors& tensors, const std::string& source);
 
+  // ZeRO-1 shard state: the slices' exp_avg / exp_avg_sq concatenated in slice order and zero-padded
+  // to `length` elements ("exp_avg", "exp_avg_sq"), plus "step" (every slice has taken the same number
+  // of steps, as ZeRO-1 gives every parameter a gradient). Equal sizes on all ranks, so they can be
+  // gathered.
+  io::NamedTensors flat_state_dict(int64_t length) const;
+  void load_flat_state_dict(const io::NamedTensors& tensors, const std::string& source);
+
   const std::vector<Slice>& slices() const { return slices_; }
   int64_t num_decay() const;     // parameters (slices) with weight decay
   int64_t num_no_decay() const;

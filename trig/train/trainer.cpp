@@ -14,6 +14,7 @@
 #include "trig/core/error.h"
 #include "trig/core/log.h"
 #include "trig/model/weights.h"
+#include "trig/train/distributed.h"
 #include "trig/train/scalar_log.h"
 
 namespace trig::train {
@@ -82,8 +83,14 @@ Trainer::Trainer(const Config& config, RunOptions run) : config_(config), run_(s
   model_options_ = read_options<model::ModelOptions>(config_, "model");
   data_options_ = read_options<data::DataOptions>(config_, "data");
   if (config_.has("val_data")) val_options_ = read_options<data::DataOptions>(config_, "val_data");
-  TRIG_CHECK(!options_.distributed.zero1 || run_.communicator, config_.origin("train.distributed.zero1"), "train.distributed.zero1",
-             "ZeRO-1 needs a multi-process run");
+  comm_ = run_.communicator;
+  if (comm_) {
+    state_.world_size = comm_->world_size();
+    is_root_ = comm_->rank() == 0;
+  }
+  TRIG_CHECK(!options_.distributed.zero1 || distributed(), config_.origin("train.distributed.zero1"), "train.distributed.zero1",
+             "ZeRO-1 shards the optimizer across ranks and needs a multi-process run (WORLD_SIZE > 1)");
+  state_.zero1 = options_.distributed.zero1;
 
   // Seeding before construction makes the initial weights a function of train.seed alone.
   at::manual_seed(options_.seed);
@@ -100,9 +107,18 @@ Trainer::Trainer(const Config& config, RunOptions run) : config_(config), run_(s
   model_->to(run_.device);
   for (const auto& item : model_->named_parameters(true))
     if (item.value().requires_grad()) parameters_.push_back({item.key(), item.value()});
-  optimizer_ = std::make_unique<AdamW>(parameters_, options_.optim);
+  if (options_.distributed.zero1) {
+    setup_zero1();
+  } else {
+    optimizer_ = std::make_unique<AdamW>(parameters_, options_.optim);
+  }
   schedule_ = std::make_unique<LearningRateSchedule>(options_.optim, options_.steps);
   state_.total_steps = options_.steps;
+  if (distributed()) {
+    broadcast_model();  // rank 0's initial weights everywhere
+    // Per-rank random streams (prior dropout) after the identical initialisation.
+    at::manual_seed(static_cast<uint64_t>(data::mix_seed(static_cast<uint64_t>(options_.seed), static_cast<uint64_t>(comm_->rank()), 7)));
+  }
 
   if (!run_.resume.empty()) {
     std::optional<fs::path> folder;
@@ -128,9 +144,18 @@ void Trainer::resume_from(const fs::path& folder) {
              state_.world_size, c.state.zero1 != options_.distributed.zero1 ? " and a different train.distributed.zero1" : "",
              " (resume with the same world size and ZeRO setting)");
   model::load_state_dict(*model_, c.model, (folder / "model.safetensors").string());
-  TRIG_CHECK(c.optimizer.size() == 1, folder.string(), "optimizer", "expected one optimizer state file");
-  optimizer_->load_state_dict(c.optimizer[0], (folder / "optimizer.safetensors").string());
-  cpu_generator().set_state(c.rng);
+  const int64_t rank = comm_ ? comm_->rank() : 0;
+  if (options_.distributed.zero1) {
+    TRIG_CHECK(static_cast<int64_t>(c.optimizer.size()) == state_.world_size, folder.string(), "optimizer", c.optimizer.size(),
+               " optimizer shards for ", state_.world_size, " ranks");
+    optimizer_->load_flat_state_dict(c.optimizer[static_cast<size_t>(rank)], folder.string() + " (optimizer shard of rank " +
+                                                                                  std::to_string(rank) + ")");
+  } else {
+    TRIG_CHECK(c.optimizer.size() == 1, folder.string(), "optimizer", "expected one optimizer state file");
+    optimizer_->load_state_dict(c.optimizer[0], (folder / "optimizer.safetensors").string());
+  }
+  // One generator state per rank (a [world_size, n] tensor when several ranks wrote it).
+  cpu_generator().set_state(c.rng.dim() == 2 ? c.rng[rank].clone() : c.rng);
   state_ = c.state;
   spdlog::info("resumed from {} at step {} (sample {})", folder.string(), state_.step, state_.samples);
 }
@@ -180,8 +205,25 @@ StepResult Trainer::train_step(const std::vector<data::Batch>& micro_batches) {
     }
     (loss / static_cast<double>(n)).backward();
   }
+  if (distributed()) {
+    // One small all-reduce agrees on the logged terms (mean over ranks), on skipping (any rank's
+    // non-finite loss skips the step everywhere) and on stopping (a signal seen by any rank).
+    const auto names = loss_term_names();
+    auto packed = at::zeros({static_cast<int64_t>(names.size()) + 2}, at::kDouble);
+    for (size_t i = 0; i < names.size(); ++i) {
+      const auto it = r.terms.find(names[i]);
+      packed[static_cast<int64_t>(i)] = it == r.terms.end() ? std::numeric_limits<double>::quiet_NaN() : it->second;
+    }
+    packed[static_cast<int64_t>(names.size())] = r.skipped ? 1.0 : 0.0;
+    packed[static_cast<int64_t>(names.size()) + 1] = g_stop_requested.load() ? 1.0 : 0.0;
+    comm_->all_reduce_sum(packed);
+    const auto world = static_cast<double>(comm_->world_size());
+    for (size_t i = 0; i < names.size(); ++i) r.terms[names[i]] = packed[static_cast<int64_t>(i)].item<double>() / world;
+    r.skipped = packed[static_cast<int64_t>(names.size())].item<double>() > 0;
+    stop_agreed_ = stop_agreed_ || packed[static_cast<int64_t>(names.size()) + 1].item<double>() > 0;
+  }
   if (!r.skipped) {
-    r.grad_norm = clip_grad_norm(parameters_, options_.optim.clip_grad_norm);
+    r.grad_norm = distributed() ? synchronise_and_clip_gradients() : clip_grad_norm(parameters_, options_.optim.clip_grad_norm);
     r.skipped = !std::isfinite(r.grad_norm);
   }
   if (r.skipped) {
@@ -194,10 +236,95 @@ StepResult Trainer::train_step(const std::vector<data::Batch>& micro_batches) {
                state_.nonfinite_in_a_row, " steps in a row had a non-finite loss or gradient; stopping (the last checkpoint is intact)");
   } else {
     optimizer_->step(sv.lr, sv.beta1);
+    if (options_.distributed.zero1) all_gather_parameters();
     state_.nonfinite_in_a_row = 0;
   }
   ++state_.step;
   return r;
+}
+
+bool Trainer::distributed() const { return comm_ && comm_->world_size() > 1; }
+
+void Trainer::broadcast_model() {
+  std::vector<at::Tensor> tensors;
+  for (const auto& p : model_->parameters(true)) tensors.push_back(p.detach());
+  for (const auto& b : model_->buffers(true)) tensors.push_back(b);
+  at::NoGradGuard no_grad;
+  comm_->broadcast(tensors, 0, options_.distributed.bucket_mb << 20);
+}
+
+void Trainer::setup_zero1() {
+  const int64_t world = comm_->world_size(), rank = comm_->rank();
+  offsets_.clear();
+  flat_length_ = 0;
+  for (const auto& p : parameters_) {
+    offsets_.push_back(flat_length_);
+    flat_length_ += p.param.numel();
+  }
+  shard_length_ = (flat_length_ + world - 1) / world;
+  const int64_t lo = rank * shard_length_, hi = std::min(flat_length_, lo + shard_length_);
+  std::vector<AdamW::Slice> slices;
+  for (size_t i = 0; i < parameters_.size(); ++i) {
+    const int64_t a = std::max(lo, offsets_[i]), b = std::min(hi, offsets_[i] + parameters_[i].param.numel());
+    if (a < b) {
+      slices.push_back({parameters_[i], a - offsets_[i], b - a});
+      slice_starts_.push_back(a);
+    }
+  }
+  optimizer_ = std::make_unique<AdamW>(std::move(slices), options_.optim);
+  spdlog::info("ZeRO-1: {} parameters in {} shards of {} elements; rank {} updates {} slices", flat_length_, world, shard_length_, rank,
+               optimizer_->slices().size());
+}
+
+double Trainer::synchronise_and_clip_gradients() {
+  at::NoGradGuard no_grad;
+  // Every rank needs the same bucket layout: a parameter without a gradient gets zeros.
+  std::vector<at::Tensor> grads;
+  for (auto& p : parameters_) {
+    auto& g = p.param.mutable_grad();
+    if (!g.defined()) g = at::zeros_like(p.param);
+    else if (!g.is_contiguous()) g = g.contiguous();
+    grads.push_back(g);
+  }
+  const double max_norm = options_.optim.clip_grad_norm;
+  if (!options_.distributed.zero1) {
+    comm_->all_reduce_mean(grads, options_.distributed.bucket_mb << 20);
+    return clip_grad_norm(parameters_, max_norm);
+  }
+  // ZeRO-1: reduce-scatter the flat gradient; this rank keeps the mean of its shard only.
+  auto flat = at::zeros({shard_length_ * comm_->world_size()}, grads.front().options());
+  for (size_t i = 0; i < grads.size(); ++i) flat.narrow(0, offsets_[i], grads[i].numel()).copy_(grads[i].view({-1}));
+  const auto shard = comm_->reduce_scatter_mean(flat);
+  const int64_t lo = comm_->rank() * shard_length_;
+  const auto& slices = optimizer_->slices();
+  for (size_t k = 0; k < slices.size(); ++k) {
+    const auto& s = slices[k];
+    s.parameter.param.grad().view({-1}).narrow(0, s.offset, s.length).copy_(shard.narrow(0, slice_starts_[k] - lo, s.length));
+  }
+  auto sq = shard.to(at::kDouble).pow(2).sum();
+  comm_->all_reduce_sum(sq);
+  const double norm = std::sqrt(sq.item<double>());
+  if (std::isfinite(norm) && max_norm > 0) {
+    const double coef = std::min(1.0, max_norm / (norm + 1e-6));
+    for (const auto& s : optimizer_->slices()) s.parameter.param.grad().view({-1}).narrow(0, s.offset, s.length).mul_(coef);
+  }
+  return norm;
+}
+
+void Trainer::all_gather_parameters() {
+  at::NoGradGuard no_grad;
+  const int64_t lo = comm_->rank() * shard_length_;
+  auto shard = at::zeros({shard_length_}, parameters_.front().param.options().requires_grad(false));
+  for (size_t i = 0; i < parameters_.size(); ++i) {
+    const auto& p = parameters_[i].param;
+    const int64_t a = std::max(lo, offsets_[i]), b = std::min(lo + shard_length_, offsets_[i] + p.numel());
+    if (a < b) shard.narrow(0, a - lo, b - a).copy_(p.detach().view({-1}).narrow(0, a - offsets_[i], b - a));
+  }
+  const auto full = comm_->all_gather(shard);
+  for (size_t i = 0; i < parameters_.size(); ++i) {
+    auto& p = parameters_[i].param;
+    p.detach().view({-1}).copy_(full.narrow(0, offsets_[i], p.numel()));
+  }
 }
 
 std::map<std::string, double> Trainer::validate() {
@@ -227,14 +354,29 @@ fs::path Trainer::save_checkpoint() {
   c.state = state_;
   c.model = model::state_dict(*model_);
   for (auto& [k, v] : c.model) v = v.to(at::kCPU);
-  auto opt = optimizer_->state_dict();
-  for (auto& [k, v] : opt) v = v.to(at::kCPU);
-  c.optimizer.push_back(std::move(opt));
   c.rng = cpu_generator().get_state();
+  if (options_.distributed.zero1) {
+    // Gather every rank's shard state (equal sizes) so that rank 0 can write them all.
+    const auto mine = optimizer_->flat_state_dict(shard_length_);
+    const auto exp_avg = comm_->all_gather(*io::find_tensor(mine, "exp_avg")).chunk(comm_->world_size());
+    const auto exp_avg_sq = comm_->all_gather(*io::find_tensor(mine, "exp_avg_sq")).chunk(comm_->world_size());
+    const auto steps = comm_->all_gather(io::find_tensor(mine, "step")->reshape({1}));
+    for (int64_t r = 0; r < comm_->world_size(); ++r)
+      c.optimizer.push_back({{"exp_avg", exp_avg[r].cpu()}, {"exp_avg_sq", exp_avg_sq[r].cpu()}, {"step", steps[r].cpu().reshape({})}});
+  } else {
+    auto opt = optimizer_->state_dict();
+    for (auto& [k, v] : opt) v = v.to(at::kCPU);
+    c.optimizer.push_back(std::move(opt));
+  }
+  if (distributed()) c.rng = comm_->all_gather(c.rng.unsqueeze(0));  // [world_size, n]: one stream per rank
   c.config_yaml = config_.to_yaml();
   const auto dir = run_.output / "checkpoints";
-  const auto folder = write_checkpoint(dir, c);
-  prune_checkpoints(dir, options_.keep_checkpoints);
+  fs::path folder = dir / checkpoint_name(state_.step);
+  if (is_root_) {
+    folder = write_checkpoint(dir, c);
+    prune_checkpoints(dir, options_.keep_checkpoints);
+  }
+  if (distributed()) comm_->barrier();  // nobody runs ahead of a checkpoint that is still being written
   return folder;
 }
 
@@ -247,7 +389,8 @@ RunResult Trainer::run() {
              options_.batch_size, " is not divisible by the ", world, " ranks");
   const int64_t per_rank = options_.batch_size / world;
   const int64_t per_step = options_.batch_size * options_.accumulation;
-  auto loader = data::make_training_loader(data_options_, state_.samples / world, 0, world);
+  const int64_t rank = comm_ ? comm_->rank() : 0;
+  auto loader = data::make_training_loader(data_options_, state_.samples / world, rank, world);
 
   std::vector<std::string> columns = loss_term_names();
   columns.insert(columns.end(), {"lr", "grad_norm", "skipped", "step_seconds", "clips_per_second"});
@@ -264,7 +407,7 @@ RunResult Trainer::run() {
                model_options_.name, options_.steps, per_step, data_options_.clip.frames,
                data_options_.clip.cameras.empty() ? std::string("all") : std::to_string(data_options_.clip.cameras.size()),
                options_.accumulation > 1 ? ", " + std::to_string(options_.accumulation) + " accumulated" : "", parameters_.size(),
-               optimizer_->num_decay(), run_.output.string());
+               std::count_if(parameters_.begin(), parameters_.end(), decays), run_.output.string());
 
   const auto start = std::chrono::steady_clock::now();
   const int64_t first_step = state_.step;
@@ -272,7 +415,8 @@ RunResult Trainer::run() {
   bool saved_at_current = false;
   const bool tty = ::isatty(STDERR_FILENO) != 0;
   while (state_.step < options_.steps) {
-    if (g_stop_requested.load() || (run_.stop_after >= 0 && state_.step >= run_.stop_after)) {
+    const bool stop = distributed() ? stop_agreed_ : g_stop_requested.load();
+    if (stop || (run_.stop_after >= 0 && state_.step >= run_.stop_after)) {
       result.interrupted = true;
       break;
     }
@@ -326,14 +470,14 @@ RunResult Trainer::run() {
                      r.lr, r.grad_norm, dt, format_duration(eta), r.skipped ? "  (skipped)" : "");
       }
     }
-    if (state_.step % options_.checkpoint_every == 0 && is_root_) {
+    if (state_.step % options_.checkpoint_every == 0) {
       result.last_checkpoint = save_checkpoint();
       saved_at_current = true;
-      tb->flush();
+      if (tb) tb->flush();
     }
   }
   if (run_.progress && tty && is_root_) std::fprintf(stderr, "\n");
-  if (!saved_at_current && is_root_ && state_.step > first_step) result.last_checkpoint = save_checkpoint();
+  if (!saved_at_current && state_.step > first_step) result.last_checkpoint = save_checkpoint();
   if (result.interrupted) {
     spdlog::info("stopped at step {}; checkpoint {} (continue with --resume auto)", state_.step, result.last_checkpoint.string());
   }
@@ -344,6 +488,11 @@ RunResult Trainer::run() {
       if (val_options_ && options_.val_every > 0) curves.push_back("val_loss");
       plot_loss_curve(run_.output / "metrics.csv", run_.output / "loss_curve.png", curves);
     }
+  }
+  if (distributed() && state_.step > first_step) {
+    const double mb = static_cast<double>(comm_->bytes_communicated()) / (1 << 20);
+    spdlog::info("rank {} put {:.2f} MiB into collectives in {} steps ({:.2f} MiB per step{})", comm_->rank(), mb, state_.step - first_step,
+                 mb / static_cast<double>(state_.step - first_step), options_.distributed.zero1 ? ", ZeRO-1" : "");
   }
   result.steps_done = state_.step;
   result.skipped_steps = state_.skipped_steps;

@@ -133,7 +133,15 @@ class Trainer {
 
  private:
   void resume_from(const std::filesystem::path& folder);
+  // Every rank calls it (ZeRO-1 shards and RNG states are gathered); rank 0 writes. Returns the folder.
   std::filesystem::path save_checkpoint();
+  bool distributed() const;
+  void setup_zero1();
+  // Gradients: averaged over ranks (all-reduce, or reduce-scatter into this rank's ZeRO-1 shard), then
+  // clipped; returns the global norm before clipping.
+  double synchronise_and_clip_gradients();
+  void all_gather_parameters();  // ZeRO-1: every rank's updated shard to all ranks
+  void broadcast_model();
   std::map<std::string, double> validate();
   at::Tensor forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches);
 
@@ -149,6 +157,13 @@ class Trainer {
   std::unique_ptr<LearningRateSchedule> schedule_;
   TrainState state_;
   bool is_root_ = true;
+  std::shared_ptr<Communicator> comm_;
+  bool stop_agreed_ = false;  // a stop request seen by any rank (agreed at each step)
+  // ZeRO-1: parameter i covers [offsets_[i], offsets_[i] + numel) of the flat index space, which is
+  // split into world_size shards of shard_length_ elements (the last zero-padded).
+  std::vector<int64_t> offsets_;
+  int64_t flat_length_ = 0, shard_length_ = 0;
+  std::vector<int64_t> slice_starts_;  // flat index of each of this rank's optimizer slices
 };
 
 }  // namespace trig::train

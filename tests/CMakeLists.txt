@@ -1,4 +1,4 @@
-add_library(trig_test_support STATIC support/shared_data.cpp)
+add_library(trig_test_support STATIC support/shared_data.cpp support/process.cpp)
 target_include_directories(trig_test_support PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(trig_test_support PUBLIC trig_core GTest::gtest)
 target_compile_definitions(trig_test_support PRIVATE TRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

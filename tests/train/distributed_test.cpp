@@ -26,6 +26,7 @@
 #include <thread>
 #include <vector>
 
+#include "tests/support/process.h"
 #include "tests/support/shared_data.h"
 #include "trig/core/error.h"
 #include "trig/train/distributed.h"
@@ -222,26 +223,6 @@ TEST(Communicator, RejectsBadArguments) {
 // Several processes
 
 // A TCP port that was free a moment ago (bind to port 0 and ask).
-int free_port() {
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  EXPECT_GE(fd, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  addr.sin_port = 0;
-  EXPECT_EQ(bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)), 0);
-  socklen_t len = sizeof(addr);
-  EXPECT_EQ(getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len), 0);
-  close(fd);
-  return ntohs(addr.sin_port);
-}
-
-std::string read_text(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 // key=value lines a worker wrote when it finished without failures.
 std::map<std::string, std::string> read_result(const fs::path& path) {
@@ -268,18 +249,9 @@ struct WorkerOutcome {
 std::vector<WorkerOutcome> run_workers(const std::string& scenario, int world, const fs::path& dir,
                                        std::chrono::seconds limit, std::vector<int> wait_for = {}) {
   const std::string exe = fs::read_symlink("/proc/self/exe").string();
-  const int port = free_port();
-  std::vector<std::string> base_env;
-  for (char** e = environ; *e != nullptr; ++e) {
-    const std::string kv = *e;
-    const std::string key = kv.substr(0, kv.find('='));
-    // Launcher and gtest sharding variables of this process must not leak into the workers.
-    if (key == "RANK" || key == "WORLD_SIZE" || key == "LOCAL_RANK" || key.rfind("MASTER_", 0) == 0 ||
-        key.rfind("SLURM_", 0) == 0 || key.rfind("GTEST_", 0) == 0 || key.rfind("TRIG_DIST_", 0) == 0) {
-      continue;
-    }
-    base_env.push_back(kv);
-  }
+  const int port = test::free_port();
+  // Launcher and gtest sharding variables of this process must not leak into the workers.
+  const auto base_env = test::environment_without_launcher({"GTEST_", "TRIG_DIST_"});
   std::vector<pid_t> pids;
   std::vector<WorkerOutcome> outcomes(world);
   for (int r = 0; r < world; ++r) {
@@ -292,22 +264,7 @@ std::vector<WorkerOutcome> run_workers(const std::string& scenario, int world, c
     env.push_back("LOCAL_RANK=" + std::to_string(r));
     env.push_back("MASTER_ADDR=127.0.0.1");
     env.push_back("MASTER_PORT=" + std::to_string(port));
-    std::vector<char*> envp;
-    for (auto& s : env) envp.push_back(s.data());
-    envp.push_back(nullptr);
-    std::string arg0 = exe, arg1 = "--gtest_filter=DistWorker.Run";
-    char* argv[] = {arg0.data(), arg1.data(), nullptr};
-
-    const std::string log = (dir / ("rank" + std::to_string(r) + ".log")).string();
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
-    pid_t pid = -1;
-    const int rc = posix_spawn(&pid, exe.c_str(), &actions, nullptr, argv, envp.data());
-    posix_spawn_file_actions_destroy(&actions);
-    EXPECT_EQ(rc, 0) << "posix_spawn failed";
-    pids.push_back(rc == 0 ? pid : -1);
+    pids.push_back(test::spawn_process(exe, {"--gtest_filter=DistWorker.Run"}, env, dir / ("rank" + std::to_string(r) + ".log")));
   }
 
   if (wait_for.empty()) {
@@ -340,7 +297,7 @@ std::vector<WorkerOutcome> run_workers(const std::string& scenario, int world, c
       outcomes[r].timed_out = !expected;
     }
     const fs::path prefix = dir / ("rank" + std::to_string(r));
-    outcomes[r].log = read_text(prefix.string() + ".log");
+    outcomes[r].log = test::read_text(prefix.string() + ".log");
     outcomes[r].result = read_result(prefix.string() + ".result");
   }
   return outcomes;
@@ -413,7 +370,7 @@ TEST(CommunicatorTwoRanks, MissingPeerFailsTheRendezvous) {
     DistributedEnv env;
     env.rank = rank;
     env.world_size = 2;
-    env.master_port = free_port();
+    env.master_port = test::free_port();
     const auto start = Clock::now();
     try {
       Communicator::create(env, c10::Device(c10::kCPU), milliseconds(1000));

@@ -2,11 +2,7 @@
 // non-finite steps, the logs, and trig_train's command line (trig/train/trainer.h, tools/trig_train).
 
 #include <gtest/gtest.h>
-#include <fcntl.h>
-#include <netinet/in.h>
 #include <signal.h>
-#include <spawn.h>
-#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -16,6 +12,7 @@
 #include <limits>
 #include <thread>
 
+#include "tests/support/process.h"
 #include "tests/support/shared_data.h"
 #include "trig/data/synth.h"
 #include "trig/io/file.h"
@@ -300,56 +297,20 @@ TEST(TrainerTool, TrainsWritesLogsAndStopsCleanlyOnSigint) {
 
 // ---- several ranks: trig_train processes on loopback (Gloo) ----
 
-int free_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  addr.sin_port = 0;
-  ::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr));
-  socklen_t len = sizeof(addr);
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
-  const int port = ntohs(addr.sin_port);
-  ::close(fd);
-  return port;
-}
-
-extern "C" char** environ;
-
 // Starts `world` ranks of trig_train with `args`; each rank's output goes to <log_dir>/rank<r>.log.
 std::vector<pid_t> start_ranks(int world, const std::vector<std::string>& args, const fs::path& log_dir) {
   const std::string tool = std::string(TRIG_TOOLS_DIR) + "/trig_train";
-  const int port = free_port();
+  const int port = test::free_port();
   fs::create_directories(log_dir);
   std::vector<pid_t> pids;
   for (int r = 0; r < world; ++r) {
-    std::vector<std::string> env;
-    for (char** e = environ; *e != nullptr; ++e) {
-      const std::string kv = *e, key = kv.substr(0, kv.find('='));
-      if (key == "RANK" || key == "WORLD_SIZE" || key == "LOCAL_RANK" || key.rfind("MASTER_", 0) == 0 || key.rfind("SLURM_", 0) == 0) continue;
-      env.push_back(kv);
-    }
+    auto env = test::environment_without_launcher();
     if (world > 1) {
       for (const auto& kv : {"RANK=" + std::to_string(r), "WORLD_SIZE=" + std::to_string(world), "LOCAL_RANK=" + std::to_string(r),
                              std::string("MASTER_ADDR=127.0.0.1"), "MASTER_PORT=" + std::to_string(port)})
         env.push_back(kv);
     }
-    std::vector<char*> envp, argv;
-    for (auto& s : env) envp.push_back(s.data());
-    envp.push_back(nullptr);
-    std::vector<std::string> all{tool};
-    all.insert(all.end(), args.begin(), args.end());
-    for (auto& s : all) argv.push_back(s.data());
-    argv.push_back(nullptr);
-    const std::string log = (log_dir / ("rank" + std::to_string(r) + ".log")).string();
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
-    pid_t pid = -1;
-    EXPECT_EQ(posix_spawn(&pid, tool.c_str(), &actions, nullptr, argv.data(), envp.data()), 0);
-    posix_spawn_file_actions_destroy(&actions);
-    pids.push_back(pid);
+    pids.push_back(test::spawn_process(tool, args, env, log_dir / ("rank" + std::to_string(r) + ".log")));
   }
   return pids;
 }
@@ -379,18 +340,13 @@ std::vector<int> wait_ranks(const std::vector<pid_t>& pids, std::chrono::seconds
   return codes;
 }
 
-std::string read_text(const fs::path& p) {
-  std::ifstream f(p);
-  return std::string(std::istreambuf_iterator<char>(f), {});
-}
-
 // Runs a training job on `world` ranks and returns the final weights.
 io::NamedTensors train_job(int world, const fs::path& cfg, const fs::path& out, const std::vector<std::string>& extra) {
   std::vector<std::string> args{"--config", cfg.string(), "--output", out.string(), "--no-progress", "--threads", "1"};
   args.insert(args.end(), extra.begin(), extra.end());
   const auto codes = wait_ranks(start_ranks(world, args, out / "logs"), std::chrono::seconds(240));
   for (int r = 0; r < world; ++r)
-    EXPECT_EQ(codes[r], 0) << "rank " << r << ":\n" << read_text(out / "logs" / ("rank" + std::to_string(r) + ".log"));
+    EXPECT_EQ(codes[r], 0) << "rank " << r << ":\n" << test::read_text(out / "logs" / ("rank" + std::to_string(r) + ".log"));
   const auto latest = latest_checkpoint(out / "checkpoints");
   if (!latest) return {};
   return model::read_weights(*latest);
@@ -452,7 +408,7 @@ TEST(TrainerDistributed, TwoRanksEqualOneRankWithAndWithoutZero1) {
                                             out / "logs1"),
                                 std::chrono::seconds(60));
   EXPECT_NE(codes[0], 0);
-  EXPECT_NE(read_text(out / "logs1" / "rank0.log").find("written by 2 rank(s)"), std::string::npos) << read_text(out / "logs1" / "rank0.log");
+  EXPECT_NE(test::read_text(out / "logs1" / "rank0.log").find("written by 2 rank(s)"), std::string::npos) << test::read_text(out / "logs1" / "rank0.log");
 }
 
 TEST(TrainerDistributed, KilledRankMakesTheOtherFailNotHang) {
@@ -465,14 +421,14 @@ TEST(TrainerDistributed, KilledRankMakesTheOtherFailNotHang) {
                                 out / "logs");
   // Wait for the first step, then kill rank 1.
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
-  while (std::chrono::steady_clock::now() < deadline && read_text(out / "metrics.csv").find("\n0,") == std::string::npos)
+  while (std::chrono::steady_clock::now() < deadline && test::read_text(out / "metrics.csv").find("\n0,") == std::string::npos)
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   ::kill(pids[1], SIGKILL);
   const auto t0 = std::chrono::steady_clock::now();
   const auto codes = wait_ranks({pids[0]}, std::chrono::seconds(60));
   const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   ::waitpid(pids[1], nullptr, 0);
-  const auto log = read_text(out / "logs" / "rank0.log");
+  const auto log = test::read_text(out / "logs" / "rank0.log");
   EXPECT_GT(codes[0], 0) << "rank 0 must exit with an error, not hang or be killed\n" << log;
   std::printf("rank 1 killed: rank 0 exited with status %d after %.1f s (timeout 10 s)\n", codes[0], waited);
   EXPECT_LT(waited, 30.0);

@@ -96,30 +96,29 @@ at::Tensor geodesic_angle(const at::Tensor& rotation_a, const at::Tensor& rotati
   return at::atan2(sin2, cos2);
 }
 
-PosePairs trajectory_pairs(int64_t frames, int64_t cameras, bool front_camera_only) {
+namespace {
+
+// Ordered pairs (i, j), i ≠ j, of time-major views s = t·C + c that `keep(ti, ci, tj, cj)` accepts.
+template <class Keep>
+PosePairs view_pairs(int64_t frames, int64_t cameras, Keep keep) {
   std::vector<int64_t> first, second;
-  const int64_t cams = front_camera_only ? std::min<int64_t>(1, cameras) : cameras;
-  for (int64_t c = 0; c < cams; ++c)
-    for (int64_t ti = 0; ti < frames; ++ti)
-      for (int64_t tj = 0; tj < frames; ++tj)
-        if (ti != tj) {
-          first.push_back(ti * cameras + c);
-          second.push_back(tj * cameras + c);
-        }
+  for (int64_t i = 0; i < frames * cameras; ++i)
+    for (int64_t j = 0; j < frames * cameras; ++j)
+      if (i != j && keep(i / cameras, i % cameras, j / cameras, j % cameras)) {
+        first.push_back(i);
+        second.push_back(j);
+      }
   return {at::tensor(first, at::kLong), at::tensor(second, at::kLong)};
 }
 
+}  // namespace
+
+PosePairs trajectory_pairs(int64_t frames, int64_t cameras, bool front_camera_only) {
+  return view_pairs(frames, cameras, [&](int64_t, int64_t ci, int64_t, int64_t cj) { return ci == cj && (!front_camera_only || ci == 0); });
+}
+
 PosePairs rig_pairs(int64_t frames, int64_t cameras, bool first_frame_only) {
-  std::vector<int64_t> first, second;
-  const int64_t times = first_frame_only ? std::min<int64_t>(1, frames) : frames;
-  for (int64_t t = 0; t < times; ++t)
-    for (int64_t ci = 0; ci < cameras; ++ci)
-      for (int64_t cj = 0; cj < cameras; ++cj)
-        if (ci != cj) {
-          first.push_back(t * cameras + ci);
-          second.push_back(t * cameras + cj);
-        }
-  return {at::tensor(first, at::kLong), at::tensor(second, at::kLong)};
+  return view_pairs(frames, cameras, [&](int64_t ti, int64_t, int64_t tj, int64_t) { return ti == tj && (!first_frame_only || ti == 0); });
 }
 
 RelativePoseLoss relative_pose_loss(const at::Tensor& pred_cam_from_ref, const at::Tensor& gt_cam_from_ref,

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job on the embedded default: build TRIG, check the environment, render synthetic driving
 # scenes (6 surround cameras, exact depth, poses) in the prepared format, read them back through the
-# clip loader, train the tiny model on them (configs/train/synthetic_tiny.yaml, about 5 min on 2
+# clip loader, train the tiny model on them (configs/train/synthetic_tiny.yaml, about 4 min on 2
 # cores) with a PNG of its loss curve, then export the trained model to TorchScript and run it on a
 # scene. Output goes to ${TRIG_DEMO_OUT:-demo_out}.
 set -euo pipefail

@@ -45,9 +45,13 @@ done
 trap 'kill -INT "${pids[@]}" 2>/dev/null || true' INT TERM
 status=0
 for ((r = 0; r < N; r++)); do
-  if ! wait "${pids[r]}"; then
-    s=$?
-    (( status == 0 )) && status=$s && echo "$0: rank $r exited with status $s" >&2
+  s=0
+  wait "${pids[r]}" || s=$?
+  if (( s != 0 )); then
+    if (( status == 0 )); then
+      status=$s
+      echo "$0: rank $r exited with status $s" >&2
+    fi
     kill "${pids[@]}" 2>/dev/null || true
   fi
 done

@@ -411,6 +411,24 @@ TEST(TrainerDistributed, TwoRanksEqualOneRankWithAndWithoutZero1) {
   EXPECT_NE(test::read_text(out / "logs1" / "rank0.log").find("written by 2 rank(s)"), std::string::npos) << test::read_text(out / "logs1" / "rank0.log");
 }
 
+TEST(TrainerDistributed, LaunchLocalScriptStartsTheRanks) {
+  test::ScratchDir tmp;
+  const auto cfg = tmp.path() / "train.yaml";
+  io::write_file_atomic(cfg, config_text(2, "  distributed: {timeout_s: 60}\n"));
+  const std::string launch = "TRIG_TRAIN=" + std::string(TRIG_TOOLS_DIR) + "/trig_train MASTER_PORT=" + std::to_string(test::free_port()) +
+                             " bash " + (test::source_dir() / "scripts/launch_local.sh").string() + " 2 --config " + cfg.string() +
+                             " --no-progress --set train.optim.pct_start=0.75 --set train.accumulation=1 ";
+  const auto out = tmp.path() / "run";
+  EXPECT_EQ(run_command(launch + "--output " + out.string() + " --set train.batch_size=2 > " + (tmp.path() / "ok.log").string() + " 2>&1"), 0)
+      << test::read_text(tmp.path() / "ok.log");
+  const auto latest = latest_checkpoint(out / "checkpoints");
+  ASSERT_TRUE(latest.has_value());
+  EXPECT_EQ(read_checkpoint(*latest).state.world_size, 2);
+  EXPECT_TRUE(fs::exists(out / "rank1.log"));
+  // A failing rank (a global batch of 3 does not split over 2 ranks) makes the script fail.
+  EXPECT_NE(run_command(launch + "--output " + (tmp.path() / "bad").string() + " --set train.batch_size=3 > /dev/null 2>&1"), 0);
+}
+
 TEST(TrainerDistributed, KilledRankMakesTheOtherFailNotHang) {
   test::ScratchDir tmp;
   const auto cfg = tmp.path() / "train.yaml";

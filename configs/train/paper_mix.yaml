@@ -10,6 +10,7 @@
 _base_: ../model/trig_large.yaml
 model:
   prior: {type: decoupled, dropout: 0.1}
+  checkpoint_activations: true   # as VGGT trains; the step is ~1.3x slower, memory far lower
 data:
   seed: 0
   datasets:

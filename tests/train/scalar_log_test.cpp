@@ -448,6 +448,13 @@ TEST(ScalarLogPlot, LossCurveFromCsv) {
   ASSERT_EQ(image.rows, 480);
   EXPECT_GT(count_near(image, io::kPlotColours[0], 40), 300);
   EXPECT_GT(count_near(image, io::kPlotColours[1], 40), 100);  // joined across the empty cells
+  // With smoothing, a trailing-mean series follows each column that has enough values: loss (0), its
+  // mean (1), val_loss (2; 10 values, too few for a mean of 10).
+  plot_loss_curve(csv, dir / "smooth.png", {"loss", "val_loss"}, 10);
+  const cv::Mat smooth = cv::imread((dir / "smooth.png").string(), cv::IMREAD_COLOR);
+  EXPECT_GT(count_near(smooth, io::kPlotColours[1], 40), 300);
+  EXPECT_GT(count_near(smooth, io::kPlotColours[2], 40), 100);
+  EXPECT_LT(count_near(image, io::kPlotColours[2], 40), 20) << "no third series without smoothing";
   plot_loss_curve(csv, dir / "all.png", {});
   EXPECT_TRUE(std::filesystem::exists(dir / "all.png"));
   test::expect_error([&] { plot_loss_curve(csv, dir / "x.png", {"nope"}); }, "metrics.csv", "nope");

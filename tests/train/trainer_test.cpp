@@ -227,6 +227,58 @@ TEST(Trainer, NonFiniteBatchIsSkippedAndCounted) {
   EXPECT_EQ(t.state().skipped_steps, 3);
 }
 
+TEST(TrainConfigs, EveryRecipeParsesAndThePaperMixIsThePapers) {
+  const auto dir = test::source_dir() / "configs/train";
+  std::map<std::string, std::pair<model::ModelOptions, TrainOptions>> parsed;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    if (e.path().extension() != ".yaml") continue;
+    const auto cfg = Config::load(e.path().string());
+    const auto m = read_options<model::ModelOptions>(cfg, "model");
+    const auto t = read_options<TrainOptions>(cfg, "train");
+    const auto d = read_options<data::DataOptions>(cfg, "data");
+    EXPECT_FALSE(d.datasets.empty()) << e.path();
+    parsed[e.path().stem().string()] = {m, t};
+  }
+  ASSERT_EQ(parsed.size(), 8u);
+  // Paper, appendix "Training Details" and the dataset table.
+  const auto cfg = Config::load((dir / "paper_mix.yaml").string());
+  const auto& [m, t] = parsed.at("paper_mix");
+  EXPECT_EQ(m.name, "trig_large");
+  EXPECT_TRUE(m.backbone.frozen);
+  EXPECT_EQ(t.steps, 40000);
+  EXPECT_EQ(t.optim.lr, 1e-4);
+  EXPECT_EQ(t.optim.weight_decay, 0.05);
+  EXPECT_EQ(t.optim.beta1, 0.9);
+  EXPECT_EQ(t.optim.beta2, 0.95);
+  EXPECT_EQ(t.optim.pct_start, 0.1);
+  EXPECT_EQ(t.optim.div_factor, 100.0);
+  EXPECT_EQ(t.optim.final_div_factor, 100.0);
+  EXPECT_EQ(t.optim.anneal, "cos");
+  EXPECT_EQ(t.optim.clip_grad_norm, 1.0);
+  EXPECT_TRUE(t.distributed.zero1);
+  EXPECT_EQ(t.loss.pose, "decoupled");
+  const auto d = read_options<data::DataOptions>(cfg, "data");
+  std::vector<double> weights;
+  for (const auto& ds : d.datasets) weights.push_back(ds.weight);
+  EXPECT_EQ(weights, (std::vector<double>{6, 6, 5, 6, 77}));
+  EXPECT_EQ(d.resize.width, 518);
+  EXPECT_EQ(d.resize.height, 294);
+  // Each ablation changes its one thing and keeps the recipe.
+  EXPECT_EQ(parsed.at("ablation_vggt_pose_loss").second.loss.pose, "vggt");
+  EXPECT_EQ(parsed.at("ablation_no_rig").first.schedule, "no_rig");
+  EXPECT_EQ(parsed.at("ablation_frame_only").first.schedule, "frame_only");
+  EXPECT_EQ(parsed.at("ablation_global_only").first.schedule, "global_only");
+  EXPECT_EQ(parsed.at("ablation_rig3").first.rig_layers, (std::vector<int64_t>{0, 11, 23}));
+  EXPECT_EQ(parsed.at("ablation_omnivggt_prior").first.prior.type, "entangled");
+  for (const auto& [name, mt] : parsed) {
+    if (name.rfind("ablation_", 0) != 0) continue;
+    EXPECT_EQ(mt.second.steps, 40000) << name;
+    EXPECT_EQ(mt.second.optim.lr, 1e-4) << name;
+    EXPECT_EQ(mt.first.prior.dropout, m.prior.dropout) << name;
+    EXPECT_EQ(mt.first.checkpoint_activations, m.checkpoint_activations) << name;
+  }
+}
+
 TEST(Trainer, ConfigErrorsNameTheKey) {
   const auto text = config_text(5) + "trian: {steps: 3}\n";
   try {

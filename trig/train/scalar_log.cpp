@@ -350,7 +350,7 @@ void TensorBoardWriter::flush() {
 // ---- plot ------------------------------------------------------------------------------------------
 
 void plot_loss_curve(const std::filesystem::path& csv, const std::filesystem::path& png,
-                     const std::vector<std::string>& columns) {
+                     const std::vector<std::string>& columns, int64_t smooth) {
   const auto table = read_csv_columns(csv);
   const auto step = table.find("step");
   TRIG_CHECK(step != table.end(), csv.string(), "step", "no step column");
@@ -363,6 +363,25 @@ void plot_loss_curve(const std::filesystem::path& csv, const std::filesystem::pa
     const auto it = table.find(name);
     TRIG_CHECK(it != table.end(), csv.string(), name, "no such column");
     series.push_back({name, step->second, it->second});
+    std::vector<double> xs, ys;  // the finite values, in order
+    for (size_t i = 0; i < it->second.size(); ++i)
+      if (std::isfinite(it->second[i]) && std::isfinite(step->second[i])) {
+        xs.push_back(step->second[i]);
+        ys.push_back(it->second[i]);
+      }
+    if (smooth > 1 && static_cast<int64_t>(ys.size()) > 2 * smooth) {
+      io::PlotSeries mean{name + " (mean of " + std::to_string(smooth) + ")", {}, {}};
+      double sum = 0;
+      for (size_t i = 0; i < ys.size(); ++i) {
+        sum += ys[i];
+        if (i >= static_cast<size_t>(smooth)) sum -= ys[i - static_cast<size_t>(smooth)];
+        if (i + 1 >= static_cast<size_t>(smooth)) {
+          mean.xs.push_back(xs[i]);
+          mean.ys.push_back(sum / static_cast<double>(smooth));
+        }
+      }
+      series.push_back(std::move(mean));
+    }
   }
   io::plot_curves(png, series, "Training curves: " + csv.parent_path().filename().string(), "step", "value", true);
 }

@@ -86,7 +86,9 @@ double unix_time_now();
 
 // Draws columns of a CsvLog file against its step column (log y, empty cells skipped) into `png`;
 // empty `columns` means every column but "step". A column that is not in the file is a trig::Error.
+// With smooth > 1, each column with more than 2·smooth values also gets its trailing mean over the
+// last `smooth` values ("<name> (mean of N)"), which shows the trend of a noisy loss.
 void plot_loss_curve(const std::filesystem::path& csv, const std::filesystem::path& png,
-                     const std::vector<std::string>& columns);
+                     const std::vector<std::string>& columns, int64_t smooth = 0);
 
 }  // namespace trig::train

@@ -486,7 +486,7 @@ RunResult Trainer::run() {
     if (options_.plot && state_.step > 0) {
       std::vector<std::string> curves{"loss"};
       if (val_options_ && options_.val_every > 0) curves.push_back("val_loss");
-      plot_loss_curve(run_.output / "metrics.csv", run_.output / "loss_curve.png", curves);
+      plot_loss_curve(run_.output / "metrics.csv", run_.output / "loss_curve.png", curves, std::max<int64_t>(5, options_.steps / 15));
     }
   }
   if (distributed() && state_.step > first_step) {

@@ -58,6 +58,10 @@ int main(int argc, char** argv) {
     trig::train::Trainer trainer(config, run);
     trig::train::Trainer::install_signal_handlers();
     const auto result = trainer.run();
+    if (result.last_checkpoint.empty() && !result.interrupted) {
+      spdlog::info("nothing to do: the run in {} is already complete at step {}", output, result.steps_done);
+      return 0;
+    }
     spdlog::info("{} at step {}/{} ({} skipped); checkpoint {}", result.interrupted ? "stopped" : "finished", result.steps_done,
                  trainer.options().steps, result.skipped_steps, result.last_checkpoint.string());
     return 0;

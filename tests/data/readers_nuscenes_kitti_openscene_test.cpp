@@ -18,6 +18,7 @@
 #include "tests/support/shared_data.h"
 #include "trig/data/datasets/kitti.h"
 #include "trig/data/datasets/nuscenes.h"
+#include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/openscene.h"
 #include "trig/data/lidar.h"
 #include "trig/data/transforms.h"

@@ -11,7 +11,7 @@
 #include <sstream>
 
 #include "trig/core/error.h"
-#include "trig/data/datasets/nuscenes.h"
+#include "trig/data/datasets/reader_support.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"

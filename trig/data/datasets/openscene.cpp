@@ -14,7 +14,7 @@
 #include <unordered_map>
 
 #include "trig/core/error.h"
-#include "trig/data/datasets/nuscenes.h"
+#include "trig/data/datasets/reader_support.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"

@@ -60,6 +60,7 @@ void DistributedOptions::check() const {
 
 void TrainOptions::check() const {
   TRIG_CHECK(steps >= 1, "", "steps", "must be >= 1");
+  TRIG_CHECK(seed >= 0, "", "seed", "must be >= 0");
   TRIG_CHECK(batch_size >= 1, "", "batch_size", "must be >= 1");
   TRIG_CHECK(accumulation >= 1, "", "accumulation", "must be >= 1");
   TRIG_CHECK(log_every >= 1, "", "log_every", "must be >= 1");

@@ -67,4 +67,4 @@ endif()
 
 trig_library(trig_train
   SOURCES train/losses.cpp train/optim.cpp train/checkpoint.cpp train/trainer.cpp
-  PUBLIC_LIBS trig_data trig_train_log trig_train_dist)
+  PUBLIC_LIBS trig_eval trig_train_log trig_train_dist)

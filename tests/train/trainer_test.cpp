@@ -122,6 +122,30 @@ TEST(Trainer, ResumeContinuesBitExactly) {
   EXPECT_EQ(w.size(), pb.size());
 }
 
+TEST(Trainer, ValidationLogsLossesAndThePapersMetrics) {
+  test::ScratchDir tmp;
+  const auto text = config_text(2, "  val_every: 2\n  val_clips: 2\n") +
+                    "val_data:\n"
+                    "  datasets: [{type: prepared, root: " + scenes_dir().string() + "}]\n"
+                    "  clip: {frames: 2}\n"
+                    "  resize: {width: 112, height: 56}\n";
+  Trainer t(Config::from_string(text, "val.yaml"), run_options(tmp.path()));
+  t.run();
+  const auto cols = read_csv_columns(tmp.path() / "metrics.csv");
+  ASSERT_EQ(cols.at("step").size(), 2u);
+  EXPECT_TRUE(std::isnan(cols.at("val_loss")[0])) << "no validation at step 1";
+  const double loss = cols.at("val_loss")[1], abs_rel = cols.at("val_abs_rel")[1], delta = cols.at("val_delta_1.25")[1],
+               auc = cols.at("val_auc30")[1];
+  EXPECT_TRUE(std::isfinite(loss));
+  EXPECT_GT(abs_rel, 0.0);  // an untrained model is not exact
+  EXPECT_TRUE(std::isfinite(abs_rel));
+  EXPECT_GE(delta, 0.0);
+  EXPECT_LE(delta, 1.0);
+  EXPECT_GE(auc, 0.0);
+  EXPECT_LE(auc, 100.0);
+  EXPECT_TRUE(std::isfinite(cols.at("val_pose_traj")[1]));
+}
+
 TEST(Trainer, ResumeRefusesAnotherSchedule) {
   test::ScratchDir tmp;
   Trainer t(make_config(4), run_options(tmp.path(), "", 3));

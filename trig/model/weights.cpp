@@ -86,6 +86,7 @@ void load_state_dict(torch::nn::Module& module, const NamedTensors& tensors, con
 }
 
 NamedTensors read_weights(const std::filesystem::path& path) {
+  TRIG_CHECK(std::filesystem::exists(path), path.string(), "", "weights file or checkpoint folder not found");
   // A training checkpoint folder (trig/train/checkpoint.h) holds the weights as model.safetensors.
   if (std::filesystem::is_directory(path)) {
     const auto model = path / "model.safetensors";

@@ -13,6 +13,8 @@
 #include "trig/core/compat.h"
 #include "trig/core/error.h"
 #include "trig/core/log.h"
+#include "trig/eval/metrics.h"
+#include "trig/geometry/pose_encoding.h"
 #include "trig/model/weights.h"
 #include "trig/train/distributed.h"
 #include "trig/train/scalar_log.h"
@@ -176,7 +178,8 @@ std::vector<std::string> Trainer::loss_term_names() const {
   return names;
 }
 
-at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches) {
+at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches,
+                                 model::ModelOutputs* outputs) {
   const auto targets = make_targets(batch, options_.loss, run_.device);
   model::ModelOutputs out;
   {
@@ -187,6 +190,7 @@ at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string,
   }
   const auto terms = compute_losses(out, targets, options_.loss);
   for (const auto& [name, value] : terms) sums[name] += value.item<double>() / static_cast<double>(micro_batches);
+  if (outputs) *outputs = out;
   return terms.at("loss");
 }
 
@@ -336,16 +340,38 @@ std::map<std::string, double> Trainer::validate() {
   auto loader = data::make_evaluation_loader(*val_options_);
   int64_t count = 0;
   std::vector<std::map<std::string, double>> per_clip;
+  std::vector<double> pair_errors;
   while (options_.val_clips == 0 || count < options_.val_clips) {
     auto clip = loader->next();
     if (!clip) break;
     std::map<std::string, double> terms;
-    forward_loss(data::collate({*clip}), terms, 1);
+    model::ModelOutputs out;
+    const auto batch = data::collate({*clip});
+    forward_loss(batch, terms, 1, &out);
+    // The paper's depth and pose metrics on the metric outputs (no alignment), per clip: Abs Rel and
+    // δ<1.25 on camera depth with ground truth; AUC@30 over the frame pairs of the front camera (the
+    // protocol's ego-pose pairs; the rig is fixed, so camera 0 stands for the ego motion).
+    const int64_t s = clip->frames() * clip->cameras(), h = clip->images.size(3), w = clip->images.size(4);
+    if (out.depth.defined()) {
+      const auto gt = batch.depth.reshape({s, h, w}).to(at::kFloat);
+      const auto pred = out.metric_depth().reshape({s, h, w}).to(at::kCPU, at::kFloat);
+      const auto d = eval::depth_metrics(pred, gt, at::isfinite(gt) & (gt > 0));
+      terms["abs_rel"] = d.abs_rel;
+      terms["delta_1.25"] = d.delta;
+    }
+    if (out.pose_enc.defined()) {
+      const auto pred = geometry::extrinsics_from_pose_encoding(out.metric_pose_enc()[0].to(at::kCPU, at::kDouble), h, w).cam_from_ref;
+      std::vector<int64_t> front;
+      for (int64_t f = 0; f < clip->frames(); ++f) front.push_back(f * clip->cameras());
+      const auto errors = eval::relative_pose_errors(pred, batch.cam_from_ref.reshape({s, 4, 4}).to(at::kDouble), front).max_deg();
+      pair_errors.insert(pair_errors.end(), errors.begin(), errors.end());
+    }
     per_clip.push_back(std::move(terms));
     ++count;
   }
   for (const auto& terms : per_clip)
     for (const auto& [k, v] : terms) sums["val_" + k] += v / static_cast<double>(per_clip.size());
+  if (!pair_errors.empty()) sums["val_auc30"] = eval::pose_auc(pair_errors, 30);
   model_->train();
   return sums;
 }
@@ -395,8 +421,11 @@ RunResult Trainer::run() {
 
   std::vector<std::string> columns = loss_term_names();
   columns.insert(columns.end(), {"lr", "grad_norm", "skipped", "step_seconds", "clips_per_second"});
-  if (val_options_ && options_.val_every > 0)
+  if (val_options_ && options_.val_every > 0) {
     for (const auto& n : loss_term_names()) columns.push_back("val_" + n);
+    if (model_options_.dpt.depth) columns.insert(columns.end(), {"val_abs_rel", "val_delta_1.25"});
+    if (model_options_.camera_head.enabled) columns.push_back("val_auc30");
+  }
   std::unique_ptr<CsvLog> csv;
   std::unique_ptr<TensorBoardWriter> tb;
   if (is_root_) {
@@ -448,7 +477,10 @@ RunResult Trainer::run() {
     if (val_options_ && options_.val_every > 0 && state_.step % options_.val_every == 0) {
       const auto val = validate();
       row.insert(val.begin(), val.end());
-      if (val.count("val_loss")) spdlog::info("step {}: validation loss {:.5f} ({} clips)", state_.step, val.at("val_loss"), options_.val_clips);
+      auto metric = [&](const char* k) { return val.count(k) ? val.at(k) : std::numeric_limits<double>::quiet_NaN(); };
+      if (val.count("val_loss"))
+        spdlog::info("step {}: validation loss {:.5f}, Abs Rel {:.3f}, δ<1.25 {:.1f} %, AUC@30 {:.1f}", state_.step, val.at("val_loss"),
+                     metric("val_abs_rel"), 100 * metric("val_delta_1.25"), metric("val_auc30"));
     }
     const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     state_.elapsed_seconds = elapsed_before + elapsed;

@@ -143,7 +143,9 @@ class Trainer {
   void all_gather_parameters();  // ZeRO-1: every rank's updated shard to all ranks
   void broadcast_model();
   std::map<std::string, double> validate();
-  at::Tensor forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches);
+  // `outputs`, when given, receives the model's outputs (validation metrics).
+  at::Tensor forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches,
+                          model::ModelOutputs* outputs = nullptr);
 
   Config config_;
   RunOptions run_;

@@ -209,6 +209,30 @@ TEST(Trainer, CorruptCheckpointFilesAreNamed) {
   c.optimizer = {{{"w.exp_avg", at::ones({2})}}};
   c.rng = at::detail::getDefaultCPUGenerator().get_state();
   const auto folder = write_checkpoint(tmp.path(), c);
+  auto expect_named = [&](const std::string& file, const std::string& problem) {
+    try {
+      read_checkpoint(folder);
+      FAIL() << "expected an error naming " << file;
+    } catch (const trig::Error& e) {
+      EXPECT_NE(std::string(e.what()).find(file), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(problem), std::string::npos) << e.what();
+    }
+  };
+  EXPECT_EQ(read_checkpoint(folder).state.step, 7);
+  // The RNG state in the wrong dtype; a truncated optimizer file; a missing one.
+  io::save_safetensors(folder / "rng.safetensors", {{"cpu", at::zeros({4}, at::kFloat)}});
+  expect_named("rng.safetensors", "not uint8");
+  io::save_safetensors(folder / "rng.safetensors", {{"cpu", c.rng}});
+  const auto opt = io::read_file(folder / "optimizer.safetensors");
+  io::write_file_atomic(folder / "optimizer.safetensors", opt.substr(0, opt.size() / 2));
+  expect_named("optimizer.safetensors", "");
+  fs::remove(folder / "optimizer.safetensors");
+  expect_named("optimizer.safetensors", "");
+  io::save_safetensors(folder / "optimizer.safetensors", c.optimizer[0]);
+  // A state file whose step disagrees with the folder name.
+  io::write_file_atomic(folder / "trainer_state.json", std::string(io::read_file(folder / "trainer_state.json")).replace(
+                                                           io::read_file(folder / "trainer_state.json").find("\"step\": 7"), 9, "\"step\": 8"));
+  expect_named("trainer_state.json", "does not match the folder name");
   io::write_file_atomic(folder / "trainer_state.json", "{\"format_version\": 1, \"step\": \"seven\"}");
   try {
     read_checkpoint(folder);

@@ -24,6 +24,7 @@
 #include "trig/io/file.h"
 #include "trig/io/image.h"
 #include "trig/data/json_kind.h"
+#include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/text.h"
 
 namespace fs = std::filesystem;
@@ -673,16 +674,8 @@ Options parse_options(const ReaderOptions& o) {
     }
   }
   if (const auto it = o.extra.find("frame_step"); it != o.extra.end()) {
-    size_t used = 0;
-    int64_t v = 0;
-    try {
-      v = std::stoll(it->second, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    TRIG_CHECK(used == it->second.size() && used > 0 && v >= 1, o.root, "extra.frame_step",
-               "must be a positive integer, got '", it->second, "'");
-    out.frame_step = v;
+    TRIG_CHECK(parse_positive_int(it->second, out.frame_step), o.root, "extra.frame_step", "must be a positive integer, got '",
+               it->second, "'");
   }
   if (const auto it = o.extra.find("lidar"); it != o.extra.end()) {
     out.lidar = trim(it->second);
@@ -883,13 +876,7 @@ std::vector<ScenePtr> open_dataset(const ReaderOptions& o) {
   } else {
     TRIG_CHECK(fs::is_regular_file(o.split, ec), o.split, "split",
                "is neither a split name (train, val, test, train_overfit, 0-3) nor a list file");
-    std::ifstream in(o.split);
-    std::string line;
-    while (std::getline(in, line)) {
-      line = trim(line.substr(0, line.find('#')));
-      if (!line.empty()) wanted.push_back(line);
-    }
-    TRIG_CHECK(!wanted.empty(), o.split, "", "the split list names no scenes");
+    wanted = reader_support::read_scene_list(o.split);  // strict: names the file and line
     for (const auto& [k, v] : splits.items()) split_ids.push_back(k);
     std::sort(split_ids.begin(), split_ids.end());
   }

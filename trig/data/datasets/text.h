@@ -2,6 +2,8 @@
 // Small text helpers shared by the dataset readers (reader options, calibration files).
 
 #include <cctype>
+#include <cstdint>
+#include <exception>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -29,6 +31,20 @@ inline std::vector<std::string> split_list(const std::string& s) {
     if (!item.empty()) out.push_back(item);
   }
   return out;
+}
+
+// The whole of `s` as an integer >= 1 (no trailing characters); false when it is not one.
+inline bool parse_positive_int(const std::string& s, int64_t& out) {
+  size_t used = 0;
+  int64_t v = 0;
+  try {
+    v = std::stoll(s, &used);
+  } catch (const std::exception&) {
+    return false;
+  }
+  if (used != s.size() || used == 0 || v < 1) return false;
+  out = v;
+  return true;
 }
 
 }  // namespace trig::data

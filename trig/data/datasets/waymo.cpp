@@ -26,6 +26,7 @@
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/text.h"
 
 namespace fs = std::filesystem;
@@ -747,16 +748,8 @@ Options parse_options(const ReaderOptions& o) {
     TRIG_CHECK(!out.cameras.empty(), o.root, "extra.cameras", "must list at least one camera");
   }
   if (const auto it = o.extra.find("frame_step"); it != o.extra.end()) {
-    size_t used = 0;
-    int64_t v = 0;
-    try {
-      v = std::stoll(it->second, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    TRIG_CHECK(used == it->second.size() && used > 0 && v >= 1, o.root, "extra.frame_step", "must be a positive integer, got '",
+    TRIG_CHECK(parse_positive_int(it->second, out.frame_step), o.root, "extra.frame_step", "must be a positive integer, got '",
                it->second, "'");
-    out.frame_step = v;
   }
   if (const auto it = o.extra.find("lasers"); it != o.extra.end()) {
     out.lasers.clear();
@@ -914,13 +907,7 @@ std::vector<ScenePtr> open_dataset(const ReaderOptions& o) {
     } else {
       TRIG_CHECK(fs::is_regular_file(o.split, ec), o.split, "split",
                  "is neither a folder under the root (e.g. 'validation') nor a list file of segment names");
-      std::ifstream in(o.split);
-      std::string line;
-      while (std::getline(in, line)) {
-        line = trim(line.substr(0, line.find('#')));
-        if (!line.empty()) wanted.push_back(line);
-      }
-      TRIG_CHECK(!wanted.empty(), o.split, "", "the split list names no segments");
+      wanted = reader_support::read_scene_list(o.split);  // strict: names the file and line
     }
   }
   std::vector<fs::path> files;

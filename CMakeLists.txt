@@ -20,7 +20,9 @@ set(TRIG_SHARED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared" CACHE PATH
 if(TRIG_USE_CCACHE)
   find_program(CCACHE_PROGRAM ccache)
   if(CCACHE_PROGRAM)
-    set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
+    # base_dir: paths inside the checkout enter the cache key relative to it, so a second clone of
+    # the project (CI's) reuses what this one compiled.
+    set(CMAKE_CXX_COMPILER_LAUNCHER env "CCACHE_BASEDIR=${CMAKE_CURRENT_SOURCE_DIR}" "${CCACHE_PROGRAM}")
     message(STATUS "trig: using ccache (${CCACHE_PROGRAM})")
   endif()
 endif()
@@ -33,12 +35,16 @@ endif()
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
-# --- dependencies (Debian packages by default; any LibTorch >= 1.13 through Torch_DIR) -------------
-find_package(Torch REQUIRED)
-if(Torch_VERSION VERSION_LESS 1.13)
-  message(FATAL_ERROR "trig needs LibTorch >= 1.13 (found ${Torch_VERSION})")
-endif()
-message(STATUS "trig: LibTorch ${Torch_VERSION} from ${Torch_DIR}")
+# --- LibTorch --------------------------------------------------------------------------------------
+# TRIG_LIBTORCH picks the LibTorch (docs/libtorch.md):
+#   venv   (default) the pinned PyPI `torch` 2.x that scripts/install_deps.sh puts into TRIG_VENV
+#   system Debian's libtorch-dev 1.13 (CPU)
+#   custom whatever find_package(Torch) finds through Torch_DIR / CMAKE_PREFIX_PATH
+file(STRINGS "${CMAKE_CURRENT_SOURCE_DIR}/scripts/torch_version.txt" TRIG_TORCH_PIN LIMIT_COUNT 1)
+set(TRIG_LIBTORCH "venv" CACHE STRING "Which LibTorch to build against: venv, system or custom")
+set_property(CACHE TRIG_LIBTORCH PROPERTY STRINGS venv system custom)
+set(TRIG_VENV "${CMAKE_CURRENT_SOURCE_DIR}/.venv" CACHE PATH "Virtual environment with the pinned torch (TRIG_LIBTORCH=venv)")
+include(cmake/trig_libtorch.cmake)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(yaml-cpp REQUIRED)

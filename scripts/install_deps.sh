@@ -1,7 +1,17 @@
 #!/usr/bin/env bash
-# Installs every build and runtime dependency of TRIG from Debian 12 (bookworm) packages, in one
-# apt-get install. Safe to rerun. Runs apt through sudo when not root.
+# Installs every build and runtime dependency of TRIG:
+#   1. Debian 12 (bookworm) packages, in one apt-get install: toolchain, Eigen, OpenCV, yaml-cpp, spdlog,
+#      CLI11, GoogleTest, ... and Debian's LibTorch 1.13 (the -DTRIG_LIBTORCH=system build);
+#   2. the pinned PyPI `torch` (scripts/torch_version.txt) into the project-local virtual environment
+#      .venv (or $TRIG_VENV): its wheel carries a complete LibTorch 2.x for C++ (CUDA build), which a
+#      plain `cmake -S . -B build` finds there (docs/libtorch.md).
+# Safe to rerun: with everything present it only checks, downloads nothing and takes seconds.
+# Runs apt through sudo when not root. TRIG_PYTHON picks the Python that creates the venv.
 set -euo pipefail
+
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+VENV="${TRIG_VENV:-$ROOT/.venv}"
+TORCH_VERSION="$(head -n1 "$ROOT/scripts/torch_version.txt")"
 
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
@@ -9,8 +19,8 @@ export DEBIAN_FRONTEND=noninteractive
 
 PACKAGES=(
   # toolchain
-  build-essential cmake ninja-build ccache git pkg-config
-  # LibTorch 1.13 (CPU) and a fast BLAS for it: without OpenBLAS, Debian's libtorch uses the
+  build-essential cmake ninja-build ccache git pkg-config python3 python3-venv
+  # Debian's LibTorch 1.13 (CPU) and a fast BLAS for it: without OpenBLAS, Debian's libtorch uses the
   # reference BLAS and matrix products run ~20x slower (DESIGN §3).
   libtorch-dev libopenblas0-pthread
   # libraries
@@ -18,12 +28,38 @@ PACKAGES=(
   libnanoflann-dev libgloo-dev zlib1g-dev libzip-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
-  # Python PyTorch: the export test loads trig_export files with torch.jit.load
+  # Python PyTorch 1.13: the 1.13 build's export test loads trig_export files with torch.jit.load
   python3-torch
 )
 
-echo "install_deps: apt-get update"
-$SUDO apt-get update -q
-echo "install_deps: installing ${#PACKAGES[@]} packages"
-$SUDO apt-get install -y -q --no-install-recommends "${PACKAGES[@]}"
-echo "install_deps: done"
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then missing+=("$p"); fi
+done
+if [ "${#missing[@]}" -eq 0 ]; then
+  echo "install_deps: all ${#PACKAGES[@]} Debian packages are installed"
+else
+  echo "install_deps: apt-get update"
+  $SUDO apt-get update -q
+  echo "install_deps: installing ${#missing[@]} Debian packages: ${missing[*]}"
+  $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
+fi
+
+# The wheel's version is read from its dist-info folder: importing torch to ask takes seconds.
+has_torch() {
+  compgen -G "$VENV/lib/python3*/site-packages/torch-${TORCH_VERSION}.dist-info" > /dev/null &&
+    compgen -G "$VENV/lib/python3*/site-packages/torch/share/cmake/Torch/TorchConfig.cmake" > /dev/null
+}
+if has_torch; then
+  echo "install_deps: torch ${TORCH_VERSION} is in ${VENV}"
+else
+  PYTHON="${TRIG_PYTHON:-python3}"
+  if [ ! -x "$VENV/bin/python" ]; then
+    echo "install_deps: creating the virtual environment ${VENV} ($("$PYTHON" --version 2>&1))"
+    "$PYTHON" -m venv "$VENV"
+  fi
+  echo "install_deps: installing torch==${TORCH_VERSION} (LibTorch ${TORCH_VERSION} with CUDA, about 3 GB) into ${VENV}"
+  "$VENV/bin/python" -m pip install --disable-pip-version-check --progress-bar off "torch==${TORCH_VERSION}" numpy
+  has_torch || { echo "install_deps: torch ${TORCH_VERSION} did not install into ${VENV}" >&2; exit 1; }
+fi
+echo "install_deps: done (configure with: cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release)"

@@ -6,6 +6,12 @@ target_compile_definitions(trig_test_support PRIVATE TRIG_SOURCE_DIR="${PROJECT_
 trig_add_test_binary(trig_core_tests
   SOURCES core/error_test.cpp core/config_test.cpp core/runtime_test.cpp
   LIBS trig_core)
+if(TARGET trig_info)
+  add_dependencies(trig_core_tests trig_info)
+  target_compile_definitions(trig_core_tests PRIVATE TRIG_INFO_EXE="$<TARGET_FILE:trig_info>"
+    TRIG_CONFIGURED_TORCH_VERSION="${Torch_VERSION}" TRIG_TORCH_PIN="${TRIG_TORCH_PIN}"
+    TRIG_LIBTORCH_CHOICE="${TRIG_LIBTORCH}" TRIG_TORCH_CUDA_BUILD="${TRIG_TORCH_CUDA}")
+endif()
 trig_add_test_binary(trig_geometry_tests
   SOURCES geometry/transform_test.cpp geometry/pose_encoding_test.cpp geometry/camera_test.cpp geometry/umeyama_test.cpp
   LIBS trig_geometry)
@@ -15,6 +21,7 @@ trig_add_test_binary(trig_io_tests
 trig_add_test_binary(trig_model_tests
   SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp model/export_test.cpp
   LIBS trig_model)
+target_compile_definitions(trig_model_tests PRIVATE TRIG_PYTHON="${TRIG_PYTHON}")
 if(TARGET trig_convert)
   add_dependencies(trig_model_tests trig_convert trig_infer)
   target_compile_definitions(trig_model_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_convert>")

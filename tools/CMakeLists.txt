@@ -8,10 +8,10 @@ function(trig_tool name)
   target_compile_definitions(${name} PRIVATE TRIG_VERSION="${PROJECT_VERSION}")
 endfunction()
 
-trig_tool(trig_info trig_io)
+trig_tool(trig_info trig_model)
 trig_tool(trig_convert trig_model)
 trig_tool(trig_infer trig_data)
-trig_tool(trig_bench trig_data)
+trig_tool(trig_bench trig_data trig_train_dist)
 trig_tool(trig_synth trig_data)
 trig_tool(trig_prepare trig_data)
 # The library target is already called trig_eval, so the executable target is trig_eval_tool (binary: trig_eval).

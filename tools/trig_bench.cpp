@@ -4,6 +4,7 @@
 //   trig_bench sgemm
 //   trig_bench layer --kind traj|rig|vggt --frames 21 --cameras 6 --dim 128 --heads 2 --height 112 --width 196
 //   trig_bench forward --config configs/model/tiny.yaml --frames 4 --cameras 6 --height 294 --width 518
+//   trig_bench allreduce --mb 64 --device cuda     (one rank, or the ranks of a torchrun-style launch)
 //
 // Each prints one line: key=value pairs (seconds, peak_rss_mb, gflops, ...).
 
@@ -21,6 +22,8 @@
 #include "trig/data/sampler.h"
 #include "trig/model/aggregator.h"
 #include "trig/model/trig_model.h"
+#include "trig/train/distributed.h"
+#include "trig/core/compat.h"
 
 namespace {
 
@@ -28,6 +31,11 @@ double peak_rss_mb() {
   rusage usage{};
   getrusage(RUSAGE_SELF, &usage);
   return usage.ru_maxrss / 1024.0;  // Linux reports KiB
+}
+
+// Waits for the device's queued work (a no-op on the CPU), so that timings cover it.
+void sync(const at::Tensor& t) {
+  if (t.defined() && t.is_cuda()) (void)t.sum().item<double>();
 }
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -70,7 +78,7 @@ int main(int argc, char** argv) {
   int64_t chunk_mb = 64;
   std::string kernel = "auto";
   layer->add_option("--chunk-mb", chunk_mb, "Score-block budget of the chunked attention kernel (MiB)");
-  layer->add_option("--kernel", kernel, "auto, chunked or materialized")->check(CLI::IsMember({"auto", "chunked", "materialized"}));
+  layer->add_option("--kernel", kernel, "auto, sdpa, chunked or materialized")->check(CLI::IsMember({"auto", "sdpa", "chunked", "materialized"}));
   forward->add_option("--config", config_path, "Model config")->required();
   forward->add_option("--set", overrides, "Config overrides");
   auto* loader = app.add_subcommand("loader", "Clip loading throughput (decode + resize + depth) in views/s");
@@ -84,7 +92,33 @@ int main(int argc, char** argv) {
   loader->add_option("--reader-option", reader_options, "Reader-specific setting key=value (repeatable)");
   bool backward = false;
   forward->add_flag("--backward", backward, "Time a training step instead: forward + backward of a loss on every output");
-  return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device) {
+  bool bf16 = false;
+  forward->add_flag("--bf16", bf16, "Run under bf16 autocast (CUDA only)");
+  auto* allreduce = app.add_subcommand("allreduce", "All-reduce through the project's communicator: one rank (NCCL on CUDA) "
+                                                    "or the ranks of a torchrun-style launch; checks the sum and prints GB/s");
+  int64_t allreduce_mb = 64;
+  allreduce->add_option("--mb", allreduce_mb, "Buffer size (MiB, float32)");
+  allreduce->add_option("--reps", reps, "Timed repetitions");
+  return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
+    if (allreduce->parsed()) {
+      auto env = trig::train::DistributedEnv::from_environment();
+      const auto comm = trig::train::Communicator::create(env, device, std::chrono::milliseconds(60000),
+                                                          /*backend_for_one_rank=*/true);
+      const int64_t n = allreduce_mb * (1 << 20) / 4;
+      auto buffer = at::full({n}, static_cast<double>(env.rank + 1), at::TensorOptions().device(device));
+      comm->all_reduce_sum(buffer);
+      const double expected = env.world_size * (env.world_size + 1) / 2.0;
+      const double error = (buffer - expected).abs().max().item<double>();
+      TRIG_CHECK(error == 0, "", "allreduce", "sum is off by ", error, " (expected ", expected, ")");
+      const auto t0 = std::chrono::steady_clock::now();
+      for (int64_t r = 0; r < reps; ++r) comm->all_reduce_sum(buffer);
+      sync(buffer);
+      const double secs = seconds_since(t0) / std::max<int64_t>(reps, 1);
+      std::printf("case=allreduce backend=%s rank=%ld world=%ld device=%s mb=%ld sum_ok=1 seconds=%.5f gb_per_s=%.2f\n",
+                  comm->backend_name().c_str(), env.rank, env.world_size, device.str().c_str(), allreduce_mb, secs,
+                  n * 4.0 / secs / 1e9);
+      return 0;
+    }
     c10::optional<at::NoGradGuard> no_grad;
     if (!backward) no_grad.emplace();
     if (sgemm->parsed()) {
@@ -131,11 +165,13 @@ int main(int argc, char** argv) {
       std::vector<trig::model::Block> blocks;
       for (size_t i = 0; i < kinds.size(); ++i) blocks.emplace_back(bo);
       const int64_t s = frames * cameras, hp = height / 14, wp = width / 14, pp = hp * wp + 5;
-      const auto tokens = at::randn({s, pp, dim});
-      const auto pos = trig::model::patch_positions(s, hp, wp, 5, c10::kCPU);
+      for (auto& block : blocks) block->to(device);
+      const auto tokens = at::randn({s, pp, dim}, at::TensorOptions().device(device));
+      const auto pos = trig::model::patch_positions(s, hp, wp, 5, device);
       auto run = [&] {
         auto x = tokens;
         for (size_t i = 0; i < kinds.size(); ++i) x = trig::model::run_block(*blocks[i], kinds[i], x, pos, 1, frames);
+        sync(x);
         return x;
       };
       run();
@@ -153,15 +189,19 @@ int main(int argc, char** argv) {
     } else {
       model->eval();
     }
-    const auto images = at::rand({1, frames * cameras, 3, height, width});
+    TRIG_CHECK(!bf16 || device.is_cuda(), "", "--bf16", "bf16 autocast needs --device cuda");
+    model->to(device);
+    const auto images = at::rand({1, frames * cameras, 3, height, width}, at::TensorOptions().device(device));
     const double rss_model = peak_rss_mb();
     auto step = [&] {
+      const trig::compat::CudaAutocastGuard autocast(bf16);
       const auto out = model->forward(images, frames);
-      if (!backward) return;
+      if (!backward) return sync(out.pose_enc);
       at::Tensor loss = out.pose_enc.abs().mean();
       if (out.depth.defined()) loss = loss + out.depth.mean() + out.depth_conf.mean();
       if (out.world_points.defined()) loss = loss + out.world_points.abs().mean() + out.world_points_conf.mean();
       loss.backward();
+      sync(loss);
     };
     auto t0 = std::chrono::steady_clock::now();
     step();
@@ -172,10 +212,12 @@ int main(int argc, char** argv) {
       for (int64_t r = 0; r < reps; ++r) step();
       mean = seconds_since(t0) / reps;
     }
-    std::printf("case=%s model=%s schedule=%s views=%ldx%ld size=%ldx%ld threads=%d first_seconds=%.2f seconds=%.2f "
-                "model_rss_mb=%.0f peak_rss_mb=%.0f\n",
-                backward ? "train_step" : "forward", options.name.c_str(), options.schedule.c_str(), cameras, frames, height, width, at::get_num_threads(), first,
-                mean, rss_model, peak_rss_mb());
+    std::printf("case=%s model=%s schedule=%s attention=%s device=%s bf16=%d views=%ldx%ld size=%ldx%ld threads=%d "
+                "first_seconds=%.2f seconds=%.3f model_rss_mb=%.0f peak_rss_mb=%.0f\n",
+                backward ? "train_step" : "forward", options.name.c_str(), options.schedule.c_str(),
+                trig::model::attention_kernel_name(trig::model::resolve_attention_kernel(trig::model::parse_attention_kernel(options.attention))),
+                device.str().c_str(), bf16 ? 1 : 0, cameras, frames, height, width, at::get_num_threads(), first, mean,
+                rss_model, peak_rss_mb());
     return 0;
   });
 }

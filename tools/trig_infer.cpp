@@ -24,6 +24,7 @@
 
 #include "tools/common/cli.h"
 #include "tools/common/progress.h"
+#include "trig/core/compat.h"
 #include "trig/core/log.h"
 #include "trig/core/config.h"
 #include "trig/data/prepared.h"
@@ -199,6 +200,7 @@ int main(int argc, char** argv) {
   std::string scene_dir;
   SceneArgs scene_args;
   bool no_prior = false;
+  bool bf16 = false;
   app.add_option("--weights,--checkpoint", weights, "Model weights (.safetensors, .pt or .pth)")->required();
   auto* tensors_opt = app.add_option("--tensors", tensors, "Input safetensors with `images` (B,S,3,H,W)");
   auto* scene_opt = app.add_option("--scene", scene_dir, "A prepared scene folder (scene.json) or a rig folder (rig.yaml)");
@@ -211,6 +213,7 @@ int main(int argc, char** argv) {
   app.add_option("--voxel", scene_args.voxel, "--scene: voxel size (m) for down-sampling the point cloud (0 = off)");
   app.add_flag("--colmap", scene_args.colmap, "--scene: also write a COLMAP text model per clip");
   app.add_option("--frames", frames, "T: timestamps per clip (--tensors: S = T·C time-major, default S; --scene: default 4)");
+  app.add_flag("--bf16", bf16, "--tensors on CUDA: run the forward under bf16 autocast (outputs are written as float32)");
   app.add_option("--all-layers", all_layers, "Also write every aggregator layer (aggregator_layer{i})");
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
     const auto config = trig::Config::load(config_path, overrides);
@@ -235,9 +238,13 @@ int main(int argc, char** argv) {
       TRIG_CHECK(in.has("intrinsics"), tensors, "intrinsics", "a prior needs intrinsics next to cam_from_ref");
       prior = trig::model::PriorInputs{in.tensor("cam_from_ref").to(device, at::kFloat), in.tensor("intrinsics").to(device, at::kFloat)};
     }
+    TRIG_CHECK(!bf16 || device.is_cuda(), "", "--bf16", "bf16 autocast needs --device cuda");
     at::NoGradGuard no_grad;
     const auto t0 = std::chrono::steady_clock::now();
-    const auto out = model->forward(images, t, prior, all_layers);
+    auto out = [&] {
+      const trig::compat::CudaAutocastGuard autocast(bf16);
+      return model->forward(images, t, prior, all_layers);
+    }();
     spdlog::info("forward of {} views at {}x{}: {:.2f} s", s, images.size(3), images.size(4),
                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     trig::io::NamedTensors result;
@@ -262,6 +269,7 @@ int main(int argc, char** argv) {
     } else {
       spdlog::info("no camera prior given: outputs are in the clip's normalised units, not metres");
     }
+    for (auto& [name, tensor] : result) tensor = tensor.to(c10::kCPU, at::kFloat);
     trig::io::save_safetensors(output, result, {{"model", options.name}});
     spdlog::info("wrote {} tensors to {}", result.size(), output);
     return 0;

@@ -16,6 +16,7 @@
 #include "trig/core/runtime.h"
 #include "trig/io/safetensors.h"
 #include "trig/io/torch_checkpoint.h"
+#include "trig/model/layers.h"
 
 namespace {
 
@@ -73,6 +74,9 @@ int main(int argc, char** argv) {
     }
     std::cout << "trig " << TRIG_VERSION << "\n"
               << trig::runtime_summary() << "\n"
+              << "attention kernel "
+              << trig::model::attention_kernel_name(trig::model::resolve_attention_kernel(trig::model::AttentionKernel::kAuto))
+              << " (auto)\n"
               << "OpenCV " << CV_VERSION << "\n"
               << "device " << device.str() << "\n";
     if (!skip_blas) {

@@ -49,7 +49,14 @@ trig_library(trig_train_dist
   SOURCES train/distributed.cpp
   PUBLIC_LIBS trig_core)
 find_path(TRIG_C10D_INCLUDE_DIR torch/csrc/distributed/c10d/ProcessGroupGloo.hpp HINTS ${TORCH_INCLUDE_DIRS})
-find_path(TRIG_GLOO_INCLUDE_DIR gloo/context.h HINTS ${TORCH_INCLUDE_DIRS})
+# Gloo's headers must be those LibTorch was built with: Debian's libgloo-dev (2022) matches 1.13 but
+# not 2.x, whose PyPI wheels ship no gloo headers at all. Without them, CPU ranks talk through the
+# store backend (distributed.cpp).
+if(Torch_VERSION VERSION_LESS 2.0)
+  find_path(TRIG_GLOO_INCLUDE_DIR gloo/context.h HINTS ${TORCH_INCLUDE_DIRS})
+else()
+  find_path(TRIG_GLOO_INCLUDE_DIR gloo/context.h PATHS ${TORCH_INCLUDE_DIRS} NO_DEFAULT_PATH)
+endif()
 if(TRIG_C10D_INCLUDE_DIR AND TRIG_GLOO_INCLUDE_DIR)
   target_compile_definitions(trig_train_dist PRIVATE USE_C10D_GLOO TRIG_WITH_C10D_GLOO)
   target_include_directories(trig_train_dist PRIVATE ${TRIG_GLOO_INCLUDE_DIR})

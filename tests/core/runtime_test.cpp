@@ -1,6 +1,10 @@
 #include <ATen/Parallel.h>
 #include <ATen/Context.h>
 #include <gtest/gtest.h>
+#include <torch/version.h>
+
+#include <cstdio>
+#include <string>
 
 #include "trig/core/compat.h"
 #include "trig/core/error.h"
@@ -37,5 +41,32 @@ TEST(Compat, VersionMacroMatchesHeader) {
   EXPECT_FALSE(TRIG_TORCH_VERSION_AT_LEAST(99, 0));
   EXPECT_EQ(compat::kHasScaledDotProductAttention, TORCH_VERSION_MAJOR >= 2);
 }
+
+
+#if defined(TRIG_INFO_EXE) && defined(TRIG_CONFIGURED_TORCH_VERSION)
+// The LibTorch CMake configured is the one the tools run on: a build that silently picked another
+// install (Debian's 1.13 next to the pinned 2.x) fails here.
+TEST(Runtime, TrigInfoReportsTheConfiguredLibTorch) {
+  const std::string configured = TRIG_CONFIGURED_TORCH_VERSION;
+  EXPECT_EQ(std::string(TORCH_VERSION).rfind(configured, 0), 0u)
+      << "compiled against " << TORCH_VERSION << ", configured " << configured;
+  if (std::string(TRIG_LIBTORCH_CHOICE) == "venv") {
+    EXPECT_EQ(configured, TRIG_TORCH_PIN) << "the venv's torch is not the pinned version";
+  }
+  const std::string cmd = std::string(TRIG_INFO_EXE) + " --no-blas-check 2>&1";
+  FILE* pipe = popen(cmd.c_str(), "r");
+  ASSERT_NE(pipe, nullptr);
+  std::string out;
+  char buf[512];
+  while (fgets(buf, sizeof buf, pipe) != nullptr) out += buf;
+  ASSERT_EQ(pclose(pipe), 0) << out;
+  EXPECT_NE(out.find("LibTorch " + configured + " ("), std::string::npos) << out;
+  const bool cuda_build = std::string(TRIG_TORCH_CUDA_BUILD) == "ON";
+  EXPECT_EQ(out.find(cuda_build ? "CUDA " : "CPU build") != std::string::npos, true) << out;
+  EXPECT_EQ(torch_built_with_cuda(), cuda_build);
+  const std::string kernel = TRIG_TORCH_VERSION_AT_LEAST(2, 0) ? "attention kernel sdpa" : "attention kernel chunked";
+  EXPECT_NE(out.find(kernel), std::string::npos) << out;
+}
+#endif
 
 }  // namespace trig

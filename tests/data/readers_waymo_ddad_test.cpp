@@ -849,7 +849,7 @@ TEST(TfRecord, FramingRoundTripAndErrors) {
   huge.append(reinterpret_cast<const char*>(&m), 4);
   expect_error([&] { scan(huge + "data"); }, "seg.tfrecord", "record 0: truncated record");
   // garbage that is not a TFRecord
-  expect_error([&] { scan(std::string("\x89PNG\r\n\x1a\n this is an image", 27)); }, "seg.tfrecord", "length CRC mismatch");
+  expect_error([&] { scan(std::string("\x89PNG\r\n\x1a\n this is an image")); }, "seg.tfrecord", "length CRC mismatch");
 }
 
 TEST(Protobuf, WireFormatValues) {
@@ -880,12 +880,15 @@ TEST(Protobuf, WireFormatValues) {
   EXPECT_EQ(ds, (std::vector<double>{1, 2, 3, 4}));
   EXPECT_EQ(vs, (std::vector<int64_t>{1, 150, 9}));
   // A wire-type mismatch names the field.
-  waymo::WireReader wrong(Pb().u(2, 5).s, file, "Msg");
+  // WireReader views its bytes: each message below outlives its reader.
+  const std::string wrong_bytes = Pb().u(2, 5).s;
+  waymo::WireReader wrong(wrong_bytes, file, "Msg");
   ASSERT_TRUE(wrong.next());
   expect_error([&] { wrong.fixed_double("pose_timestamp"); }, file, "Msg.pose_timestamp: expected wire type 1 (64-bit), got 0 (varint)");
   expect_error([&] { wrong.bytes("image"); }, file, "Msg.image: expected wire type 2");
   // A nested message's path.
-  waymo::WireReader outer(Pb().msg(3, Pb().u(1, 2)).s, file, "Frame");
+  const std::string outer_bytes = Pb().msg(3, Pb().u(1, 2)).s;
+  waymo::WireReader outer(outer_bytes, file, "Frame");
   ASSERT_TRUE(outer.next());
   auto inner = outer.message("images", "[0]");
   ASSERT_TRUE(inner.next());
@@ -912,11 +915,13 @@ TEST(Protobuf, BadWireInputIsAnError) {
   expect_error([&] { all(std::string("\x00\x00", 2)); }, file, "invalid field number 0");
   // packed payloads of the wrong length
   std::vector<double> d;
-  waymo::WireReader r(Pb().bytes(2, "1234567").s, file, "T");
+  const std::string doubles_bytes = Pb().bytes(2, "1234567").s;
+  waymo::WireReader r(doubles_bytes, file, "T");
   ASSERT_TRUE(r.next());
   expect_error([&] { r.append_doubles("transform", d); }, file, "T.transform: packed doubles: length 7 is not a multiple of 8");
   std::vector<int64_t> v;
-  waymo::WireReader rv(Pb().bytes(1, "\x80").s, file, "S");
+  const std::string varints_bytes = Pb().bytes(1, "\x80").s;
+  waymo::WireReader rv(varints_bytes, file, "S");
   ASSERT_TRUE(rv.next());
   expect_error([&] { rv.append_varints("dims", v); }, file, "S.dims: truncated varint");
 }

@@ -1,9 +1,15 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <torch/csrc/autograd/autograd.h>
+#include <torch/version.h>
+
+#include <iostream>
 
 #include <set>
 
+#include "tests/support/process.h"
 #include "tests/support/shared_data.h"
+#include "trig/core/compat.h"
 #include "trig/core/config.h"
 #include "trig/geometry/camera.h"
 #include "trig/geometry/transform.h"
@@ -104,6 +110,72 @@ TEST(AttentionKinds, EachKindMixesExactlyTheViewsItShould) {
   // Temporal: only camera 0's stream (views 0, 2, 4), never camera 1.
   EXPECT_EQ(changed_views(run(BlockKind::kTemporal, x), run(BlockKind::kTemporal, y)), (std::set<int64_t>{0, 2, 4}));
   EXPECT_EQ(changed_views(run(BlockKind::kGlobal, x), run(BlockKind::kGlobal, y)).size(), static_cast<size_t>(s));
+}
+
+// The three attention kernels in each attention layout of the aggregator, in float64: outputs and the
+// gradients of the tokens and of every block parameter agree to rounding.
+TEST(AttentionKinds, SdpaChunkedAndMaterializedKernelsAgreeInDouble) {
+  if (!compat::kHasScaledDotProductAttention) {
+    GTEST_SKIP() << "LibTorch " << TORCH_VERSION << " has no scaled_dot_product_attention (needs >= 2.0)";
+  }
+  auto block = small_block();
+  block->to(at::kDouble);
+  const int64_t t = 3, c = 2, s = t * c;
+  const auto x = randn({s, 7, 16}, 4).to(at::kDouble);
+  const auto weights = randn({s, 7, 16}, 5).to(at::kDouble);
+  const auto pos = patch_positions(s, 2, 3, 1, c10::kCPU);
+  const int64_t saved = attention_chunk_bytes();
+  set_attention_chunk_bytes(8 * 7 * 3);  // 3 query rows per chunk: several chunks and a remainder
+  for (BlockKind kind : {BlockKind::kFrame, BlockKind::kTemporal, BlockKind::kGlobal}) {
+    std::vector<std::vector<at::Tensor>> results;
+    for (AttentionKernel kernel : {AttentionKernel::kMaterialized, AttentionKernel::kChunked, AttentionKernel::kSdpa}) {
+      block->attn->set_kernel(kernel);
+      const auto xin = x.clone().requires_grad_(true);
+      const auto y = run_block(*block, kind, xin, pos, 1, t);
+      std::vector<at::Tensor> inputs{xin};
+      for (const auto& p : block->parameters()) inputs.push_back(p);
+      auto grads = torch::autograd::grad({(y * weights).sum()}, inputs);
+      grads.insert(grads.begin(), y.detach());
+      results.push_back(grads);
+    }
+    for (size_t k = 1; k < results.size(); ++k) {
+      for (size_t i = 0; i < results[0].size(); ++i) {
+        const auto& ref = results[0][i];
+        EXPECT_LT((results[k][i] - ref).abs().max().item<double>(), 1e-12 * std::max(1.0, ref.abs().max().item<double>()))
+            << block_group_name(kind) << " kernel " << k << " tensor " << i << (i == 0 ? " (output)" : " (gradient)");
+      }
+    }
+    EXPECT_GT(results[0][1].abs().max().item<double>(), 1e-3) << "the token gradient is trivially zero";
+  }
+  set_attention_chunk_bytes(saved);
+  block->attn->set_kernel(AttentionKernel::kAuto);
+}
+
+// 6 cameras × 40 frames of global attention, forward and backward, through the kAuto kernel (SDPA on
+// 2.x, chunked on 1.13): 240 views of 77 tokens are 18,480 tokens, whose score matrices (2 heads)
+// would take 2.7 GB if materialised. Peak memory must stay far below that.
+TEST(AttentionKinds, GlobalAttentionMemoryStaysBoundedAt6x40Views) {
+  at::manual_seed(3);
+  BlockOptions o;
+  o.dim = 64;
+  o.num_heads = 2;
+  o.qk_norm = true;
+  o.rope_frequency = 100;
+  Block block(o);
+  const int64_t t = 40, c = 6, s = t * c, hp = 6, wp = 12, p = hp * wp + 5;
+  const auto x = randn({s, p, 64}, 6).requires_grad_(true);
+  const auto pos = patch_positions(s, hp, wp, 5, c10::kCPU);
+  const double materialised_mb = 2.0 * (s * p) * (s * p) * 4 / 1e6;
+  test::reset_peak_rss();
+  const double before_mb = test::peak_rss_mb();
+  const auto y = run_block(*block, BlockKind::kGlobal, x, pos, 1, t);
+  y.pow(2).sum().backward();
+  const double growth_mb = test::peak_rss_mb() - before_mb;
+  EXPECT_TRUE(x.grad().isfinite().all().item<bool>());
+  EXPECT_LT(growth_mb, 600.0) << "peak memory grew by " << growth_mb << " MB; materialised scores need "
+                              << materialised_mb << " MB";
+  std::cout << "global attention 6x40 views (" << s * p << " tokens), " << attention_kernel_name(resolve_attention_kernel(AttentionKernel::kAuto))
+            << ": peak memory +" << growth_mb << " MB (materialised scores: " << materialised_mb << " MB)\n";
 }
 
 TEST(Schedule, PresetsAndKeyNames) {

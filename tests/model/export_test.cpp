@@ -1,4 +1,5 @@
 #include <gtest/gtest.h>
+#include <torch/version.h>
 #include <torch/csrc/jit/serialization/import.h>
 
 #include "tests/support/shared_data.h"
@@ -66,15 +67,21 @@ TEST(Export, TorchScriptRoundTripMatchesTheNativeModel) {
 }
 
 TEST(Export, PythonTorchJitLoadRunsTheFileWithTheSameResults) {
-  if (std::system("/usr/bin/python3 -c 'import torch' > /dev/null 2>&1") != 0) {
-    GTEST_SKIP() << "needs Python's PyTorch (Debian package python3-torch) for torch.jit.load";
+  // TRIG_PYTHON is the Python whose torch matches the configured LibTorch (.venv for the pinned 2.x,
+  // /usr/bin/python3 with python3-torch for Debian's 1.13); a file must load in the same version.
+  const std::string python = TRIG_PYTHON;
+  const std::string version_check = python + " -c 'import sys, torch; sys.exit(torch.__version__.split(\"+\")[0] != \"" +
+                                    TORCH_VERSION + "\")' > /dev/null 2>&1";
+  if (std::system((python + " -c 'import torch' > /dev/null 2>&1").c_str()) != 0) {
+    GTEST_SKIP() << "needs Python's torch in " << python << " for torch.jit.load (scripts/install_deps.sh installs it)";
   }
+  ASSERT_EQ(std::system(version_check.c_str()), 0) << python << "'s torch is not LibTorch " << TORCH_VERSION;
   TrigModel model(tiny());
   ExportSpec spec{2, 2, 28, 56, false};
   auto traced = export_torchscript(*model, spec);
   test::ScratchDir dir;
   traced.save((dir / "tiny.pt").string());
-  const std::string cmd = "/usr/bin/python3 " + (test::source_dir() / "tests/python/run_torchscript.py").string() + " " +
+  const std::string cmd = python + " " + (test::source_dir() / "tests/python/run_torchscript.py").string() + " " +
                           (dir / "tiny.pt").string() + " 4 28 56 " + (dir / "py_out.pt").string() + " > " +
                           (dir / "py.log").string() + " 2>&1";
   ASSERT_EQ(std::system(cmd.c_str()), 0) << test::read_bytes(dir / "py.log");

@@ -69,4 +69,20 @@ std::string read_text(const std::filesystem::path& path) {
   return ss.str();
 }
 
+bool reset_peak_rss() {
+  std::ofstream clear("/proc/self/clear_refs");
+  clear << "5";  // 5: reset the peak resident set size to the current one (Linux >= 4.0)
+  clear.close();
+  return !clear.fail();
+}
+
+double peak_rss_mb() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;  // kB
+  }
+  return 0.0;
+}
+
 }  // namespace trig::test

@@ -23,6 +23,11 @@ std::vector<std::string> environment_without_launcher(const std::vector<std::str
 pid_t spawn_process(const std::string& exe, const std::vector<std::string>& args, const std::vector<std::string>& env,
                     const std::filesystem::path& log);
 
+// This process's peak resident memory (VmHWM) in MB since the last reset_peak_rss(); reset_peak_rss()
+// returns false where the kernel does not allow resetting it (the peak is then the process's).
+bool reset_peak_rss();
+double peak_rss_mb();
+
 // The whole text file ("" when it does not exist).
 std::string read_text(const std::filesystem::path& path);
 

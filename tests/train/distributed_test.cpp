@@ -405,7 +405,8 @@ void write_result(const std::map<std::string, std::string>& values) {
 void collectives_scenario(Communicator& comm) {
   const int64_t r = comm.rank();
   ASSERT_EQ(comm.world_size(), 2);
-  EXPECT_EQ(comm.backend_name(), "gloo");
+  // ProcessGroupGloo where LibTorch's gloo headers exist (1.13), the store backend otherwise (2.x wheels).
+  EXPECT_TRUE(comm.backend_name() == "gloo" || comm.backend_name() == "store") << comm.backend_name();
   int64_t expected_bytes = 0;
 
   // broadcast from rank 1: mixed dtypes, a non-contiguous tensor, 16-byte buckets.

@@ -43,4 +43,20 @@ inline bool cuda_autocast_enabled() {
 #endif
 }
 
+// bf16 (or another dtype) autocast on CUDA for a scope; does nothing when `enabled` is false.
+class CudaAutocastGuard {
+ public:
+  CudaAutocastGuard(bool enabled, at::ScalarType dtype = at::kBFloat16) : enabled_(enabled) {
+    if (enabled_) set_cuda_autocast(true, dtype);
+  }
+  ~CudaAutocastGuard() {
+    if (enabled_) set_cuda_autocast(false, at::kBFloat16);
+  }
+  CudaAutocastGuard(const CudaAutocastGuard&) = delete;
+  CudaAutocastGuard& operator=(const CudaAutocastGuard&) = delete;
+
+ private:
+  bool enabled_;
+};
+
 }  // namespace trig::compat

@@ -41,9 +41,19 @@ c10::Device init_runtime(const RuntimeOptions& options) {
   return parse_device(options.device);
 }
 
+bool torch_built_with_cuda() { return at::detail::getCUDAHooks().hasCUDART(); }
+
+std::string torch_cuda_runtime_version() {
+  if (!torch_built_with_cuda()) return "";
+  const long v = at::detail::getCUDAHooks().versionCUDART();  // CUDART_VERSION: 1000·major + 10·minor
+  return std::to_string(v / 1000) + "." + std::to_string((v % 1000) / 10);
+}
+
 std::string runtime_summary() {
-  std::string s = std::string("LibTorch ") + TORCH_VERSION + ", " + std::to_string(at::get_num_threads()) +
-                  " intra-op thread(s), CUDA " + (at::hasCUDA() ? "available" : "not available");
+  const std::string build = torch_built_with_cuda() ? "CUDA " + torch_cuda_runtime_version() + " build" : "CPU build";
+  std::string s = std::string("LibTorch ") + TORCH_VERSION + " (" + build + "), " +
+                  std::to_string(at::get_num_threads()) + " intra-op thread(s), " +
+                  std::to_string(at::hasCUDA() ? at::detail::getCUDAHooks().getNumGPUs() : 0) + " visible GPU(s)";
   return s;
 }
 

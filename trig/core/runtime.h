@@ -26,4 +26,9 @@ c10::Device init_runtime(const RuntimeOptions& options);
 // One line: LibTorch version, threads, CUDA availability, BLAS.
 std::string runtime_summary();
 
+// Whether this LibTorch was built with CUDA (true for a CUDA build even where no GPU is visible), and
+// its CUDA runtime version as "13.0" ("" for a CPU build).
+bool torch_built_with_cuda();
+std::string torch_cuda_runtime_version();
+
 }  // namespace trig

@@ -1,5 +1,7 @@
 #include "trig/model/layers.h"
 
+#include <torch/version.h>
+
 #include <ATen/ATen.h>
 #include <c10/core/impl/LocalDispatchKeySet.h>
 #include <torch/csrc/autograd/autograd.h>
@@ -187,10 +189,28 @@ at::Tensor softmax_attention(const at::Tensor& q, const at::Tensor& k, const at:
       return materialized_attention(q, k, v);
     case AttentionKernel::kChunked:
       return chunked_attention(q, k, v);
+    case AttentionKernel::kSdpa:
+      TORCH_CHECK(compat::kHasScaledDotProductAttention, "attention kernel 'sdpa' needs LibTorch >= 2.0 (this is ",
+                  TORCH_VERSION, "); use 'chunked'");
+      return compat::scaled_dot_product_attention(q, k, v);
     case AttentionKernel::kAuto:
     default:
-      if constexpr (compat::kHasScaledDotProductAttention) return compat::scaled_dot_product_attention(q, k, v);
-      return chunked_attention(q, k, v);
+      return softmax_attention(q, k, v, resolve_attention_kernel(AttentionKernel::kAuto));
+  }
+}
+
+AttentionKernel resolve_attention_kernel(AttentionKernel kernel) {
+  if (kernel != AttentionKernel::kAuto) return kernel;
+  return compat::kHasScaledDotProductAttention ? AttentionKernel::kSdpa : AttentionKernel::kChunked;
+}
+
+const char* attention_kernel_name(AttentionKernel kernel) {
+  switch (kernel) {
+    case AttentionKernel::kSdpa: return "sdpa";
+    case AttentionKernel::kChunked: return "chunked";
+    case AttentionKernel::kMaterialized: return "materialized";
+    case AttentionKernel::kAuto:
+    default: return "auto";
   }
 }
 

@@ -19,10 +19,15 @@
 namespace trig::model {
 
 enum class AttentionKernel {
-  kAuto,          // scaled_dot_product_attention when LibTorch >= 2.0, else kChunked
+  kAuto,          // kSdpa when LibTorch >= 2.0, else kChunked
+  kSdpa,          // at::scaled_dot_product_attention (LibTorch >= 2.0): flash / memory-efficient kernels
   kChunked,       // queries in chunks, exact softmax per row; peak memory bounded by the chunk
   kMaterialized,  // the plain softmax(q·kᵀ/√d)·v with the whole score matrix (reference / tests)
 };
+
+// The kernel kAuto stands for in this build, and a kernel's config name ("sdpa", "chunked", ...).
+AttentionKernel resolve_attention_kernel(AttentionKernel kernel);
+const char* attention_kernel_name(AttentionKernel kernel);
 
 // Upper bound on the score block one chunk may hold (bytes); default 64 MiB.
 void set_attention_chunk_bytes(int64_t bytes);

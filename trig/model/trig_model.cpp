@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "trig/core/config.h"
+#include "trig/core/compat.h"
 #include "trig/core/error.h"
 
 namespace trig::model {
@@ -36,12 +37,17 @@ void ModelOptions::check() const {
   }
   check_choice(prior.type, {"decoupled", "entangled", "none"}, "prior.type");
   TRIG_CHECK(prior.dropout >= 0 && prior.dropout <= 1, "", "prior.dropout", "must be in [0, 1], got ", prior.dropout);
-  check_choice(attention, {"auto", "chunked", "materialized"}, "attention");
+  check_choice(attention, {"auto", "sdpa", "chunked", "materialized"}, "attention");
   TRIG_CHECK(attention_chunk_mb > 0, "", "attention_chunk_mb", "must be > 0");
 }
 
 AttentionKernel parse_attention_kernel(const std::string& name) {
-  check_choice(name, {"auto", "chunked", "materialized"}, "attention");
+  check_choice(name, {"auto", "sdpa", "chunked", "materialized"}, "attention");
+  if (name == "sdpa") {
+    TRIG_CHECK(compat::kHasScaledDotProductAttention, "", "attention",
+               "'sdpa' needs LibTorch >= 2.0 (this build has ", TORCH_VERSION, "); use 'auto' or 'chunked'");
+    return AttentionKernel::kSdpa;
+  }
   if (name == "chunked") return AttentionKernel::kChunked;
   if (name == "materialized") return AttentionKernel::kMaterialized;
   return AttentionKernel::kAuto;

@@ -11,6 +11,7 @@
 #endif
 
 #include <algorithm>
+#include <cstring>
 #include <charconv>
 #include <cstdlib>
 #include <functional>
@@ -221,6 +222,134 @@ class NcclBackend final : public GroupBackend<c10d::ProcessGroupNCCL> {
 };
 #endif
 
+#ifndef TRIG_WITH_C10D_GLOO
+// CPU collectives through the rendezvous store itself, for LibTorch builds without gloo's headers (the
+// 2.x PyPI wheels ship none). Every rank posts its buffer under a key named by the collective's
+// sequence number and reads its peers' in rank order, so every rank sums the same values in the same
+// order and gets bit-identical results. All traffic goes through rank 0's store: exact and simple, but
+// meant for tests and small CPU jobs; GPU training uses NCCL.
+class StoreBackend final : public Communicator::Backend {
+ public:
+  StoreBackend(c10::intrusive_ptr<c10d::Store> store, int64_t rank, int64_t world)
+      : store_(std::move(store)), rank_(rank), world_(world) {}
+  const char* name() const override { return "store"; }
+  c10::Device device() const override { return c10::Device(c10::kCPU); }
+
+  void all_reduce_sum(at::Tensor& buffer) override {
+    const std::string prefix = begin();
+    post(prefix + std::to_string(rank_), buffer);
+    at::Tensor sum = fetch(prefix + "0", buffer);
+    for (int64_t r = 1; r < world_; ++r) sum.add_(fetch(prefix + std::to_string(r), buffer));
+    buffer.copy_(sum);
+    finish(prefix);
+  }
+
+  void broadcast(at::Tensor& buffer, int64_t root) override {
+    const std::string prefix = begin();
+    if (rank_ == root) {
+      post(prefix + "root", buffer);
+    } else {
+      buffer.copy_(fetch(prefix + "root", buffer));
+    }
+    finish(prefix);
+  }
+
+  at::Tensor reduce_scatter_sum(at::Tensor& input) override {
+    const std::string prefix = begin();
+    const auto chunks = input.chunk(world_);
+    for (int64_t dst = 0; dst < world_; ++dst) post(detail::cat(prefix, rank_, "/", dst), chunks[dst]);
+    const at::Tensor& mine = chunks[rank_];
+    at::Tensor sum = fetch(detail::cat(prefix, 0, "/", rank_), mine);
+    for (int64_t src = 1; src < world_; ++src) sum.add_(fetch(detail::cat(prefix, src, "/", rank_), mine));
+    finish(prefix);
+    return sum;
+  }
+
+  void all_gather(at::Tensor& input, std::vector<at::Tensor>& outputs) override {
+    const std::string prefix = begin();
+    post(prefix + std::to_string(rank_), input);
+    for (int64_t r = 0; r < world_; ++r) outputs[r].copy_(fetch(prefix + std::to_string(r), outputs[r]));
+    finish(prefix);
+  }
+
+  void barrier() override { finish(begin()); }
+
+ private:
+  // The store's libuv server refuses values above 8 MiB: larger buffers travel in pieces.
+  static constexpr size_t kPieceBytes = 4 << 20;
+
+  // Starts a collective. Every rank has passed the previous collective's barrier, so all its reads are
+  // done: each rank removes what it posted for it, and rank 0 the barrier keys of the one before
+  // (peers may still have been waiting on those until the previous barrier).
+  std::string begin() {
+    for (const auto& key : posted_) store_->deleteKey(key);
+    posted_.clear();
+    if (rank_ == 0) {
+      for (const auto& key : old_barrier_keys_) store_->deleteKey(key);
+    }
+    old_barrier_keys_ = std::move(barrier_keys_);
+    barrier_keys_.clear();
+    return detail::cat("trig/store_backend/", seq_++, "/");
+  }
+
+  static size_t pieces(size_t bytes) { return std::max<size_t>(1, (bytes + kPieceBytes - 1) / kPieceBytes); }
+
+  void post(const std::string& key, const at::Tensor& t) {
+    const at::Tensor c = t.contiguous();
+    const auto* data = static_cast<const uint8_t*>(c.data_ptr());
+    const size_t bytes = c.nbytes();
+    for (size_t i = 0; i < pieces(bytes); ++i) {
+      const size_t begin = i * kPieceBytes, end = std::min(bytes, begin + kPieceBytes);
+      const std::string name = detail::cat(key, "#", i);
+      store_->set(name, std::vector<uint8_t>(data + begin, data + end));
+      posted_.push_back(name);
+    }
+  }
+
+  // The value under `key` as a tensor shaped like `like`; get() blocks until it is set or the store's
+  // timeout passes.
+  at::Tensor fetch(const std::string& key, const at::Tensor& like) {
+    at::Tensor t = at::empty(like.sizes(), like.options().device(c10::kCPU));
+    auto* data = static_cast<uint8_t*>(t.data_ptr());
+    const size_t bytes = t.nbytes();
+    for (size_t i = 0; i < pieces(bytes); ++i) {
+      const size_t begin = i * kPieceBytes, expected = std::min(bytes, begin + kPieceBytes) - begin;
+      const std::vector<uint8_t> piece = store_->get(detail::cat(key, "#", i));
+      TORCH_CHECK(piece.size() == expected, "store backend: ", key, " piece ", i, " holds ", piece.size(),
+                  " bytes, expected ", expected, " (ranks disagree on the collective's shape)");
+      if (expected > 0) std::memcpy(data + begin, piece.data(), expected);
+    }
+    return t;
+  }
+
+  // Every collective ends in a barrier: the last rank to arrive sets "all", the others wait for it
+  // (within the store's timeout). Rank 0 serves the store, so it leaves last: once a rank has left, it
+  // needs the store no more for this collective, and rank 0 may exit.
+  void finish(const std::string& prefix) {
+    const std::string arrived = prefix + "arrived", all = prefix + "all", left = prefix + "left",
+                      left_all = prefix + "left_all";
+    barrier_keys_ = {arrived, all, left, left_all};
+    if (store_->add(arrived, 1) == world_) {
+      store_->set(all, std::vector<uint8_t>{1});
+    } else {
+      store_->wait({all});
+    }
+    if (store_->add(left, 1) == world_) {
+      store_->set(left_all, std::vector<uint8_t>{1});
+    } else if (rank_ == 0) {
+      store_->wait({left_all});
+    }
+  }
+
+  c10::intrusive_ptr<c10d::Store> store_;
+  int64_t rank_ = 0;
+  int64_t world_ = 1;
+  int64_t seq_ = 0;
+  std::vector<std::string> posted_;                             // this collective's values
+  std::vector<std::string> barrier_keys_, old_barrier_keys_;    // the last two collectives' barriers
+};
+#endif
+
 bool is_loopback(const std::string& addr) {
   return addr == "localhost" || addr.rfind("127.", 0) == 0 || addr == "::1";
 }
@@ -234,13 +363,6 @@ std::unique_ptr<Communicator::Backend> make_backend(const DistributedEnv& env, c
                                                     std::chrono::milliseconds timeout) {
   const std::string where = detail::cat("rank ", env.rank, " of ", env.world_size);
   const std::string at_addr = detail::cat(env.master_addr, ":", env.master_port);
-#if !defined(TRIG_WITH_C10D_GLOO) && defined(TRIG_WITH_C10D_NCCL)
-  TRIG_CHECK(device.is_cuda(), "", "distributed", where,
-             ": this build has ProcessGroupNCCL only (gloo headers were not found at configure time); use a CUDA device");
-#elif !defined(TRIG_WITH_C10D_GLOO)
-  TRIG_FAIL("", "distributed", where,
-            ": this build has neither ProcessGroupGloo (gloo headers were not found at configure time) nor ProcessGroupNCCL");
-#endif
 
   // c10d 1.13 stops retrying a refused connection (rank 0 not listening yet) about a second before its
   // timeout, so at once for short timeouts: retry until our own deadline.
@@ -309,6 +431,8 @@ std::unique_ptr<Communicator::Backend> make_backend(const DistributedEnv& env, c
     auto group = c10::make_intrusive<c10d::ProcessGroupGloo>(store, static_cast<int>(env.rank),
                                                              static_cast<int>(env.world_size), opts);
     return std::make_unique<GlooBackend>(store, group, c10::Device(c10::kCPU), timeout);
+#else
+    return std::make_unique<StoreBackend>(store, env.rank, env.world_size);
 #endif
   } catch (const std::exception& e) {
     TRIG_FAIL("", "rendezvous", where, ": could not connect the process group through ", at_addr, " within ",
@@ -338,7 +462,7 @@ Communicator::Communicator(int64_t rank, int64_t world_size, c10::Device device,
 Communicator::~Communicator() = default;
 
 std::shared_ptr<Communicator> Communicator::create(const DistributedEnv& env, c10::Device device,
-                                                   std::chrono::milliseconds timeout) {
+                                                   std::chrono::milliseconds timeout, bool backend_for_one_rank) {
   TRIG_CHECK(env.world_size >= 1, "", "WORLD_SIZE", "must be >= 1, got ", env.world_size);
   TRIG_CHECK(env.rank >= 0 && env.rank < env.world_size, "", "RANK", env.rank, " is not in [0, ", env.world_size,
              ")");
@@ -347,7 +471,7 @@ std::shared_ptr<Communicator> Communicator::create(const DistributedEnv& env, c1
   TRIG_CHECK(timeout.count() > 0, "", "timeout", "must be > 0 ms, got ", timeout.count());
   TRIG_CHECK(device.is_cpu() || device.is_cuda(), "", "device", device.str(), " is not supported (cpu or cuda)");
   std::shared_ptr<Communicator> comm(new Communicator(env.rank, env.world_size, device, timeout));
-  if (env.world_size > 1) comm->backend_ = make_backend(env, device, timeout);
+  if (env.world_size > 1 || backend_for_one_rank) comm->backend_ = make_backend(env, device, timeout);
   return comm;
 }
 
@@ -436,7 +560,7 @@ void Communicator::broadcast(std::vector<at::Tensor>& tensors, int64_t root, int
   check_defined(tensors, "broadcast");
   TORCH_CHECK(root >= 0 && root < world_size_, "broadcast: root ", root, " is not in [0, ", world_size_, ")");
   TORCH_CHECK(bucket_bytes > 0, "broadcast: bucket_bytes must be > 0, got ", bucket_bytes);
-  if (world_size_ == 1) return;
+  if (!backend_) return;
   for_each_bucket(tensors, bucket_bytes, "broadcast",
                   [&](at::Tensor& bucket) { run("broadcast", [&] { backend_->broadcast(bucket, root); }); });
   if (rank_ == root) bytes_ += total_bytes(tensors);
@@ -449,7 +573,7 @@ void Communicator::all_reduce_mean(std::vector<at::Tensor>& tensors, int64_t buc
                 t.scalar_type());
   }
   TORCH_CHECK(bucket_bytes > 0, "all_reduce_mean: bucket_bytes must be > 0, got ", bucket_bytes);
-  if (world_size_ == 1) return;
+  if (!backend_) return;
   for_each_bucket(tensors, bucket_bytes, "all_reduce_mean", [&](at::Tensor& bucket) {
     run("all_reduce_mean", [&] { backend_->all_reduce_sum(bucket); });
     bucket.div_(static_cast<double>(world_size_));
@@ -459,7 +583,7 @@ void Communicator::all_reduce_mean(std::vector<at::Tensor>& tensors, int64_t buc
 
 void Communicator::all_reduce_sum(at::Tensor& tensor) {
   TORCH_CHECK(tensor.defined(), "all_reduce_sum: the tensor is undefined");
-  if (world_size_ == 1) return;
+  if (!backend_) return;
   std::vector<at::Tensor> one{tensor};
   // One bucket holding the whole tensor.
   const int64_t bytes = std::max<int64_t>(1, static_cast<int64_t>(tensor.nbytes()));
@@ -475,7 +599,7 @@ at::Tensor Communicator::reduce_scatter_mean(const at::Tensor& flat) {
               " is not divisible by the world size ", world_size_);
   TORCH_CHECK(at::isFloatingType(flat.scalar_type()), "reduce_scatter_mean: needs a floating-point tensor, got ",
               flat.scalar_type());
-  if (world_size_ == 1) return flat.clone();
+  if (!backend_) return flat.clone();
   at::Tensor input = flat.to(backend_->device()).contiguous();
   at::Tensor shard;
   run("reduce_scatter_mean", [&] { shard = backend_->reduce_scatter_sum(input); });
@@ -486,7 +610,7 @@ at::Tensor Communicator::reduce_scatter_mean(const at::Tensor& flat) {
 
 at::Tensor Communicator::all_gather(const at::Tensor& shard) {
   TORCH_CHECK(shard.defined() && shard.dim() >= 1, "all_gather: needs a tensor with at least one dim");
-  if (world_size_ == 1) return shard.clone();
+  if (!backend_) return shard.clone();
   at::Tensor input = shard.to(backend_->device()).contiguous();
   std::vector<int64_t> sizes = shard.sizes().vec();
   const int64_t rows = sizes[0];
@@ -500,7 +624,7 @@ at::Tensor Communicator::all_gather(const at::Tensor& shard) {
 }
 
 void Communicator::barrier() {
-  if (world_size_ == 1) return;
+  if (!backend_) return;
   run("barrier", [&] { backend_->barrier(); });
 }
 

@@ -44,8 +44,10 @@ class Communicator {
   // peer that dies or stops calling makes the collective throw trig::Error naming the operation and this
   // rank, instead of hanging. After such a failure the communicator is unusable; later calls throw at
   // once. Not thread-safe: one thread issues the collectives.
+  // backend_for_one_rank: connect a store and process group even for world_size 1 (checks of the
+  // backend itself, e.g. NCCL on one GPU: trig_bench allreduce).
   static std::shared_ptr<Communicator> create(const DistributedEnv& env, c10::Device device,
-                                              std::chrono::milliseconds timeout);
+                                              std::chrono::milliseconds timeout, bool backend_for_one_rank = false);
   ~Communicator();
   Communicator(const Communicator&) = delete;
   Communicator& operator=(const Communicator&) = delete;
@@ -53,7 +55,7 @@ class Communicator {
   int64_t rank() const { return rank_; }
   int64_t world_size() const { return world_size_; }
   c10::Device device() const { return device_; }
-  // "none" (world_size 1), "gloo" or "nccl".
+  // "none" (world_size 1), "gloo", "store" (CPU ranks on a LibTorch without gloo headers) or "nccl".
   std::string backend_name() const;
 
   // In place: every tensor takes root's values. Tensors are packed per dtype into buckets of at most

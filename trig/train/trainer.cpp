@@ -183,10 +183,8 @@ at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string,
   const auto targets = make_targets(batch, options_.loss, run_.device);
   model::ModelOutputs out;
   {
-    const bool autocast = run_.device.is_cuda() && options_.bf16;
-    if (autocast) compat::set_cuda_autocast(true, at::kBFloat16);
+    const compat::CudaAutocastGuard autocast(run_.device.is_cuda() && options_.bf16);
     out = model_->forward(targets.images, targets.frames, targets.prior);
-    if (autocast) compat::set_cuda_autocast(false, at::kBFloat16);
   }
   const auto terms = compute_losses(out, targets, options_.loss);
   for (const auto& [name, value] : terms) sums[name] += value.item<double>() / static_cast<double>(micro_batches);

@@ -1,0 +1,154 @@
+#!/usr/bin/env bash
+# The CUDA checks of TRIG, for a machine with a GPU and Python's torch of the pinned version
+# (scripts/torch_version.txt) but none of the Debian -dev packages the build needs, and no network.
+#
+#   bash scripts/gpu_check.sh bundle [DIR]        here: the tools built against .venv's LibTorch, the
+#                                                 shared libraries they need beyond LibTorch / CUDA /
+#                                                 glibc, and the golden data -> DIR (default gpu_bundle)
+#   bash scripts/gpu_check.sh run [DIR] [REPORT]  there: every check in one go -> REPORT (Markdown,
+#                                                 default $OUT/gpu_report.md or DIR/gpu_report.md)
+#
+# `run` uses LibTorch from the Python torch it finds (TRIG_GPU_PYTHON, default python3), so the torch
+# there must be the version the bundle was built against. TRIG_GPU_CHECK_DEVICE=cpu runs the same
+# steps on the CPU with small sizes: the dry run that checks the script itself on a machine without a
+# GPU. Checks, in order:
+#   1. trig_info: LibTorch version, CUDA build, visible GPUs, attention kernel
+#   2. golden parity (official VGGT outputs, ../shared/golden/vggt_small) in float32 and under bf16 autocast
+#   3. a `tiny` training step under bf16 autocast and its loss against the same step in float32 on the CPU
+#   4. a one-rank NCCL all-reduce through the project's communicator (trig_bench allreduce)
+#   5. CUDA TorchScript export, reload and comparison (trig_export --check), then torch.jit.load in Python
+#   6. trig_large forward time at 6x2 and 6x21 views, SDPA vs the chunked kernel
+set -uo pipefail
+
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+MODE="${1:-}"
+BUNDLE="${2:-gpu_bundle}"
+
+bundle() {
+  local build="${BUILD_DIR:-$ROOT/build}"
+  local golden="${TRIG_SHARED_DIR:-$ROOT/../shared}/golden/vggt_small"
+  local tools=(trig_info trig_infer trig_train trig_export trig_bench trig_synth)
+  for t in "${tools[@]}"; do
+    [ -x "$build/tools/$t" ] || { echo "gpu_check: $build/tools/$t is missing: build first" >&2; exit 1; }
+  done
+  [ -f "$golden/weights.safetensors" ] || { echo "gpu_check: no golden data in $golden" >&2; exit 1; }
+  rm -rf "$BUNDLE"
+  mkdir -p "$BUNDLE/bin" "$BUNDLE/lib" "$BUNDLE/golden"
+  for t in "${tools[@]}"; do cp "$build/tools/$t" "$BUNDLE/bin/"; done
+  strip "$BUNDLE"/bin/* 2>/dev/null || true
+  # Shared libraries outside LibTorch's wheel, the CUDA libraries and the C / C++ runtime.
+  ldd "$BUNDLE"/bin/* | awk '/=> \// {print $3}' | sort -u | while read -r lib; do
+    case "$lib" in
+      */site-packages/*|*/cuda*/*|*/libc.so*|*/libm.so*|*/libdl.so*|*/libpthread.so*|*/librt.so*|*/ld-linux*|\
+      */libstdc++.so*|*/libgcc_s.so*|*/libcuda.so*) ;;
+      *) cp -L "$lib" "$BUNDLE/lib/" ;;
+    esac
+  done
+  strip --strip-unneeded "$BUNDLE"/lib/* 2>/dev/null || true
+  cp "$golden"/{weights.safetensors,inputs.safetensors,outputs.safetensors} "$BUNDLE/golden/"
+  cp "$ROOT/scripts/torch_version.txt" "$BUNDLE/"
+  echo "gpu_check: bundle $BUNDLE: $(du -sh "$BUNDLE" | cut -f1) ($(ls "$BUNDLE/lib" | wc -l) libraries)"
+}
+
+run_checks() {
+  local py="${TRIG_GPU_PYTHON:-python3}"
+  local dev="${TRIG_GPU_CHECK_DEVICE:-cuda}"
+  local bin="$BUNDLE/bin" work
+  local report="${3:-${OUT:-$BUNDLE}/gpu_report.md}"
+  work="$(mktemp -d)"
+  local torch_lib
+  torch_lib="$("$py" -c 'import os, torch; print(os.path.join(os.path.dirname(torch.__file__), "lib"))')" || {
+    echo "gpu_check: $py has no torch" >&2; exit 1; }
+  export LD_LIBRARY_PATH="$BUNDLE/lib:$torch_lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+  local failures=0
+  : > "$report"
+  say() { echo "$*" | tee -a "$report"; }
+  step() {  # step NAME SECONDS CMD...: runs CMD with a time limit, its output into the report
+    local name="$1" limit="$2"; shift 2
+    say ""; say "### $name"; say '```'
+    local t0=$SECONDS
+    timeout "$limit" "$@" > "$work/step.log" 2>&1
+    local rc=$?
+    tail -n 25 "$work/step.log" | tee -a "$report"
+    say '```'
+    say "exit $rc, $((SECONDS - t0)) s"
+    [ "$rc" -eq 0 ] || failures=$((failures + 1))
+    return "$rc"
+  }
+  say "# TRIG GPU check"
+  say ""
+  say "date $(date -u +%FT%TZ), host $(hostname), device $dev, torch $("$py" -c 'import torch; print(torch.__version__)')," \
+      "bundle built for torch $(cat "$BUNDLE/torch_version.txt")"
+  if [ "$dev" = cuda ]; then say "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 | head -n1)"; fi
+
+  step "1. trig_info" 120 "$bin/trig_info" --no-blas-check --device "$dev"
+
+  local gcfg="$ROOT/configs/model/vggt_small_golden.yaml" g="$BUNDLE/golden"
+  step "2a. golden parity, float32" 300 bash -c "'$bin/trig_infer' --config '$gcfg' --weights '$g/weights.safetensors' \
+    --tensors '$g/inputs.safetensors' --output '$work/parity_fp32.safetensors' --device $dev && \
+    '$py' '$ROOT/scripts/compare_outputs.py' '$g/outputs.safetensors' '$work/parity_fp32.safetensors' 1e-4"
+  if [ "$dev" = cuda ]; then
+    # bf16 autocast: the error is reported; 5e-2 relative is the bound for a bf16 forward of this depth.
+    step "2b. golden parity, bf16 autocast" 300 bash -c "'$bin/trig_infer' --config '$gcfg' --weights '$g/weights.safetensors' \
+      --tensors '$g/inputs.safetensors' --output '$work/parity_bf16.safetensors' --device cuda --bf16 && \
+      '$py' '$ROOT/scripts/compare_outputs.py' '$g/outputs.safetensors' '$work/parity_bf16.safetensors' 5e-2"
+  fi
+
+  # 3. One training step of `tiny` on a synthetic scene, on the CPU in float32 and on $dev (bf16 on CUDA).
+  "$bin/trig_synth" --output "$work/synth" --scenes 1 --frames 4 --cameras 6 --width 224 --height 126 --seed 0 \
+    > "$work/synth.log" 2>&1 || { say "trig_synth failed: $(tail -n 3 "$work/synth.log")"; failures=$((failures + 1)); }
+  local train_args=(--config "$ROOT/configs/train/synthetic_tiny.yaml" --no-progress
+    --set "data.datasets=[{type: prepared, root: $work/synth}]" --set "val_data.datasets=[{type: prepared, root: $work/synth}]"
+    --set train.steps=2 --set train.val_every=0 --set train.checkpoint_every=2 --set train.log_every=1)
+  step "3a. tiny training step, CPU float32" 300 "$bin/trig_train" "${train_args[@]}" --output "$work/train_cpu" --device cpu
+  step "3b. tiny training step, $dev (bf16 autocast on CUDA)" 300 "$bin/trig_train" "${train_args[@]}" --set train.bf16=true \
+    --output "$work/train_dev" --device "$dev"
+  step "3c. loss: $dev vs CPU" 60 "$py" -c "
+import csv, sys
+def first(path):
+    row = next(csv.DictReader(open(path)))
+    return float(row['loss'])
+cpu, dev = first('$work/train_cpu/metrics.csv'), first('$work/train_dev/metrics.csv')
+rel = abs(dev - cpu) / abs(cpu)
+print(f'step-1 loss: cpu {cpu:.6f}, $dev {dev:.6f}, relative difference {rel:.2e}')
+sys.exit(0 if rel < 0.05 else 1)"
+
+  if [ "$dev" = cuda ]; then
+    step "4. NCCL all-reduce, one rank" 180 env MASTER_ADDR=127.0.0.1 MASTER_PORT=29531 "$bin/trig_bench" allreduce \
+      --device cuda --mb 256 --reps 20
+  else
+    step "4. all-reduce, one rank (CPU backend)" 180 env MASTER_ADDR=127.0.0.1 MASTER_PORT=29531 "$bin/trig_bench" allreduce \
+      --device cpu --mb 16 --reps 5
+  fi
+
+  local ckpt
+  ckpt="$(ls -d "$work"/train_dev/checkpoints/step_* 2>/dev/null | sort | tail -n 1)"
+  step "5a. TorchScript export on $dev, reload and compare" 300 "$bin/trig_export" --config "$ROOT/configs/train/synthetic_tiny.yaml" \
+    --checkpoint "$ckpt" --frames 2 --cameras 6 --height 126 --width 224 --output "$work/tiny_$dev.pt" --check --device "$dev"
+  step "5b. torch.jit.load in Python on $dev" 120 "$py" -c "
+import torch
+m = torch.jit.load('$work/tiny_$dev.pt', map_location='$dev')
+out = m(torch.rand(1, 12, 3, 126, 224, device='$dev'))
+print('outputs', [tuple(t.shape) for t in out], 'finite', all(bool(torch.isfinite(t).all()) for t in out))"
+
+  # 6. Forward time of the paper's model (random weights); the dry run uses `tiny` at small sizes.
+  local fcfg="$ROOT/configs/model/trig_large.yaml" size=(--height 294 --width 518) views=(2 21) reps=2
+  if [ "$dev" != cuda ]; then fcfg="$ROOT/configs/model/tiny.yaml"; size=(--height 126 --width 224); views=(2 4); reps=1; fi
+  for t in "${views[@]}"; do
+    for kernel in sdpa chunked; do
+      step "6. forward $(basename "$fcfg" .yaml), 6x$t views, $kernel" 400 "$bin/trig_bench" forward --config "$fcfg" \
+        --set "model.attention=$kernel" --frames "$t" --cameras 6 "${size[@]}" --reps "$reps" --device "$dev"
+    done
+  done
+  say ""
+  say "failed steps: $failures"
+  rm -rf "$work"
+  echo "gpu_check: report in $report"
+  [ "$failures" -eq 0 ]
+}
+
+case "$MODE" in
+  bundle) bundle ;;
+  run) run_checks "$@" ;;
+  *) echo "usage: $0 bundle [DIR] | run [DIR] [REPORT]" >&2; exit 2 ;;
+esac

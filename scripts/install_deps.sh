@@ -26,8 +26,8 @@ PACKAGES=(
   # libraries
   libeigen3-dev libopencv-dev libyaml-cpp-dev libspdlog-dev libcli11-dev nlohmann-json3-dev
   libnanoflann-dev libgloo-dev zlib1g-dev libzip-dev
-  # tests and benchmarks
-  libgtest-dev libgmock-dev libbenchmark-dev
+  # tests and benchmarks; clang with its sanitizer and libFuzzer runtimes for the fuzz build (fuzz/)
+  libgtest-dev libgmock-dev libbenchmark-dev clang libclang-rt-dev
   # Python PyTorch 1.13: the 1.13 build's export test loads trig_export files with torch.jit.load
   python3-torch
 )
@@ -58,8 +58,18 @@ else
     echo "install_deps: creating the virtual environment ${VENV} ($("$PYTHON" --version 2>&1))"
     "$PYTHON" -m venv "$VENV"
   fi
-  echo "install_deps: installing torch==${TORCH_VERSION} (LibTorch ${TORCH_VERSION} with CUDA, about 3 GB) into ${VENV}"
-  "$VENV/bin/python" -m pip install --disable-pip-version-check --progress-bar off "torch==${TORCH_VERSION}" numpy
+  # The wheels are kept in a cache of their own, so that another checkout (CI's clone) installs from
+  # disk: downloading torch with its CUDA libraries is about 3 GB.
+  WHEELS="${TRIG_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/trig/wheels}"
+  REQS=("torch==${TORCH_VERSION}" numpy)
+  PIP=("$VENV/bin/python" -m pip --disable-pip-version-check)
+  if ! "${PIP[@]}" download -q --no-index --find-links "$WHEELS" -d "$WHEELS" "${REQS[@]}" > /dev/null 2>&1; then
+    echo "install_deps: downloading torch==${TORCH_VERSION} (LibTorch ${TORCH_VERSION} with CUDA, about 3 GB) into ${WHEELS}"
+    mkdir -p "$WHEELS"
+    "${PIP[@]}" download --progress-bar off -d "$WHEELS" "${REQS[@]}"
+  fi
+  echo "install_deps: installing torch==${TORCH_VERSION} from ${WHEELS} into ${VENV}"
+  "${PIP[@]}" install -q --no-index --find-links "$WHEELS" "${REQS[@]}"
   has_torch || { echo "install_deps: torch ${TORCH_VERSION} did not install into ${VENV}" >&2; exit 1; }
 fi
 echo "install_deps: done (configure with: cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release)"

@@ -70,7 +70,8 @@ TEST(Export, PythonTorchJitLoadRunsTheFileWithTheSameResults) {
   // TRIG_PYTHON is the Python whose torch matches the configured LibTorch (.venv for the pinned 2.x,
   // /usr/bin/python3 with python3-torch for Debian's 1.13); a file must load in the same version.
   const std::string python = TRIG_PYTHON;
-  const std::string version_check = python + " -c 'import sys, torch; sys.exit(torch.__version__.split(\"+\")[0] != \"" +
+  // The release numbers only: Debian's Python torch calls itself 1.13.0a0, the wheel 2.11.0+cu130.
+  const std::string version_check = python + " -c 'import re, sys, torch; sys.exit(re.match(r\"[0-9.]*[0-9]\", torch.__version__).group() != \"" +
                                     TORCH_VERSION + "\")' > /dev/null 2>&1";
   if (std::system((python + " -c 'import torch' > /dev/null 2>&1").c_str()) != 0) {
     GTEST_SKIP() << "needs Python's torch in " << python << " for torch.jit.load (scripts/install_deps.sh installs it)";

@@ -143,6 +143,9 @@ TEST(Trainer, ValidationLogsLossesAndThePapersMetrics) {
   EXPECT_LE(delta, 1.0);
   EXPECT_GE(auc, 0.0);
   EXPECT_LE(auc, 100.0);
+  // 2 clips of 2 frames × 2 cameras: one frame pair per camera stream and clip.
+  EXPECT_EQ(cols.at("val_pose_pairs")[1], 4.0);
+  EXPECT_GE(cols.at("val_pose_median_deg")[1], 0.0);
   EXPECT_TRUE(std::isfinite(cols.at("val_pose_traj")[1]));
 }
 

@@ -4,6 +4,7 @@
 #include <ATen/core/grad_mode.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -347,8 +348,9 @@ std::map<std::string, double> Trainer::validate() {
     const auto batch = data::collate({*clip});
     forward_loss(batch, terms, 1, &out);
     // The paper's depth and pose metrics on the metric outputs (no alignment), per clip: Abs Rel and
-    // δ<1.25 on camera depth with ground truth; AUC@30 over the frame pairs of the front camera (the
-    // protocol's ego-pose pairs; the rig is fixed, so camera 0 stands for the ego motion).
+    // δ<1.25 on camera depth with ground truth; AUC@30 over the frame pairs of every camera's stream
+    // (the protocol's ego-pose pairs, pooled over the C streams: a 2-frame clip has one pair per camera,
+    // and an AUC from the front camera alone of a few clips jumps in steps of 1/pairs).
     const int64_t s = clip->frames() * clip->cameras(), h = clip->images.size(3), w = clip->images.size(4);
     if (out.depth.defined()) {
       const auto gt = batch.depth.reshape({s, h, w}).to(at::kFloat);
@@ -359,17 +361,25 @@ std::map<std::string, double> Trainer::validate() {
     }
     if (out.pose_enc.defined()) {
       const auto pred = geometry::extrinsics_from_pose_encoding(out.metric_pose_enc()[0].to(at::kCPU, at::kDouble), h, w).cam_from_ref;
-      std::vector<int64_t> front;
-      for (int64_t f = 0; f < clip->frames(); ++f) front.push_back(f * clip->cameras());
-      const auto errors = eval::relative_pose_errors(pred, batch.cam_from_ref.reshape({s, 4, 4}).to(at::kDouble), front).max_deg();
-      pair_errors.insert(pair_errors.end(), errors.begin(), errors.end());
+      const auto gt = batch.cam_from_ref.reshape({s, 4, 4}).to(at::kDouble);
+      for (int64_t c = 0; c < clip->cameras(); ++c) {
+        std::vector<int64_t> stream;
+        for (int64_t f = 0; f < clip->frames(); ++f) stream.push_back(f * clip->cameras() + c);
+        const auto errors = eval::relative_pose_errors(pred, gt, stream).max_deg();
+        pair_errors.insert(pair_errors.end(), errors.begin(), errors.end());
+      }
     }
     per_clip.push_back(std::move(terms));
     ++count;
   }
   for (const auto& terms : per_clip)
     for (const auto& [k, v] : terms) sums["val_" + k] += v / static_cast<double>(per_clip.size());
-  if (!pair_errors.empty()) sums["val_auc30"] = eval::pose_auc(pair_errors, 30);
+  if (!pair_errors.empty()) {
+    sums["val_auc30"] = eval::pose_auc(pair_errors, 30);
+    sums["val_pose_pairs"] = static_cast<double>(pair_errors.size());
+    std::nth_element(pair_errors.begin(), pair_errors.begin() + pair_errors.size() / 2, pair_errors.end());
+    sums["val_pose_median_deg"] = pair_errors[pair_errors.size() / 2];
+  }
   model_->train();
   return sums;
 }
@@ -422,7 +432,7 @@ RunResult Trainer::run() {
   if (val_options_ && options_.val_every > 0) {
     for (const auto& n : loss_term_names()) columns.push_back("val_" + n);
     if (model_options_.dpt.depth) columns.insert(columns.end(), {"val_abs_rel", "val_delta_1.25"});
-    if (model_options_.camera_head.enabled) columns.push_back("val_auc30");
+    if (model_options_.camera_head.enabled) columns.insert(columns.end(), {"val_auc30", "val_pose_pairs", "val_pose_median_deg"});
   }
   std::unique_ptr<CsvLog> csv;
   std::unique_ptr<TensorBoardWriter> tb;

@@ -5,8 +5,11 @@
 #   bash scripts/gpu_check.sh bundle [DIR]        here: the tools built against .venv's LibTorch, the
 #                                                 shared libraries they need beyond LibTorch / CUDA /
 #                                                 glibc, and the golden data -> DIR (default gpu_bundle)
-#   bash scripts/gpu_check.sh run [DIR] [REPORT]  there: every check in one go -> REPORT (Markdown,
+#   bash scripts/gpu_check.sh run [DIR|DIR.tar.xz] [REPORT]
+#                                                 there: every check in one go -> REPORT (Markdown,
 #                                                 default $OUT/gpu_report.md or DIR/gpu_report.md)
+# On the lent machine (device tool): carry gpu_bundle.tar.xz and run
+#   bash scripts/gpu_check.sh run gpu_bundle.tar.xz "$OUT/gpu_report.md"
 #
 # `run` uses LibTorch from the Python torch it finds (TRIG_GPU_PYTHON, default python3), so the torch
 # there must be the version the bundle was built against. TRIG_GPU_CHECK_DEVICE=cpu runs the same
@@ -36,8 +39,28 @@ bundle() {
   mkdir -p "$BUNDLE/bin" "$BUNDLE/lib" "$BUNDLE/golden"
   for t in "${tools[@]}"; do cp "$build/tools/$t" "$BUNDLE/bin/"; done
   strip "$BUNDLE"/bin/* 2>/dev/null || true
-  # Shared libraries outside LibTorch's wheel, the CUDA libraries and the C / C++ runtime.
-  ldd "$BUNDLE"/bin/* | awk '/=> \// {print $3}' | sort -u | while read -r lib; do
+  # Debian's OpenCV image codecs pull in GDAL and GDCM (GIS and DICOM formats) and through them about
+  # a hundred libraries, 200 MB: more than may travel to the GPU machine. The project reads JPEG and
+  # PNG only, so the bundle gets stand-ins for those libraries that define just the functions
+  # libopencv_imgcodecs links to (each returns 0; none is called for JPEG or PNG).
+  local codecs stubs="$BUNDLE/lib"
+  codecs="$(ldd "$BUNDLE/bin/trig_train" | awk '/libopencv_imgcodecs/ {print $3}')"
+  if [ -n "$codecs" ] && command -v gcc > /dev/null; then
+    nm -D --undefined-only "$codecs" | awk '{print $2}' | sed 's/@.*//' | sort -u > "$BUNDLE/undefined.txt"
+    for lib in $(ldd "$codecs" | awk '/libgdal|libgdcm/ {print $3}'); do
+      local soname
+      soname="$(basename "$lib")"
+      nm -D --defined-only "$lib" | awk '$2 == "T" {print $3}' | sed 's/@.*//' | sort -u |
+        comm -12 - "$BUNDLE/undefined.txt" |
+        awk '{printf "long stub_%d(void) __asm__(\"%s\");\nlong stub_%d(void) { return 0; }\n", NR, $1, NR}' > "$BUNDLE/stub.c"
+      gcc -shared -fPIC -Wl,-soname,"$soname" -o "$stubs/$soname" "$BUNDLE/stub.c"
+    done
+    rm -f "$BUNDLE/stub.c" "$BUNDLE/undefined.txt"
+  fi
+  # Shared libraries outside LibTorch's wheel, the CUDA libraries, the C / C++ runtime and the
+  # stand-ins above (resolved with the stand-ins in place, so GDAL's own dependencies drop out).
+  LD_LIBRARY_PATH="$stubs" ldd "$BUNDLE"/bin/* | awk '/=> \// {print $3}' | sort -u | while read -r lib; do
+    case "$lib" in "$stubs"/*) continue ;; esac
     case "$lib" in
       */site-packages/*|*/cuda*/*|*/libc.so*|*/libm.so*|*/libdl.so*|*/libpthread.so*|*/librt.so*|*/ld-linux*|\
       */libstdc++.so*|*/libgcc_s.so*|*/libcuda.so*) ;;
@@ -47,10 +70,20 @@ bundle() {
   strip --strip-unneeded "$BUNDLE"/lib/* 2>/dev/null || true
   cp "$golden"/{weights.safetensors,inputs.safetensors,outputs.safetensors} "$BUNDLE/golden/"
   cp "$ROOT/scripts/torch_version.txt" "$BUNDLE/"
-  echo "gpu_check: bundle $BUNDLE: $(du -sh "$BUNDLE" | cut -f1) ($(ls "$BUNDLE/lib" | wc -l) libraries)"
+  # What travels to the GPU machine: one archive (at most 64 MiB may go with a command there).
+  tar -C "$(dirname "$BUNDLE")" -cf - "$(basename "$BUNDLE")" | xz -T2 -6 > "$BUNDLE.tar.xz"
+  echo "gpu_check: bundle $BUNDLE: $(du -sh "$BUNDLE" | cut -f1) ($(ls "$BUNDLE/lib" | wc -l) libraries)," \
+       "archive $BUNDLE.tar.xz: $(du -sh "$BUNDLE.tar.xz" | cut -f1)"
 }
 
 run_checks() {
+  if [ -f "$BUNDLE" ] && [[ "$BUNDLE" == *.tar.xz ]]; then  # the archive `bundle` wrote
+    local unpacked
+    unpacked="$(mktemp -d)"
+    tar -C "$unpacked" -xJf "$BUNDLE"
+    BUNDLE="$(ls -d "$unpacked"/*/ | head -n1)"
+    BUNDLE="${BUNDLE%/}"
+  fi
   local py="${TRIG_GPU_PYTHON:-python3}"
   local dev="${TRIG_GPU_CHECK_DEVICE:-cuda}"
   local bin="$BUNDLE/bin" work
@@ -114,11 +147,11 @@ print(f'step-1 loss: cpu {cpu:.6f}, $dev {dev:.6f}, relative difference {rel:.2e
 sys.exit(0 if rel < 0.05 else 1)"
 
   if [ "$dev" = cuda ]; then
-    step "4. NCCL all-reduce, one rank" 180 env MASTER_ADDR=127.0.0.1 MASTER_PORT=29531 "$bin/trig_bench" allreduce \
-      --device cuda --mb 256 --reps 20
+    step "4. NCCL all-reduce, one rank" 180 env MASTER_ADDR=127.0.0.1 MASTER_PORT=29531 "$bin/trig_bench" --device cuda \
+      allreduce --mb 256 --reps 20
   else
-    step "4. all-reduce, one rank (CPU backend)" 180 env MASTER_ADDR=127.0.0.1 MASTER_PORT=29531 "$bin/trig_bench" allreduce \
-      --device cpu --mb 16 --reps 5
+    step "4. all-reduce, one rank (CPU backend)" 180 env MASTER_ADDR=127.0.0.1 MASTER_PORT=29531 "$bin/trig_bench" --device cpu \
+      allreduce --mb 16 --reps 5
   fi
 
   local ckpt
@@ -136,8 +169,8 @@ print('outputs', [tuple(t.shape) for t in out], 'finite', all(bool(torch.isfinit
   if [ "$dev" != cuda ]; then fcfg="$ROOT/configs/model/tiny.yaml"; size=(--height 126 --width 224); views=(2 4); reps=1; fi
   for t in "${views[@]}"; do
     for kernel in sdpa chunked; do
-      step "6. forward $(basename "$fcfg" .yaml), 6x$t views, $kernel" 400 "$bin/trig_bench" forward --config "$fcfg" \
-        --set "model.attention=$kernel" --frames "$t" --cameras 6 "${size[@]}" --reps "$reps" --device "$dev"
+      step "6. forward $(basename "$fcfg" .yaml), 6x$t views, $kernel" 400 "$bin/trig_bench" --device "$dev" forward --config "$fcfg" \
+        --set "model.attention=$kernel" --frames "$t" --cameras 6 "${size[@]}" --reps "$reps"
     done
   done
   say ""

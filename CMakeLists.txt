@@ -72,5 +72,6 @@ if(TRIG_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 if(TRIG_FUZZ)
+  enable_testing()  # at the top level: CTest reads the build root's test file
   trig_add_fuzz_targets()
 endif()

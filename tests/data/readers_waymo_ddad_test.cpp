@@ -919,6 +919,16 @@ TEST(Protobuf, BadWireInputIsAnError) {
   waymo::WireReader r(doubles_bytes, file, "T");
   ASSERT_TRUE(r.next());
   expect_error([&] { r.append_doubles("transform", d); }, file, "T.transform: packed doubles: length 7 is not a multiple of 8");
+  // An empty packed field adds nothing (found by fuzz_waymo_range_image: memcpy got null pointers).
+  std::vector<float> floats;
+  std::vector<double> doubles;
+  const std::string empty_bytes = Pb().bytes(1, "").s;
+  waymo::WireReader empty(empty_bytes, file, "E");
+  ASSERT_TRUE(empty.next());
+  empty.append_floats("values", floats);
+  empty.append_doubles("values", doubles);
+  EXPECT_TRUE(floats.empty());
+  EXPECT_TRUE(doubles.empty());
   std::vector<int64_t> v;
   const std::string varints_bytes = Pb().bytes(1, "\x80").s;
   waymo::WireReader rv(varints_bytes, file, "S");

@@ -260,6 +260,7 @@ void WireReader::append_doubles(const char* name, std::vector<double>& out) cons
   if (wire_ != WireType::kBytes) fail(name, std::string("expected repeated doubles (wire type 1 or 2), got ") + wire_name(static_cast<int>(wire_)));
   if (bytes_.size() % 8 != 0) fail(name, "packed doubles: length " + std::to_string(bytes_.size()) + " is not a multiple of 8");
   const size_t n = bytes_.size() / 8, at = out.size();
+  if (n == 0) return;  // an empty packed field: memcpy must not see the null pointers of empty buffers
   out.resize(at + n);
   std::memcpy(out.data() + at, bytes_.data(), n * 8);
 }
@@ -272,6 +273,7 @@ void WireReader::append_floats(const char* name, std::vector<float>& out) const 
   if (wire_ != WireType::kBytes) fail(name, std::string("expected repeated floats (wire type 5 or 2), got ") + wire_name(static_cast<int>(wire_)));
   if (bytes_.size() % 4 != 0) fail(name, "packed floats: length " + std::to_string(bytes_.size()) + " is not a multiple of 4");
   const size_t n = bytes_.size() / 4, at = out.size();
+  if (n == 0) return;  // as append_doubles
   out.resize(at + n);
   std::memcpy(out.data() + at, bytes_.data(), n * 4);
 }

@@ -1,0 +1,4 @@
+_base_: trig_large.yaml
+model:
+  name: small
+  depth: 8

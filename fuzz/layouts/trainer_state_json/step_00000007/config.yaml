@@ -1,0 +1,2 @@
+model: {name: tiny}
+train: {steps: 100}

@@ -232,3 +232,19 @@ TEST(Config, NearestKey) {
 }
 
 }  // namespace trig
+
+namespace trig {
+// A YAML key that is not a plain name ("? [a, b]: 1", or a map as the key) is a trig::Error naming the
+// file, not yaml-cpp's own exception (found by fuzz_rig_yaml).
+TEST(Config, NonScalarKeysAreAnError) {
+  for (const char* text : {"? [a, b]\n: 1\n", "model:\n  ? {x: 1}\n  : 2\n"}) {
+    try {
+      Config::from_string(text, "keys.yaml");
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("keys must be plain names"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("keys.yaml"), std::string::npos) << e.what();
+    }
+  }
+}
+}  // namespace trig

@@ -37,6 +37,13 @@ std::string read_text(const fs::path& path) {
   return text;
 }
 
+// A mapping key as text. YAML allows any node as a key ("? [a, b]: 1"); a config's keys are names, and
+// yaml-cpp's as<std::string>() would throw its own exception for the rest (found by fuzz_rig_yaml).
+std::string key_text(const YAML::Node& key, const std::string& file, const std::string& where) {
+  TRIG_CHECK(key.IsScalar(), file, where, "keys must be plain names, got a ", config_detail::yaml_kind(key), " as a key");
+  return key.Scalar();
+}
+
 std::vector<std::string> base_list(const YAML::Node& node, const std::string& name) {
   const YAML::Node base = node[kBaseKey];
   std::vector<std::string> out;
@@ -89,7 +96,7 @@ void type_error(const std::string& file, const std::string& key, const char* exp
 void Reader::finish() const {
   if (!node_.IsMap()) return;
   for (const auto& kv : node_) {
-    const std::string key = kv.first.as<std::string>();
+    const std::string key = key_text(kv.first, config_.origin(prefix_), prefix_);
     if (std::find(known_.begin(), known_.end(), key) != known_.end()) continue;
     const std::string full = join(key.c_str());
     std::string valid;
@@ -267,7 +274,7 @@ void Config::merge(const YAML::Node& src, const std::string& origin) {
   std::function<void(YAML::Node, const YAML::Node&, const std::string&)> rec =
       [&](YAML::Node dst, const YAML::Node& from, const std::string& prefix) {
         for (const auto& kv : from) {
-          const std::string key = kv.first.as<std::string>();
+          const std::string key = key_text(kv.first, origin, prefix);
           if (prefix.empty() && key == kBaseKey) continue;
           const std::string dotted = prefix.empty() ? key : prefix + "." + key;
           origins_[dotted] = origin;
@@ -281,7 +288,7 @@ void Config::merge(const YAML::Node& src, const std::string& origin) {
               std::function<void(const YAML::Node&, const std::string&)> mark = [&](const YAML::Node& n,
                                                                                      const std::string& p) {
                 for (const auto& c : n) {
-                  const std::string d = p + "." + c.first.as<std::string>();
+                  const std::string d = p + "." + key_text(c.first, origin, p);
                   origins_[d] = origin;
                   if (c.second.IsMap()) mark(c.second, d);
                 }
@@ -327,7 +334,7 @@ void Config::set(const std::string& assignment) {
   const std::string origin = "--set " + key;
   origins_[key] = origin;
   if (value.IsMap()) {
-    for (const auto& c : value) origins_[key + "." + c.first.as<std::string>()] = origin;
+    for (const auto& c : value) origins_[key + "." + key_text(c.first, origin, key)] = origin;
   }
 }
 

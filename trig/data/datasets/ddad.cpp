@@ -485,18 +485,25 @@ std::string read_zip_member(const fs::path& archive, const std::string& member) 
   zip_stat_init(&st);
   TRIG_CHECK(zip_stat_index(z.get(), static_cast<zip_uint64_t>(index), 0, &st) == 0 && (st.valid & ZIP_STAT_SIZE), name,
              member, "cannot stat the member: ", zip_strerror(z.get()));
-  TRIG_CHECK(st.size < (zip_uint64_t(1) << 32), name, member, "member too large (", st.size, " bytes)");
+  // A DDAD point cloud member is a few MB; the header's size is only a claim (found by fuzz_npy_npz:
+  // a 1.7 GB claim was allocated up front), so the buffer grows with the bytes actually inflated.
+  constexpr zip_uint64_t kMaxMemberBytes = zip_uint64_t(512) << 20;
+  TRIG_CHECK(st.size <= kMaxMemberBytes, name, member, "member too large (", st.size, " bytes; the limit is ",
+             kMaxMemberBytes, ")");
   std::unique_ptr<zip_file_t, ZipFileCloser> f(zip_fopen_index(z.get(), static_cast<zip_uint64_t>(index), 0));
   TRIG_CHECK(f != nullptr, name, member, "cannot open the member: ", zip_strerror(z.get()));
-  std::string out(static_cast<size_t>(st.size), '\0');
+  const size_t expected = static_cast<size_t>(st.size);
+  std::string out;
   size_t done = 0;
-  while (done < out.size()) {
+  while (done < expected) {
+    out.resize(std::min(expected, std::max<size_t>(2 * done, 1 << 20)));
     const zip_int64_t got = zip_fread(f.get(), out.data() + done, out.size() - done);
     TRIG_CHECK(got >= 0, name, member, "cannot read the member: ", zip_file_strerror(f.get()));
     if (got == 0) break;
     done += static_cast<size_t>(got);
   }
-  TRIG_CHECK(done == out.size(), name, member, "member is truncated (", done, " of ", out.size(), " bytes)");
+  out.resize(done);
+  TRIG_CHECK(done == expected, name, member, "member is truncated (", done, " of ", expected, " bytes)");
   // Reading to the end lets libzip check the CRC; one more read reports a mismatch.
   char extra;
   TRIG_CHECK(zip_fread(f.get(), &extra, 1) == 0, name, member, "cannot read the member: ", zip_file_strerror(f.get()));

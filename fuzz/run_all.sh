@@ -5,6 +5,8 @@
 #
 #   fuzz/run_all.sh TIME_PER_TARGET [JOBS] [BUILD_DIR]      (BUILD_DIR default: build-fuzz)
 #
+# TRIG_FUZZ_RUNS=N also stops each target after N executions (the long run: TRIG_FUZZ_RUNS=1000000 and 600 s).
+#
 # Each target runs through fuzz/run_target.cmake with its output in $TRIG_FUZZ_OUT/<name>
 # (default BUILD_DIR/fuzz/long/<name>): corpus/ grows from run to run (it is kept), findings/ holds
 # crash-*, leak-*, timeout-*, oom-* and slow-unit-* files, fuzz.log is libFuzzer's log. Exit status:
@@ -34,12 +36,14 @@ run_one() {
   local config=$1 name
   name=$(basename "$config" .cmake)
   mkdir -p "$out/$name"
-  if cmake -DCONFIG="$config" -DTIME="$time_per_target" -DOUT="$out/$name" -DKEEP=1 -P "$here/run_target.cmake" \
+  local start=$SECONDS
+  if cmake -DCONFIG="$config" -DTIME="$time_per_target" -DRUNS="${TRIG_FUZZ_RUNS:-}" -DOUT="$out/$name" -DKEEP=1 -P "$here/run_target.cmake" \
       >"$out/$name/driver.log" 2>&1; then
-    echo "done: $name"
+    echo "done: $name ($((SECONDS - start)) s)"
   else
     echo "done: $name (failed, see $out/$name/driver.log)"
   fi
+  echo $((SECONDS - start)) >"$out/$name/seconds"
 }
 
 echo "fuzzing ${#configs[@]} targets for ${time_per_target} s each, $parallel at a time; output in $out"
@@ -50,11 +54,12 @@ done
 wait
 
 status=0
-printf '\n%-20s %12s %8s %8s %9s\n' target executions cov ft findings
+printf '\n%-20s %12s %8s %8s %8s %9s\n' target executions seconds cov ft findings
 for config in "${configs[@]}"; do
   name=$(basename "$config" .cmake)
   log=$out/$name/fuzz.log
-  executions=- cov=- ft=-
+  executions=- cov=- ft=- seconds=-
+  [[ -f $out/$name/seconds ]] && seconds=$(<"$out/$name/seconds")
   if [[ -f $log ]]; then
     executions=$(sed -n 's/^stat::number_of_executed_units: *\([0-9]*\).*/\1/p' "$log" | tail -n 1)
     line=$(grep -o 'cov: [0-9]* ft: [0-9]*' "$log" | tail -n 1 || true)
@@ -63,7 +68,7 @@ for config in "${configs[@]}"; do
     fi
   fi
   findings=("$out/$name"/findings/{crash,leak,timeout,oom,slow-unit}-*)
-  printf '%-20s %12s %8s %8s %9s\n' "$name" "${executions:--}" "$cov" "$ft" "${#findings[@]}"
+  printf '%-20s %12s %8s %8s %8s %9s\n' "$name" "${executions:--}" "$seconds" "$cov" "$ft" "${#findings[@]}"
   for f in "${findings[@]}"; do
     echo "    $f"
   done

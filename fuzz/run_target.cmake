@@ -1,7 +1,9 @@
 # Fuzzes one target for a while on its stored corpus (the CTest tests Fuzz.<name>, and fuzz/run_all.sh):
 #
-#   cmake -DCONFIG=<build>/fuzz/targets/<name>.cmake [-DFUZZER=<path>] [-DTIME=<seconds>] [-DOUT=<dir>]
-#         [-DKEEP=1] -P fuzz/run_target.cmake
+#   cmake -DCONFIG=<build>/fuzz/targets/<name>.cmake [-DFUZZER=<path>] [-DTIME=<seconds>] [-DRUNS=<n>]
+#         [-DOUT=<dir>] [-DKEEP=1] -P fuzz/run_target.cmake
+#
+# RUNS stops the run after that many executions when it comes before TIME (the long run: 1M or 10 min).
 #
 # OUT (default <build>/fuzz/ci/<name>) receives corpus/ (the inputs libFuzzer adds: the first corpus
 # folder is the one it writes to, so the checkout's fuzz/corpus/<name> is only read), seeds/ (the
@@ -75,6 +77,9 @@ if(DEFINED ENV{TRIG_FUZZ_EXTRA_SEEDS} AND IS_DIRECTORY "$ENV{TRIG_FUZZ_EXTRA_SEE
 endif()
 set(options -max_total_time=${TIME} -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=10 -print_final_stats=1
             -artifact_prefix=${OUT}/findings/)
+if(RUNS)
+  list(APPEND options -runs=${RUNS})
+endif()
 if(CFG_MAX_LEN)
   list(APPEND options -max_len=${CFG_MAX_LEN})
 endif()

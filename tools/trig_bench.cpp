@@ -9,15 +9,19 @@
 // Each prints one line: key=value pairs (seconds, peak_rss_mb, gflops, ...).
 
 #include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
 #include <sys/resource.h>
 
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <memory>
+#include <utility>
 
 #include "tools/common/cli.h"
 #include "trig/core/config.h"
 #include "trig/core/error.h"
+#include "trig/core/stage_timer.h"
 #include "trig/data/loader.h"
 #include "trig/data/sampler.h"
 #include "trig/model/aggregator.h"
@@ -37,6 +41,19 @@ double peak_rss_mb() {
 void sync(const at::Tensor& t) {
   if (t.defined() && t.is_cuda()) (void)t.sum().item<double>();
 }
+
+// A scene seen through the generic path only: image() + depth() + to_model_input (Scene's default
+// model_view), to compare a reader's fast path with.
+class ReferencePathScene final : public trig::data::Scene {
+ public:
+  explicit ReferencePathScene(trig::data::ScenePtr inner) : inner_(std::move(inner)) {}
+  const trig::data::SceneInfo& info() const override { return inner_->info(); }
+  at::Tensor image(size_t frame, size_t camera) const override { return inner_->image(frame, camera); }
+  at::Tensor depth(size_t frame, size_t camera) const override { return inner_->depth(frame, camera); }
+
+ private:
+  trig::data::ScenePtr inner_;
+};
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -90,6 +107,12 @@ int main(int argc, char** argv) {
   loader->add_option("--frames", frames, "T per clip");
   std::vector<std::string> reader_options;
   loader->add_option("--reader-option", reader_options, "Reader-specific setting key=value (repeatable)");
+  int64_t repeat = 3, input_height = 0;
+  bool reference_path = false, full_decode = false;
+  loader->add_option("--repeat", repeat, "Timed passes over the clip list, after one untimed warm-up pass")->check(CLI::PositiveNumber);
+  loader->add_option("--height", input_height, "Model input height (0 = camera 0's height at width 518)");
+  loader->add_flag("--reference", reference_path, "Load through image() + depth() + to_model_input, not the reader's model_view");
+  loader->add_flag("--full-decode", full_decode, "Decode JPEGs at full size (resize.reduced_decode = false)");
   bool backward = false;
   forward->add_flag("--backward", backward, "Time a training step instead: forward + backward of a loss on every output");
   bool bf16 = false;
@@ -134,20 +157,49 @@ int main(int argc, char** argv) {
         if (eq == std::string::npos || eq == 0) throw trig::Error("", "--reader-option", "expected key=value, got '" + kv + "'");
         ro.extra[kv.substr(0, eq)] = kv.substr(eq + 1);
       }
-      const auto scenes = trig::data::open_scenes(ro);
+      auto scenes = trig::data::open_scenes(ro);
+      if (reference_path) {
+        for (auto& scene : scenes) scene = std::make_shared<ReferencePathScene>(scene);
+      }
       trig::data::ClipOptions co;
       co.frames = frames;
       const auto clips = trig::data::enumerate_clips(scenes, co);
-      const trig::data::ResizeOptions resize;
-      const auto t0 = std::chrono::steady_clock::now();
-      trig::data::ClipLoader clip_loader(
-          [&](int64_t k) { return trig::data::load_clip(*scenes[clips[k].scene], clips[k], resize); },
-          static_cast<int64_t>(clips.size()), {workers, 2 * workers, false});
-      int64_t views = 0;
-      while (auto clip = clip_loader.next()) views += clip->frames() * clip->cameras();
-      const double secs = seconds_since(t0);
-      std::printf("case=loader type=%s workers=%ld intra_op_threads=%d clips=%zu views=%ld seconds=%.2f views_per_s=%.1f\n",
-                  data_type.c_str(), workers, at::get_num_threads(), clips.size(), views, secs, views / secs);
+      TRIG_CHECK(!clips.empty(), data_root, "", "no clips of ", frames, " frames");
+      trig::data::ResizeOptions resize;
+      resize.reduced_decode = !full_decode;
+      const auto& cam0 = scenes.front()->info().cameras.at(0);
+      resize.height = input_height > 0 ? input_height : trig::data::resized_height(cam0.width, cam0.height, resize);
+      resize.check();
+      // `passes` passes over the clip list through one loader (so that workers overlap across
+      // passes even with a single clip); returns the views and seconds.
+      const auto run = [&](int64_t passes) {
+        const auto t0 = std::chrono::steady_clock::now();
+        const int64_t n = static_cast<int64_t>(clips.size());
+        trig::data::ClipLoader clip_loader(
+            [&](int64_t k) { return trig::data::load_clip(*scenes[clips[k % n].scene], clips[k % n], resize); }, n * passes,
+            {workers, 2 * workers, false});
+        int64_t views = 0;
+        while (auto clip = clip_loader.next()) views += clip->frames() * clip->cameras();
+        return std::make_pair(views, seconds_since(t0));
+      };
+      const auto [warm_views, warm_secs] = run(1);  // file cache, remap tables
+      trig::reset_stage_timing();
+      trig::enable_stage_timing(true);
+      const auto [views, secs] = run(repeat);
+      std::printf("case=loader type=%s path=%s decode=%s workers=%ld intra_op_threads=%d clips=%zu input=%ldx%ld "
+                  "warmup_views_per_s=%.1f repeat=%ld views=%ld seconds=%.2f views_per_s=%.1f\n",
+                  data_type.c_str(), reference_path ? "reference" : "model_view", full_decode ? "full" : "reduced", workers,
+                  at::get_num_threads(), clips.size(), resize.width, resize.height, warm_views / warm_secs, repeat, views,
+                  secs, views / secs);
+      // Per stage, summed over the loader threads (the rest: copies, crop/pad, collation, queueing).
+      const auto stages = trig::stage_seconds();
+      std::printf("case=loader_stages ms_per_view:");
+      double staged = 0;
+      for (size_t i = 0; i < stages.size(); ++i) {
+        std::printf(" %s=%.2f", trig::stage_name(static_cast<trig::Stage>(i)), stages[i] * 1e3 / views);
+        staged += stages[i];
+      }
+      std::printf(" other=%.2f\n", (secs * workers - staged) * 1e3 / views);
       return 0;
     }
     if (layer->parsed()) {

@@ -50,12 +50,16 @@ int main(int argc, char** argv) {
     for (size_t s = 0; s < scenes.size(); ++s) {
       const auto& info = scenes[s]->info();
       trig::data::SceneInfo header = info;
-      std::vector<int64_t> heights;
-      for (auto& cam : header.cameras) {
-        const int64_t h = static_cast<int64_t>(std::llround(static_cast<double>(cam.height) * out_width / cam.width));
-        cam.K = trig::data::scale_intrinsics(cam.K, cam.width, cam.height, out_width, h);
+      // Each camera to out_width, its height rounded to whole pixels (patch size 1: no crop or pad).
+      std::vector<trig::data::ResizeOptions> resize(header.cameras.size());
+      for (size_t c = 0; c < header.cameras.size(); ++c) {
+        auto& cam = header.cameras[c];
+        resize[c].width = out_width;
+        resize[c].patch_size = 1;
+        resize[c].height = trig::data::resized_height(cam.width, cam.height, resize[c]);
+        cam.K = trig::data::scale_intrinsics(cam.K, cam.width, cam.height, out_width, resize[c].height);
         cam.width = out_width;
-        cam.height = h;
+        cam.height = resize[c].height;
       }
       trig::data::PreparedSceneWriter writer(std::filesystem::path(output) / info.scene, header, {format});
       const int64_t n_cams = static_cast<int64_t>(info.cameras.size());
@@ -66,13 +70,10 @@ int main(int argc, char** argv) {
         at::parallel_for(0, n_cams, 1, [&](int64_t begin, int64_t end) {
           for (int64_t c = begin; c < end; ++c) {
             try {
-              const auto& cam = header.cameras[c];
-              auto img = scenes[s]->image(f, c).unsqueeze(0);
-              images[c] = at::_upsample_bicubic2d_aa(img, {cam.height, cam.width}, false, c10::nullopt, c10::nullopt)
-                              .squeeze(0)
-                              .clamp(0.0, 1.0);
-              const auto d = scenes[s]->depth(f, c);
-              if (d.defined()) depth[c] = trig::data::resize_depth_nearest_valid(d, cam.height, cam.width);
+              // The readers' fast path: resized while decoding, LiDAR binned onto the output grid.
+              auto view = scenes[s]->model_view(f, static_cast<size_t>(c), resize[c]);
+              images[c] = std::move(view.image);
+              depth[c] = std::move(view.depth);
             } catch (...) {
               errors[c] = std::current_exception();
             }

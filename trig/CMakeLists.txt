@@ -7,7 +7,7 @@ function(trig_library name)
 endfunction()
 
 trig_library(trig_core
-  SOURCES core/error.cpp core/log.cpp core/runtime.cpp core/config.cpp
+  SOURCES core/error.cpp core/log.cpp core/runtime.cpp core/config.cpp core/stage_timer.cpp
   PUBLIC_LIBS ${TORCH_LIBRARIES} spdlog::spdlog yaml-cpp Threads::Threads)
 target_compile_options(trig_core PUBLIC ${TORCH_CXX_FLAGS})
 # Debian's yaml-cpp config exports the include dir through a variable, not the target.
@@ -18,7 +18,7 @@ trig_library(trig_geometry
   PUBLIC_LIBS trig_core Eigen3::Eigen)
 
 trig_library(trig_io
-  SOURCES io/file.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp
+  SOURCES io/file.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/resample.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp
   PUBLIC_LIBS trig_geometry nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 

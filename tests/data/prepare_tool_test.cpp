@@ -5,6 +5,7 @@
 
 #include <cstdlib>
 
+#include "tests/support/model_view_check.h"
 #include "tests/support/shared_data.h"
 #include "trig/data/prepared.h"
 #include "trig/data/synth.h"
@@ -71,6 +72,10 @@ TEST(DataPrepareTool, ConvertsTheDdadFixture) {
   EXPECT_GT(valid.numel(), 1000);
   EXPECT_GT(valid.min().item<float>(), 1.0f);
   EXPECT_LT(valid.max().item<float>(), 150.0f);
+  // The prepared reader's fast path on a 960-wide JPEG (decoded at full size: 960/2 < 518).
+  ResizeOptions ro;
+  ro.height = resized_height(960, scene->info().cameras[0].height, ro);
+  test::expect_model_view_matches_reference(*scene, 0, 0, ro, "prepared ddad CAMERA_01");
 }
 }  // namespace trig::data
 #endif

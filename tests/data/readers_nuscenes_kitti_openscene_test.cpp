@@ -15,6 +15,7 @@
 #include <sstream>
 #include <thread>
 
+#include "tests/support/model_view_check.h"
 #include "tests/support/shared_data.h"
 #include "trig/data/datasets/kitti.h"
 #include "trig/data/datasets/nuscenes.h"
@@ -1461,11 +1462,7 @@ struct BenchView {
 double views_per_second(const std::vector<BenchView>& views, int threads, int passes, int64_t height) {
   ResizeOptions resize;
   resize.height = height;
-  const auto one = [&](const BenchView& v) {
-    const auto& cam = v.scene->info().cameras[v.camera];
-    const auto view = to_model_input(v.scene->image(v.frame, v.camera), v.scene->depth(v.frame, v.camera), cam.K, resize);
-    return view.image.size(2);
-  };
+  const auto one = [&](const BenchView& v) { return v.scene->model_view(v.frame, v.camera, resize).image.size(2); };
   for (const auto& v : views) one(v);  // warm-up (file cache, remap tables)
   const auto start = std::chrono::steady_clock::now();
   std::atomic<size_t> next{0};
@@ -1499,15 +1496,93 @@ void report(const std::string& name, const std::vector<BenchView>& views, int64_
       t_depth += std::chrono::duration<double, std::milli>(c - b).count();
       t_resize += std::chrono::duration<double, std::milli>(e - c).count();
     }
+    double t_fast = 0;
+    for (const auto& v : views) {
+      const auto a = std::chrono::steady_clock::now();
+      v.scene->model_view(v.frame, v.camera, resize);
+      t_fast += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - a).count();
+    }
     const double n = static_cast<double>(views.size());
-    std::cout << "[bench] " << name << ": ms/view image " << t_image / n << ", depth " << t_depth / n << ", resize "
-              << t_resize / n << "\n";
+    std::cout << "[bench] " << name << ": reference path ms/view: image " << t_image / n << ", depth " << t_depth / n
+              << ", resize " << t_resize / n << " (total " << (t_image + t_depth + t_resize) / n
+              << "); model_view ms/view: " << t_fast / n << "\n";
   }
   for (int threads : {1, 2}) {
     const double vps = views_per_second(views, threads, 6, height);
     std::cout << "[bench] " << name << ": " << views.size() << " views, " << threads << " loader thread(s): " << vps
               << " views/s\n";
   }
+}
+
+// Official depth PNGs of KITTI: frames 5..85 with stand-in OXTS records (the fixture has none
+// there), assembled in `dir` from links into the fixture.
+std::shared_ptr<KittiScene> kitti_official_depth_scene(const fs::path& raw, const fs::path& depth_root, const ScratchDir& dir) {
+  const fs::path src = raw / "2011_09_26", dst = dir / "2011_09_26";
+  fs::create_directories(dst / kKittiDrive / "oxts/data");
+  for (const char* f : {"calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt"}) fs::create_symlink(src / f, dst / f);
+  for (const char* d : {"image_02", "image_03", "velodyne_points"}) fs::create_directory_symlink(src / kKittiDrive / d, dst / kKittiDrive / d);
+  for (int f : {0, 5, 25, 45, 65, 85}) {
+    fs::copy_file(src / kKittiDrive / "oxts/data" / frame_name(std::min(f, 4), "txt"), dst / kKittiDrive / "oxts/data" / frame_name(f, "txt"));
+  }
+  return open_kitti(reader("kitti", dir.path(), {{"frames", "5,25,45,65,85"}, {"depth_root", depth_root.string()}})).at(0);
+}
+
+// OpenScene has no real sensor data here: 1920x1080 JPEGs of smooth noise, a binary .pcd of
+// `points` points per frame, and the distorted variant of the synthetic pickle (so undistortion runs).
+std::shared_ptr<OpenSceneScene> openscene_textured(const fs::path& os_dir, const ScratchDir& tmp, int points) {
+  int replaced = 0;
+  write_bytes(tmp / "log.pkl", with_distortion(test::read_bytes(os_dir / "openscene_like_protocol5.pkl"), &replaced));
+  const auto scene = open_openscene(openscene_fixture(tmp / "log.pkl", tmp / "blobs")).at(0);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(7);
+  const auto texture = at::upsample_bilinear2d(at::rand({1, 3, 68, 120}, gen), {1080, 1920}, false).squeeze(0);
+  std::vector<std::array<float, 4>> pts;
+  for (int k = 0; k < points; ++k) {
+    const double a = k * 2.399963, r = 3 + (k % 997) * 0.08;
+    pts.push_back({static_cast<float>(r * std::cos(a)), static_cast<float>(-1.5 + (k % 32) * 0.1), static_cast<float>(r * std::sin(a)), 1.f});
+  }
+  for (size_t t = 0; t < 2; ++t) {
+    fs::create_directories(scene->lidar_path(t).parent_path());
+    write_bytes(scene->lidar_path(t), pcd_header("binary", static_cast<int64_t>(pts.size())) + pcd_binary_records(pts));
+    for (size_t c = 0; c < 8; ++c) {
+      fs::create_directories(scene->image_path(t, c).parent_path());
+      io::write_image(scene->image_path(t, c), texture);
+    }
+  }
+  return scene;
+}
+
+// ================================================================================================
+// The fast path (Scene::model_view) against to_model_input(image(), depth(), K) on every real
+// fixture: pixels within the bound, K and depth identical (tests/support/model_view_check.h).
+// ================================================================================================
+
+TEST(ModelView, NuScenesKeyframeStaysWithinThePixelBound) {
+  TRIG_REQUIRE_SHARED(nus, kNuScenesFixture);
+  const auto scene = open_nuscenes(reader("nuscenes", nus, {{"allow_trimmed_tables", "true"}})).at(0);
+  EXPECT_EQ(io::jpeg_scale_denominator(1600, 900, 518, 294), 2);
+  ResizeOptions o;
+  for (size_t c = 0; c < 6; ++c) test::expect_model_view_matches_reference(*scene, 0, c, o, "nuscenes " + scene->info().cameras[c].name);
+}
+
+TEST(ModelView, KittiVelodyneAndOfficialDepthStayWithinThePixelBound) {
+  TRIG_REQUIRE_SHARED(raw, kKittiRaw);
+  TRIG_REQUIRE_SHARED(depth_root, kKittiDepth);
+  ResizeOptions o;
+  o.height = 154;
+  const auto scene = open_kitti(reader("kitti", raw, {{"frames", "0,1,2,3,4"}})).at(0);
+  for (size_t c = 0; c < 2; ++c) test::expect_model_view_matches_reference(*scene, 2, c, o, "kitti velodyne camera " + std::to_string(c));
+  ScratchDir dir;
+  const auto gt = kitti_official_depth_scene(raw, depth_root, dir);
+  ASSERT_TRUE(gt->has_official_depth(1, 0));
+  for (size_t c = 0; c < 2; ++c) test::expect_model_view_matches_reference(*gt, 1, c, o, "kitti official depth camera " + std::to_string(c));
+}
+
+TEST(ModelView, OpenSceneUndistortedStaysWithinThePixelBound) {
+  TRIG_REQUIRE_SHARED(os_dir, kOpenSceneFixture);
+  ScratchDir tmp;
+  const auto scene = openscene_textured(os_dir, tmp, 20000);
+  ResizeOptions o;
+  for (size_t c : {0u, 3u}) test::expect_model_view_matches_reference(*scene, 1, c, o, "openscene camera " + std::to_string(c));
 }
 
 TEST(DataReadersBench, DISABLED_ViewsPerSecond) {
@@ -1529,45 +1604,19 @@ TEST(DataReadersBench, DISABLED_ViewsPerSecond) {
     for (size_t t = 0; t < 5; ++t)
       for (size_t c = 0; c < 2; ++c) views.push_back({scene, t, c});
     report("kitti velodyne (1242x375 PNG + 120k pts)", views, 154);
-    // Official depth PNGs: frames 5..85 with stand-in OXTS records (the fixture has none there).
     ScratchDir dir;
-    const fs::path src = raw / "2011_09_26", dst = dir / "2011_09_26";
-    fs::create_directories(dst / kKittiDrive / "oxts/data");
-    for (const char* f : {"calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt"}) fs::create_symlink(src / f, dst / f);
-    for (const char* d : {"image_02", "image_03", "velodyne_points"}) fs::create_directory_symlink(src / kKittiDrive / d, dst / kKittiDrive / d);
-    for (int f : {0, 5, 25, 45, 65, 85}) {
-      fs::copy_file(src / kKittiDrive / "oxts/data" / frame_name(std::min(f, 4), "txt"), dst / kKittiDrive / "oxts/data" / frame_name(f, "txt"));
-    }
-    const auto gt = open_kitti(reader("kitti", dir.path(), {{"frames", "5,25,45,65,85"}, {"depth_root", depth_root.string()}})).at(0);
+    const auto gt = kitti_official_depth_scene(raw, depth_root, dir);
     std::vector<BenchView> gt_views;
     for (size_t t = 0; t < 5; ++t)
       for (size_t c = 0; c < 2; ++c) gt_views.push_back({gt, t, c});
     report("kitti official depth (1242x375 PNG + 16-bit GT PNG)", gt_views, 154);
   }
   {
-    // OpenScene has no real sensor data here: 1920x1080 JPEGs of smooth noise, 150k-point binary
-    // .pcd per frame, and the distorted variant of the synthetic pickle (so undistortion runs).
     ScratchDir tmp;
-    int replaced = 0;
-    write_bytes(tmp / "log.pkl", with_distortion(test::read_bytes(os_dir / "openscene_like_protocol5.pkl"), &replaced));
-    const auto scene = open_openscene(openscene_fixture(tmp / "log.pkl", tmp / "blobs")).at(0);
-    auto gen = at::make_generator<at::CPUGeneratorImpl>(7);
-    const auto texture = at::upsample_bilinear2d(at::rand({1, 3, 68, 120}, gen), {1080, 1920}, false).squeeze(0);
-    std::vector<std::array<float, 4>> pts;
-    for (int k = 0; k < 150000; ++k) {
-      const double a = k * 2.399963, r = 3 + (k % 997) * 0.08;
-      pts.push_back({static_cast<float>(r * std::cos(a)), static_cast<float>(-1.5 + (k % 32) * 0.1), static_cast<float>(r * std::sin(a)), 1.f});
-    }
+    const auto scene = openscene_textured(os_dir, tmp, 150000);
     std::vector<BenchView> views;
-    for (size_t t = 0; t < 2; ++t) {
-      fs::create_directories(scene->lidar_path(t).parent_path());
-      write_bytes(scene->lidar_path(t), pcd_header("binary", static_cast<int64_t>(pts.size())) + pcd_binary_records(pts));
-      for (size_t c = 0; c < 8; ++c) {
-        fs::create_directories(scene->image_path(t, c).parent_path());
-        io::write_image(scene->image_path(t, c), texture);
-        views.push_back({scene, t, c});
-      }
-    }
+    for (size_t t = 0; t < 2; ++t)
+      for (size_t c = 0; c < 8; ++c) views.push_back({scene, t, c});
     report("openscene synthetic (1920x1080 JPEG + undistort + 150k-pt .pcd)", views, 294);
   }
   at::set_num_threads(intra);

@@ -16,6 +16,7 @@
 
 #include <zlib.h>
 
+#include "tests/support/model_view_check.h"
 #include "tests/support/shared_data.h"
 #include "trig/data/datasets/ddad.h"
 #include "trig/data/datasets/waymo.h"
@@ -148,7 +149,8 @@ ReaderOptions ddad_reader(const fs::path& root, std::map<std::string, std::strin
 
 // Measures decode + LiDAR projection + resize to the model input (518 wide) per view, with `threads`
 // loader threads (each with one intra-op thread), over `rounds` passes of all views of `scenes`.
-double views_per_second(const std::vector<ScenePtr>& scenes, int threads, int rounds) {
+// `reference`: through image() + depth() + to_model_input instead of the reader's model_view.
+double views_per_second(const std::vector<ScenePtr>& scenes, int threads, int rounds, bool reference = false) {
   struct ViewRef {
     const Scene* scene;
     size_t frame, camera;
@@ -172,10 +174,9 @@ double views_per_second(const std::vector<ScenePtr>& scenes, int threads, int ro
       for (size_t i = next++; i < views.size(); i = next++) {
         const auto& v = views[i];
         const auto& cam = v.scene->info().cameras[v.camera];
-        const auto img = v.scene->image(v.frame, v.camera);
-        const auto dep = v.scene->depth(v.frame, v.camera);
         ro.height = resized_height(cam.width, cam.height, ro);
-        const auto out = to_model_input(img, dep, cam.K, ro);
+        const auto out = reference ? to_model_input(v.scene->image(v.frame, v.camera), v.scene->depth(v.frame, v.camera), cam.K, ro)
+                                   : v.scene->model_view(v.frame, v.camera, ro);
         ASSERT_EQ(out.image.size(2), 518);
       }
     });
@@ -575,6 +576,17 @@ TEST(DataDdad, BadSceneAndCalibrationJson) {
   expect_error([&] { open_scenes(ddad_reader(ds.path())); }, "scene_dataset.json", "filenames[0]: expected a string");
 }
 
+TEST(ModelView, DdadScene02StaysWithinThePixelBound) {
+  TRIG_REQUIRE_SHARED(root, kDgp);
+  ddad::Options o;
+  o.frame_step = 1;
+  const auto scene = ddad::open_scene(root / kScene02, o);
+  ResizeOptions ro;
+  const auto& cam = scene->info().cameras[0];
+  ro.height = resized_height(cam.width, cam.height, ro);
+  for (size_t c : {0u, 1u}) test::expect_model_view_matches_reference(*scene, 0, c, ro, "ddad " + scene->info().cameras[c].name);
+}
+
 TEST(DataDdad, DISABLED_Throughput) {
   TRIG_REQUIRE_SHARED(root, kDgp);
   ddad::Options o;
@@ -582,7 +594,8 @@ TEST(DataDdad, DISABLED_Throughput) {
   const std::vector<ScenePtr> scenes{ddad::open_scene(root / kScene02, o)};
   views_per_second(scenes, 1, 1);  // warm-up (file cache)
   for (const int threads : {1, 2}) {
-    std::printf("DDAD: %.2f views/s with %d thread(s)\n", views_per_second(scenes, threads, 2), threads);
+    std::printf("DDAD: %.2f views/s with %d thread(s) (image() + depth() + to_model_input: %.2f)\n",
+                views_per_second(scenes, threads, 2), threads, views_per_second(scenes, threads, 2, true));
   }
 }
 
@@ -1361,6 +1374,22 @@ TEST(DataWaymo, PvpsFrameCamerasCalibrationAndImages) {
   }
 }
 
+TEST(ModelView, WaymoPvpsFrameStaysWithinThePixelBound) {
+  TRIG_REQUIRE_SHARED(path, kPvps);
+  register_waymo_reader();
+  ReaderOptions ro;
+  ro.type = "waymo";
+  ro.root = path.parent_path().string();
+  const auto scenes = open_scenes(ro);
+  ASSERT_EQ(scenes.size(), 1u);
+  for (size_t c : {0u, 3u}) {
+    ResizeOptions o;
+    const auto& cam = scenes[0]->info().cameras[c];
+    o.height = resized_height(cam.width, cam.height, o);
+    test::expect_model_view_matches_reference(*scenes[0], 0, c, o, "waymo " + cam.name);
+  }
+}
+
 TEST(DataWaymo, PvpsCorruptedCopies) {
   TRIG_REQUIRE_SHARED(path, kPvps);
   const std::string bytes = test::read_bytes(path);
@@ -1413,7 +1442,8 @@ TEST(DataWaymo, DISABLED_Throughput) {
   const std::vector<ScenePtr> scenes{waymo::open_segment(path, waymo::Options{})};
   views_per_second(scenes, 1, 1);
   for (const int threads : {1, 2}) {
-    std::printf("Waymo: %.2f views/s with %d thread(s)\n", views_per_second(scenes, threads, 4), threads);
+    std::printf("Waymo: %.2f views/s with %d thread(s) (image() + depth() + to_model_input: %.2f)\n",
+                views_per_second(scenes, threads, 4), threads, views_per_second(scenes, threads, 4, true));
   }
 }
 

@@ -67,6 +67,12 @@ TEST(GeometryFiles, ColmapTextRoundTrip) {
   EXPECT_TRUE(at::equal(back.colors, m.colors));
   test::write_bytes(dir / "model" / "cameras.txt", "1 OPENCV 10 10 1 1 1 1 0 0 0 0\n");
   expect_error([&] { read_colmap_text(dir / "model"); }, "cameras.txt", "only PINHOLE");
+  // Ids and sizes beyond what an integer holds (a fuzz finding: the cast was undefined behaviour).
+  write_colmap_text(dir / "model", m);
+  test::write_bytes(dir / "model" / "images.txt", "211111111111111111111111111 1 0 0 0 0 0 0 1 a.jpg\n\n");
+  expect_error([&] { read_colmap_text(dir / "model"); }, "images.txt", "IMAGE_ID must be a whole number");
+  test::write_bytes(dir / "model" / "cameras.txt", "1 PINHOLE 518.5 294 1 1 1 1\n");
+  expect_error([&] { read_colmap_text(dir / "model"); }, "cameras.txt", "width must be a whole number");
 }
 
 TEST(GeometryFiles, ColorizedDepthMarksInvalidPixelsBlack) {

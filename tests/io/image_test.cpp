@@ -1,6 +1,7 @@
 // Image and depth-PNG I/O. Reference files are written with OpenCV directly, so channel order and
 // bit depth are checked against an independent writer.
 #include "trig/io/image.h"
+#include "trig/io/resample.h"
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -8,6 +9,8 @@
 
 #include <cmath>
 #include <limits>
+#include <utility>
+#include <vector>
 
 #include "tests/support/shared_data.h"
 #include "trig/core/error.h"
@@ -141,6 +144,104 @@ TEST(Image, BadFiles) {
   const std::string jpg = (dir / "d.jpg").string();
   ASSERT_TRUE(cv::imwrite(jpg, cv::Mat(2, 2, CV_8UC1, cv::Scalar(9))));
   expect_error([&] { read_depth_png(jpg); }, jpg, "not a PNG");
+}
+
+// A fuzz finding: a PNG header declaring 2560x131074 RGBA pixels made the decoder allocate 1.3 GB.
+// Both header kinds are checked before anything is decoded.
+TEST(Image, HeadersBeyondThePixelLimitAreErrors) {
+  ScratchDir dir;
+  std::vector<uchar> png;
+  ASSERT_TRUE(cv::imencode(".png", cv::Mat(2, 2, CV_16UC1, cv::Scalar(9)), png));
+  std::string big(png.begin(), png.end());
+  const auto put32 = [&](size_t at, uint32_t v) {
+    for (int i = 0; i < 4; ++i) big[at + i] = static_cast<char>(v >> (24 - 8 * i));
+  };
+  put32(16, 2560);
+  put32(20, 131074);
+  const std::string p = (dir / "big.png").string();
+  write_bytes(p, big);
+  expect_error([&] { read_depth_png(p); }, p, "2560x131074 pixels, more than");
+  expect_error([&] { read_image_rgb(p); }, p, "more than");
+  std::vector<uchar> jpg;
+  ASSERT_TRUE(cv::imencode(".jpg", cv::Mat(16, 16, CV_8UC3, cv::Scalar(1, 2, 3)), jpg));
+  std::string bigj(jpg.begin(), jpg.end());
+  // The SOF0 marker's height and width fields.
+  const size_t sof = bigj.find("\xFF\xC0");
+  ASSERT_NE(sof, std::string::npos);
+  bigj[sof + 5] = bigj[sof + 6] = bigj[sof + 7] = bigj[sof + 8] = '\xFF';
+  const std::string pj = (dir / "big.jpg").string();
+  write_bytes(pj, bigj);
+  expect_error([&] { read_image_rgb(pj); }, pj, "65535x65535 pixels");
+  expect_error([&] { read_image_rgb_resized(pj, 16, 16, 8, 8); }, pj, "more than");
+}
+
+// The reference for io::resample_bicubic_aa: at::_upsample_bicubic2d_aa of the widened image.
+at::Tensor reference_resize(const at::Tensor& rgb_float, int64_t h, int64_t w) {
+  return at::_upsample_bicubic2d_aa(rgb_float.unsqueeze(0), {h, w}, false, c10::nullopt, c10::nullopt).squeeze(0).clamp(0.0, 1.0);
+}
+
+TEST(Resample, EqualsUpsampleBicubicAaOfTheWidenedImage) {
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(3);
+  const std::vector<std::pair<int64_t, int64_t>> sizes{{37, 70}, {200, 301}, {45, 320}, {90, 160}};
+  for (const int channels : {1, 3, 4}) {
+    for (const bool sixteen : {false, true}) {
+      // 16-bit samples below 2^15, so that int16 storage holds the same bits as uint16.
+      const double top = sixteen ? 65535.0 : 255.0;
+      const auto hwc = at::randint(0, sixteen ? 32768 : 256, {90, 160, channels}, gen, at::kInt);
+      const at::Tensor data = hwc.to(sixteen ? at::kShort : at::kByte).contiguous();
+      // Planar RGB from the BGR(A) / grey pixels, widened.
+      const at::Tensor rgb = (channels == 1 ? hwc.select(2, 0).unsqueeze(0).expand({3, 90, 160})
+                                            : hwc.narrow(2, 0, 3).flip({2}).permute({2, 0, 1}))
+                                 .to(at::kFloat)
+                                 .div(top);
+      PixelSource src;
+      src.data = data.data_ptr();
+      src.width = 160;
+      src.height = 90;
+      src.channels = channels;
+      src.sixteen = sixteen;
+      for (const auto& [h, w] : sizes) {
+        EXPECT_LT((resample_bicubic_aa(src, h, w) - reference_resize(rgb, h, w)).abs().max().item<double>(), 4e-5)
+            << channels << " channels, " << (sixteen ? 16 : 8) << "-bit, " << h << "x" << w;
+      }
+      if (channels == 3) {
+        src.bgr = false;  // the same bytes read as RGB: the channels swap
+        EXPECT_LT((resample_bicubic_aa(src, 37, 70).flip({0}) - reference_resize(rgb, 37, 70)).abs().max().item<double>(), 4e-5);
+      }
+    }
+  }
+  PixelSource empty;
+  EXPECT_THROW(resample_bicubic_aa(empty, 4, 4), c10::Error);
+}
+
+TEST(Image, ResizedReadsMatchReadThenResize) {
+  ScratchDir dir;
+  // Smooth content with some edges, as camera images: a blurred random field plus a sharp box.
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(11);
+  auto field = at::upsample_bilinear2d(at::rand({1, 3, 18, 32}, gen), {900, 1600}, false).squeeze(0);
+  field.narrow(1, 300, 200).narrow(2, 500, 300).fill_(0.9);
+  const auto png = dir / "frame.png", jpg = dir / "frame.jpg";
+  write_image(png, field);
+  write_image(jpg, field);
+  // PNG: the same pixels, resized here and by ATen.
+  const auto ref_png = reference_resize(read_image_rgb(png), 294, 518);
+  EXPECT_LT((read_image_rgb_resized(png, 1600, 900, 518, 294) - ref_png).abs().max().item<double>(), 4e-5);
+  // JPEG: at DCT scale 1/2 the pixels differ a little from the full decode (the readers' bound).
+  EXPECT_EQ(jpeg_scale_denominator(1600, 900, 518, 294), 2);
+  EXPECT_EQ(jpeg_scale_denominator(1600, 900, 400, 225), 4);
+  EXPECT_EQ(jpeg_scale_denominator(960, 540, 518, 294), 1);
+  EXPECT_EQ(jpeg_scale_denominator(8000, 4500, 100, 56), 8);
+  const auto ref_jpg = reference_resize(read_image_rgb(jpg), 294, 518);
+  const auto full = read_image_rgb_resized(jpg, 1600, 900, 518, 294, /*reduced_decode=*/false);
+  EXPECT_LT((full - ref_jpg).abs().max().item<double>(), 4e-5);
+  const auto diff = (read_image_rgb_resized(jpg, 1600, 900, 518, 294) - ref_jpg).abs().mul(255.0);
+  EXPECT_LT(diff.mean().item<double>(), 1.0);
+  EXPECT_LT(diff.max().item<double>(), 16.0);
+  EXPECT_GT(diff.max().item<double>(), 0.0);  // it did decode at the reduced scale
+  // A file of another size than declared: named, with both sizes (also when decoded reduced).
+  expect_error([&] { read_image_rgb_resized(jpg, 1602, 900, 518, 294); }, jpg.string(), "image is 1600x900, expected 1602x900");
+  expect_error([&] { read_image_rgb_resized(png, 1600, 901, 518, 294); }, png.string(), "expected 1600x901");
+  expect_error([&] { decode_image_rgb_resized("garbage", "record 3", 16, 16, 8, 8); }, "record 3", "decode");
 }
 
 TEST(Image, BadTensorsAndPaths) {

@@ -236,6 +236,17 @@ at::Tensor PreparedScene::depth(size_t frame, size_t camera) const {
   return d;
 }
 
+View PreparedScene::model_view(size_t frame, size_t camera, const ResizeOptions& o) const {
+  TORCH_CHECK(frame < info_.frames.size() && camera < info_.cameras.size(), "PreparedScene::model_view: view out of range");
+  const auto& cam = info_.cameras[camera];
+  const auto [w1, h1] = resized_size(cam.width, cam.height, o);
+  auto img = io::read_image_rgb_resized(root_ / info_.frames[frame].images[camera], cam.width, cam.height, w1, h1,
+                                        o.reduced_decode);
+  at::Tensor d = depth(frame, camera);
+  if (d.defined()) d = resize_depth_nearest_valid(d, h1, w1);
+  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+}
+
 std::vector<fs::path> find_prepared_scenes(const fs::path& root) {
   std::error_code ec;
   TRIG_CHECK(fs::is_directory(root, ec), root.string(), "", "not a folder of prepared scenes");

@@ -35,6 +35,7 @@ class PreparedScene : public Scene {
   const SceneInfo& info() const override { return info_; }
   at::Tensor image(size_t frame, size_t camera) const override;
   at::Tensor depth(size_t frame, size_t camera) const override;
+  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const override;
   const std::filesystem::path& root() const { return root_; }
 
  private:

@@ -108,8 +108,7 @@ Clip load_clip(const Scene& scene, const ClipRef& ref, const ResizeOptions& resi
     world.push_back(geometry::to_tensor(frame.world_from_ego));
     for (int64_t c : ref.cameras) {
       try {
-        const auto& cam = info.cameras[c];
-        auto view = to_model_input(scene.image(t, c), scene.depth(t, c), cam.K, resize);
+        auto view = scene.model_view(t, c, resize);
         images.push_back(view.image);
         depth.push_back(view.depth.defined() ? view.depth : at::zeros({resize.height, resize.width}));
         auto k = at::empty({3, 3}, at::kDouble);

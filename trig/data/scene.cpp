@@ -14,6 +14,10 @@ std::string Scene::where(size_t frame, size_t camera) const {
   return i.dataset + "/" + i.scene + "/frame " + std::to_string(frame) + "/" + cam;
 }
 
+View Scene::model_view(size_t frame, size_t camera, const ResizeOptions& options) const {
+  return to_model_input(image(frame, camera), depth(frame, camera), info().cameras.at(camera).K, options);
+}
+
 at::Tensor cam_from_ref(const Clip& clip) {
   const auto world_from_cam = at::matmul(clip.world_from_ego.unsqueeze(1), clip.ego_from_cam.unsqueeze(0));  // [T,C,4,4]
   const auto world_from_ref = world_from_cam[0][0];

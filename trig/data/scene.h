@@ -21,6 +21,8 @@
 #include <string>
 #include <vector>
 
+#include "trig/data/transforms.h"
+
 namespace trig::data {
 
 struct CameraInfo {
@@ -54,6 +56,11 @@ class Scene {
   virtual at::Tensor image(size_t frame, size_t camera) const = 0;
   // [H,W] float32 metres (0 = none), or an undefined tensor when this view has no depth.
   virtual at::Tensor depth(size_t frame, size_t camera) const = 0;
+  // The view as the model sees it (DESIGN §5.4): to_model_input(image(), depth(), K). Readers
+  // override it to resize while decoding (io::read_image_rgb_resized) and to bin LiDAR points
+  // straight onto the input grid; the result stays within the bounds the readers' pixel tests hold
+  // (image mean < 1, max < 16 8-bit levels; depth identical).
+  virtual View model_view(size_t frame, size_t camera, const ResizeOptions& options) const;
   // "dataset/scene/frame k/camera" for error messages.
   std::string where(size_t frame, size_t camera) const;
 };

@@ -1,10 +1,13 @@
 #include "trig/data/transforms.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
+#include <utility>
+#include <vector>
 
 #include "trig/core/error.h"
-#include "trig/data/lidar.h"
+#include "trig/core/stage_timer.h"
 
 namespace trig::data {
 
@@ -33,46 +36,55 @@ Eigen::Matrix3d scale_intrinsics(const Eigen::Matrix3d& K, int64_t w0, int64_t h
 
 at::Tensor resize_depth_nearest_valid(const at::Tensor& depth, int64_t height, int64_t width) {
   TORCH_CHECK(depth.dim() == 2, "resize_depth_nearest_valid: expected [H,W], got ", depth.sizes());
+  TORCH_CHECK(height > 0 && width > 0, "resize_depth_nearest_valid: empty target ", height, "x", width);
+  StageTimer timer(Stage::kDepth);
   const int64_t h0 = depth.size(0), w0 = depth.size(1);
   const auto d = depth.to(at::kFloat).contiguous();
   if (h0 == height && w0 == width) return d.clone();
   const double sx = static_cast<double>(width) / w0, sy = static_cast<double>(height) / h0;
-  // Scatter every valid source pixel to the target pixel containing its centre, keeping the minimum.
-  const auto opts = at::TensorOptions().dtype(at::kLong);
-  const auto tu = ((at::arange(w0, opts.dtype(at::kDouble)) + 0.5) * sx).floor().clamp(0, width - 1).to(at::kLong);
-  const auto tv = ((at::arange(h0, opts.dtype(at::kDouble)) + 0.5) * sy).floor().clamp(0, height - 1).to(at::kLong);
-  const auto target = (tv.view({h0, 1}) * width + tu.view({1, w0})).reshape({-1});
-  const auto flat = d.reshape({-1});
-  const auto valid = (flat > 0) & flat.isfinite();
-  auto out = scatter_min(height * width, target.masked_select(valid), flat.masked_select(valid));
-  // Targets that received nothing sample their nearest source pixel (upsampling; 0 stays 0).
-  const auto su = ((at::arange(width, opts.dtype(at::kDouble)) + 0.5) / sx).floor().clamp(0, w0 - 1).to(at::kLong);
-  const auto sv = ((at::arange(height, opts.dtype(at::kDouble)) + 0.5) / sy).floor().clamp(0, h0 - 1).to(at::kLong);
-  const auto nearest = d.index_select(0, sv).index_select(1, su).reshape({-1});
-  const auto empty = out.isinf();
-  out = at::where(empty, nearest, out);
-  out = at::where(out.isfinite() & (out > 0), out, at::zeros_like(out));
-  return out.view({height, width});
+  // Source pixel -> the target pixel containing its centre, and target pixel -> its nearest source
+  // pixel (for targets that receive nothing, i.e. when upsampling).
+  std::vector<int64_t> tu(w0), tv(h0), su(width), sv(height);
+  for (int64_t x = 0; x < w0; ++x) tu[x] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((x + 0.5) * sx)), 0, width - 1);
+  for (int64_t y = 0; y < h0; ++y) tv[y] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((y + 0.5) * sy)), 0, height - 1);
+  for (int64_t x = 0; x < width; ++x) su[x] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((x + 0.5) / sx)), 0, w0 - 1);
+  for (int64_t y = 0; y < height; ++y) sv[y] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((y + 0.5) / sy)), 0, h0 - 1);
+  auto out = at::full({height, width}, std::numeric_limits<float>::infinity(), at::kFloat);
+  float* o = out.data_ptr<float>();
+  const float* src = d.data_ptr<float>();
+  for (int64_t y = 0; y < h0; ++y) {
+    const float* row = src + y * w0;
+    float* orow = o + tv[y] * width;
+    for (int64_t x = 0; x < w0; ++x) {
+      const float v = row[x];
+      if (v > 0.f && std::isfinite(v) && v < orow[tu[x]]) orow[tu[x]] = v;
+    }
+  }
+  for (int64_t y = 0; y < height; ++y) {
+    for (int64_t x = 0; x < width; ++x) {
+      float& v = o[y * width + x];
+      if (std::isinf(v)) v = src[sv[y] * w0 + su[x]];
+      if (!(v > 0.f && std::isfinite(v))) v = 0.f;
+    }
+  }
+  return out;
 }
 
-View to_model_input(const at::Tensor& image, const at::Tensor& depth, const Eigen::Matrix3d& K, const ResizeOptions& o) {
-  TORCH_CHECK(image.dim() == 3 && image.size(0) == 3, "to_model_input: image must be [3,H,W], got ", image.sizes());
-  const int64_t h0 = image.size(1), w0 = image.size(2);
-  const int64_t w1 = o.width, h1 = resized_height(w0, h0, o);
-  TRIG_CHECK(h1 > 0, "", "resize", "image ", w0, "x", h0, " becomes empty at width ", o.width);
-  View out;
-  at::Tensor img = image.to(at::kFloat).unsqueeze(0);
-  if (h1 != h0 || w1 != w0) {
-    img = at::_upsample_bicubic2d_aa(img, {h1, w1}, /*align_corners=*/false, c10::nullopt, c10::nullopt);
-  }
-  img = img.squeeze(0).clamp(0.0, 1.0);
+std::pair<int64_t, int64_t> resized_size(int64_t width, int64_t height, const ResizeOptions& o) {
+  const int64_t h1 = resized_height(width, height, o);
+  TRIG_CHECK(h1 > 0, "", "resize", "image ", width, "x", height, " becomes empty at width ", o.width);
+  return {o.width, h1};
+}
+
+View finish_model_input(at::Tensor image, at::Tensor depth, const Eigen::Matrix3d& K, int64_t w0, int64_t h0,
+                        const ResizeOptions& o) {
+  const auto [w1, h1] = resized_size(w0, h0, o);
+  TORCH_CHECK(image.dim() == 3 && image.size(0) == 3 && image.size(1) == h1 && image.size(2) == w1,
+              "finish_model_input: image must be [3,", h1, ",", w1, "], got ", image.sizes());
+  TORCH_CHECK(!depth.defined() || (depth.dim() == 2 && depth.size(0) == h1 && depth.size(1) == w1),
+              "finish_model_input: depth must be [", h1, ",", w1, "], got ", depth.sizes());
   Eigen::Matrix3d k = scale_intrinsics(K, w0, h0, w1, h1);
-  at::Tensor d;
-  if (depth.defined()) {
-    TORCH_CHECK(depth.dim() == 2 && depth.size(0) == h0 && depth.size(1) == w0, "to_model_input: depth ", depth.sizes(),
-                " does not match the image ", image.sizes());
-    d = resize_depth_nearest_valid(depth, h1, w1);
-  }
+  at::Tensor img = std::move(image), d = std::move(depth);
   // Centre crop or pad the rows to the configured height (top = difference // 2).
   if (h1 > o.height) {
     const int64_t top = (h1 - o.height) / 2;
@@ -91,10 +103,30 @@ View to_model_input(const at::Tensor& image, const at::Tensor& depth, const Eige
     }
     k(1, 2) += top;
   }
+  View out;
   out.image = img.contiguous();
   out.depth = d.defined() ? d.contiguous() : d;
   out.K = k;
   return out;
+}
+
+View to_model_input(const at::Tensor& image, const at::Tensor& depth, const Eigen::Matrix3d& K, const ResizeOptions& o) {
+  TORCH_CHECK(image.dim() == 3 && image.size(0) == 3, "to_model_input: image must be [3,H,W], got ", image.sizes());
+  const int64_t h0 = image.size(1), w0 = image.size(2);
+  const auto [w1, h1] = resized_size(w0, h0, o);
+  at::Tensor img = image.to(at::kFloat).unsqueeze(0);
+  if (h1 != h0 || w1 != w0) {
+    StageTimer timer(Stage::kResize);
+    img = at::_upsample_bicubic2d_aa(img, {h1, w1}, /*align_corners=*/false, c10::nullopt, c10::nullopt);
+  }
+  img = img.squeeze(0).clamp(0.0, 1.0);
+  at::Tensor d;
+  if (depth.defined()) {
+    TORCH_CHECK(depth.dim() == 2 && depth.size(0) == h0 && depth.size(1) == w0, "to_model_input: depth ", depth.sizes(),
+                " does not match the image ", image.sizes());
+    d = resize_depth_nearest_valid(depth, h1, w1);
+  }
+  return finish_model_input(img, d, K, w0, h0, o);
 }
 
 at::Tensor color_jitter(const at::Tensor& images, const ColorJitterOptions& o, at::Generator generator) {

@@ -13,6 +13,7 @@
 #include <Eigen/Core>
 
 #include <cstdint>
+#include <utility>
 
 namespace trig::data {
 
@@ -21,12 +22,17 @@ struct ResizeOptions {
   int64_t height = 294;  // model input height after crop/pad (a multiple of the patch size)
   int64_t patch_size = 14;
   double pad_value = 1.0;  // images are padded with white, as VGGT's "pad" mode
+  // Readers may decode JPEGs at DCT scale 1/2, 1/4, 1/8 when that still covers the input size
+  // (io::read_image_rgb_resized): ~3× faster, within 1 8-bit level on average of the full decode.
+  // false = always decode at full size.
+  bool reduced_decode = true;
   template <class V>
   void visit(V&& v) {
     v("width", width);
     v("height", height);
     v("patch_size", patch_size);
     v("pad_value", pad_value);
+    v("reduced_decode", reduced_decode);
   }
   void check() const;
 };
@@ -42,6 +48,15 @@ int64_t resized_height(int64_t width, int64_t height, const ResizeOptions& optio
 
 // Resizes one view as described above. Images use antialiased bicubic (a = −0.5, PIL-like).
 View to_model_input(const at::Tensor& image, const at::Tensor& depth, const Eigen::Matrix3d& K, const ResizeOptions& options);
+
+// The size a w×h image has after the resize step, before crop/pad: {options.width, resized_height}.
+std::pair<int64_t, int64_t> resized_size(int64_t width, int64_t height, const ResizeOptions& options);
+
+// The rest of to_model_input for an image [3,h1,w1] and depth [h1,w1] (or undefined) already resized
+// to resized_size(w0, h0) from a native w0×h0 view with intrinsics K: scales K, then crops or pads.
+// The readers' fast path (Scene::model_view) resizes while decoding and finishes here.
+View finish_model_input(at::Tensor image, at::Tensor depth, const Eigen::Matrix3d& K, int64_t w0, int64_t h0,
+                        const ResizeOptions& options);
 
 // Depth [H,W] -> [h,w]: each target pixel keeps the nearest (smallest) valid source depth that falls
 // inside it; pixels without one sample their nearest source pixel (0 stays 0).

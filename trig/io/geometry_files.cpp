@@ -35,6 +35,13 @@ std::vector<double> numbers(const std::string& line, const std::filesystem::path
   return out;
 }
 
+// An id or size read as a number: a whole number within ±2^53 (beyond, double has no integers).
+int64_t whole_number(double v, const std::filesystem::path& path, size_t lineno, const char* what) {
+  TRIG_CHECK(std::abs(v) <= 9007199254740992.0 && v == std::floor(v), path.string(), "line " + std::to_string(lineno),
+             what, " must be a whole number within ±2^53, got ", v);
+  return static_cast<int64_t>(v);
+}
+
 Eigen::Matrix4d pose_from(const Eigen::Quaterniond& q, const Eigen::Vector3d& t) {
   Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
   m.topLeftCorner<3, 3>() = q.normalized().toRotationMatrix();
@@ -183,8 +190,8 @@ ColmapModel read_colmap_text(const std::filesystem::path& dir) {
     TRIG_CHECK(model_name == "PINHOLE", cam_path.string(), "line " + std::to_string(i + 1), "only PINHOLE cameras are read, got '",
                model_name, "'");
     const auto v = numbers(cam_lines[i], cam_path, i + 1, 6, 2);
-    c.width = static_cast<int64_t>(v[0]);
-    c.height = static_cast<int64_t>(v[1]);
+    c.width = whole_number(v[0], cam_path, i + 1, "width");
+    c.height = whole_number(v[1], cam_path, i + 1, "height");
     c.fx = v[2], c.fy = v[3], c.cx = v[4], c.cy = v[5];
     m.cameras.push_back(c);
   }
@@ -197,8 +204,8 @@ ColmapModel read_colmap_text(const std::filesystem::path& dir) {
     std::string tok;
     for (int k = 0; k < 9; ++k) ls >> tok;
     ColmapImage im;
-    im.id = static_cast<int64_t>(v[0]);
-    im.camera_id = static_cast<int64_t>(v[8]);
+    im.id = whole_number(v[0], img_path, i + 1, "IMAGE_ID");
+    im.camera_id = whole_number(v[8], img_path, i + 1, "CAMERA_ID");
     ls >> im.name;
     TRIG_CHECK(!im.name.empty(), img_path.string(), "line " + std::to_string(i + 1), "image line without a name");
     im.cam_from_world = pose_from(Eigen::Quaterniond(v[1], v[2], v[3], v[4]), Eigen::Vector3d(v[5], v[6], v[7]));

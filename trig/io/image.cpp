@@ -7,10 +7,13 @@
 
 #include <cmath>
 #include <cstring>
+#include <utility>
 #include <vector>
 
 #include "trig/core/error.h"
+#include "trig/core/stage_timer.h"
 #include "trig/io/file.h"
+#include "trig/io/resample.h"
 
 namespace trig::io {
 namespace {
@@ -28,9 +31,54 @@ std::string depth_name(int cv_depth) {
   }
 }
 
+// The largest image decoded: 2^25 pixels (33.5 M: 8K UHD fits), checked on the header before
+// anything is allocated (docs/reliability.md); OpenCV's own limit is 2^30.
+constexpr int64_t kMaxImagePixels = int64_t{1} << 25;
+
+uint32_t big_endian(const std::string& b, size_t at, int bytes) {
+  uint32_t v = 0;
+  for (int i = 0; i < bytes; ++i) v = v << 8 | static_cast<unsigned char>(b[at + i]);
+  return v;
+}
+
+// Width and height from a PNG's IHDR or a JPEG's SOF marker; {0, 0} for other formats or when the
+// header is not found (the decoder then reports it).
+std::pair<int64_t, int64_t> header_size(const std::string& b) {
+  if (b.size() >= 24 && std::memcmp(b.data(), "\x89PNG\r\n\x1a\n", 8) == 0 && std::memcmp(b.data() + 12, "IHDR", 4) == 0) {
+    return {big_endian(b, 16, 4), big_endian(b, 20, 4)};
+  }
+  if (b.size() < 4 || static_cast<unsigned char>(b[0]) != 0xFF || static_cast<unsigned char>(b[1]) != 0xD8) return {0, 0};
+  size_t at = 2;
+  while (at + 4 <= b.size()) {
+    if (static_cast<unsigned char>(b[at]) != 0xFF) return {0, 0};
+    const unsigned marker = static_cast<unsigned char>(b[at + 1]);
+    if (marker == 0xFF) {  // fill byte
+      ++at;
+      continue;
+    }
+    if (marker == 0xD8 || (marker >= 0xD0 && marker <= 0xD7) || marker == 0x01) {  // no length
+      at += 2;
+      continue;
+    }
+    if (marker == 0xDA || marker == 0xD9) return {0, 0};  // scan data before any frame header
+    const size_t length = big_endian(b, at + 2, 2);
+    const bool sof = marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC;
+    if (sof && at + 9 <= b.size()) return {big_endian(b, at + 7, 2), big_endian(b, at + 5, 2)};
+    if (length < 2) return {0, 0};
+    at += 2 + length;
+  }
+  return {0, 0};
+}
+
 // Decodes a file's bytes (read_file gives the missing / unreadable / directory errors).
 cv::Mat decode(const std::string& name, const std::string& bytes, int flags) {
   if (bytes.empty()) TRIG_FAIL(name, "", "empty file, cannot decode an image");
+  const auto [w, h] = header_size(bytes);
+  if (w * h > kMaxImagePixels) {
+    TRIG_FAIL(name, "", "image header declares ", w, "x", h, " pixels, more than the ", kMaxImagePixels,
+              " accepted (2^25)");
+  }
+  StageTimer timer(Stage::kDecode);
   cv::Mat img;
   try {
     const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
@@ -62,31 +110,81 @@ at::Tensor decode_rgb(const std::string& bytes, const std::string& name) {
   cv::Mat img = decode(name, bytes, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
   const int depth = img.depth();
   if (depth != CV_8U && depth != CV_16U) TRIG_FAIL(name, "", "unsupported pixel type: ", depth_name(depth), " (8- or 16-bit expected)");
-  cv::Mat rgb;
-  switch (img.channels()) {
-    case 1: cv::cvtColor(img, rgb, cv::COLOR_GRAY2RGB); break;
-    case 3: cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB); break;
-    case 4: cv::cvtColor(img, rgb, cv::COLOR_BGRA2RGB); break;
-    default: TRIG_FAIL(name, "", "unsupported channel count ", img.channels());
-  }
-  if (!rgb.isContinuous()) rgb = rgb.clone();
-  const int64_t h = rgb.rows, w = rgb.cols;
-  const bool sixteen = depth == CV_16U;
-  // at::kUInt16 does not exist in LibTorch 1.13: widen 16-bit pixels through int32.
-  at::Tensor hwc;
-  if (sixteen) {
-    cv::Mat wide;
-    rgb.convertTo(wide, CV_32S);
-    hwc = at::from_blob(wide.data, {h, w, 3}, at::kInt).clone();
+  const int channels = img.channels();
+  if (channels != 1 && channels != 3 && channels != 4) TRIG_FAIL(name, "", "unsupported channel count ", channels);
+  if (!img.isContinuous()) img = img.clone();
+  // Widened plane by plane straight from the decoded (BGR) pixels: no interleaved float copy.
+  const int64_t h = img.rows, w = img.cols, plane = h * w;
+  auto out = at::empty({3, h, w}, at::kFloat);
+  float* dst = out.data_ptr<float>();
+  const auto widen = [&](const auto* src, float divisor) {  // divided, not scaled: as ATen's div
+    const int map[3] = {channels == 1 ? 0 : 2, channels == 1 ? 0 : 1, 0};  // RGB <- BGR(A) / grey
+    for (int c = 0; c < 3; ++c) {
+      float* d = dst + c * plane;
+      const auto* s = src + map[c];
+      for (int64_t i = 0; i < plane; ++i) d[i] = static_cast<float>(s[i * channels]) / divisor;
+    }
+  };
+  if (depth == CV_16U) {
+    widen(img.ptr<uint16_t>(), 65535.f);
   } else {
-    hwc = at::from_blob(rgb.data, {h, w, 3}, at::kByte).clone();
+    widen(img.ptr<uint8_t>(), 255.f);
   }
-  return hwc.permute({2, 0, 1}).to(at::kFloat).div_(sixteen ? 65535.f : 255.f).contiguous();
+  return out;
+}
+
+bool is_jpeg(const std::string& bytes) {
+  return bytes.size() >= 3 && static_cast<unsigned char>(bytes[0]) == 0xFF && static_cast<unsigned char>(bytes[1]) == 0xD8 &&
+         static_cast<unsigned char>(bytes[2]) == 0xFF;
+}
+
+std::string size_text(int64_t w, int64_t h) { return std::to_string(w) + "x" + std::to_string(h); }
+
+at::Tensor decode_resized(const std::string& bytes, const std::string& name, int64_t native_w, int64_t native_h,
+                          int64_t width, int64_t height, bool reduced_decode) {
+  TRIG_CHECK(width > 0 && height > 0, name, "", "cannot resize to an empty ", size_text(width, height), " image");
+  const int d = reduced_decode && is_jpeg(bytes) ? jpeg_scale_denominator(native_w, native_h, width, height) : 1;
+  int flags = cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR;
+  if (d == 2) flags = cv::IMREAD_REDUCED_COLOR_2;
+  if (d == 4) flags = cv::IMREAD_REDUCED_COLOR_4;
+  if (d == 8) flags = cv::IMREAD_REDUCED_COLOR_8;
+  cv::Mat img = decode(name, bytes, flags);
+  // libjpeg's scaled output is ceil(native / d) pixels.
+  const int64_t expect_w = (native_w + d - 1) / d, expect_h = (native_h + d - 1) / d;
+  if (img.cols != expect_w || img.rows != expect_h) {
+    if (d > 1) img = decode(name, bytes, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
+    TRIG_CHECK(d > 1 && img.cols == native_w && img.rows == native_h, name, "", "image is ", size_text(img.cols, img.rows),
+               ", expected ", size_text(native_w, native_h));
+  }
+  const int depth = img.depth();
+  if (depth != CV_8U && depth != CV_16U) TRIG_FAIL(name, "", "unsupported pixel type: ", depth_name(depth), " (8- or 16-bit expected)");
+  if (img.channels() != 1 && img.channels() != 3 && img.channels() != 4) {
+    TRIG_FAIL(name, "", "unsupported channel count ", img.channels());
+  }
+  PixelSource src;
+  src.data = img.data;
+  src.width = img.cols;
+  src.height = img.rows;
+  src.row_stride = static_cast<int64_t>(img.step1());
+  src.channels = img.channels();
+  src.bgr = true;
+  src.sixteen = depth == CV_16U;
+  const int64_t scale = img.cols == native_w ? 1 : d;
+  src.extent_x = static_cast<double>(native_w) / static_cast<double>(scale);
+  src.extent_y = static_cast<double>(native_h) / static_cast<double>(scale);
+  return resample_bicubic_aa(src, height, width);
 }
 
 }  // namespace
 
-at::Tensor read_image_rgb(const std::filesystem::path& path) { return decode_rgb(read_file(path), path.string()); }
+at::Tensor read_image_rgb(const std::filesystem::path& path) {
+  std::string bytes;
+  {
+    StageTimer timer(Stage::kRead);
+    bytes = read_file(path);
+  }
+  return decode_rgb(bytes, path.string());
+}
 
 void write_image(const std::filesystem::path& path, const at::Tensor& image) {
   const std::string name = path.string();
@@ -118,7 +216,11 @@ void write_image(const std::filesystem::path& path, const at::Tensor& image) {
 at::Tensor read_depth_png(const std::filesystem::path& path, float scale) {
   const std::string name = path.string();
   if (!(scale > 0.f) || !std::isfinite(scale)) TRIG_FAIL(name, "", "depth scale must be positive, got ", scale);
-  const std::string bytes = read_file(path);
+  std::string bytes;
+  {
+    StageTimer timer(Stage::kRead);
+    bytes = read_file(path);
+  }
   // Only PNG is accepted: a 16-bit TIFF would decode too, but is not the prepared format.
   if (bytes.size() < 8 || std::memcmp(bytes.data(), "\x89PNG\r\n\x1a\n", 8) != 0) {
     TRIG_FAIL(name, "", "not a PNG file (a depth map must be a 16-bit single-channel PNG)");
@@ -153,5 +255,26 @@ void write_depth_png(const std::filesystem::path& path, const at::Tensor& depth,
 }
 
 at::Tensor decode_image_rgb(const std::string& bytes, const std::string& what) { return decode_rgb(bytes, what); }
+
+int jpeg_scale_denominator(int64_t native_width, int64_t native_height, int64_t width, int64_t height) {
+  int d = 1;
+  while (d < 8 && native_width / (2 * d) >= width && native_height / (2 * d) >= height) d *= 2;
+  return d;
+}
+
+at::Tensor read_image_rgb_resized(const std::filesystem::path& path, int64_t native_width, int64_t native_height,
+                                  int64_t width, int64_t height, bool reduced_decode) {
+  std::string bytes;
+  {
+    StageTimer timer(Stage::kRead);
+    bytes = read_file(path);
+  }
+  return decode_resized(bytes, path.string(), native_width, native_height, width, height, reduced_decode);
+}
+
+at::Tensor decode_image_rgb_resized(const std::string& bytes, const std::string& what, int64_t native_width,
+                                    int64_t native_height, int64_t width, int64_t height, bool reduced_decode) {
+  return decode_resized(bytes, what, native_width, native_height, width, height, reduced_decode);
+}
 
 }  // namespace trig::io

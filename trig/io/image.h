@@ -35,4 +35,21 @@ void write_depth_png(const std::filesystem::path& path, const at::Tensor& depth,
 // name `what` in place of a file.
 at::Tensor decode_image_rgb(const std::string& bytes, const std::string& what);
 
+// Decodes and resizes in one step: [3,height,width] float RGB in [0,1], the antialiased bicubic resize
+// of DESIGN §5.4 (io::resample_bicubic_aa on the 8/16-bit pixels, equal to at::_upsample_bicubic2d_aa
+// of read_image_rgb's output up to float rounding). With `reduced_decode`, a JPEG decodes at the
+// largest DCT scale 1/2, 1/4 or 1/8 that keeps it at least width × height: about 3× less decoding
+// for a 1600-wide camera, and within 1 8-bit level on average of the full decode (max < 16; measured
+// on every fixture by the readers' pixel-bound tests). The file must be native_width ×
+// native_height; anything else is a trig::Error naming the file and both sizes.
+at::Tensor read_image_rgb_resized(const std::filesystem::path& path, int64_t native_width, int64_t native_height,
+                                  int64_t width, int64_t height, bool reduced_decode = true);
+// As read_image_rgb_resized, from encoded bytes; errors name `what`.
+at::Tensor decode_image_rgb_resized(const std::string& bytes, const std::string& what, int64_t native_width,
+                                    int64_t native_height, int64_t width, int64_t height, bool reduced_decode = true);
+
+// The DCT scale denominator (1, 2, 4 or 8) read_image_rgb_resized decodes a JPEG of the native size
+// at for a width × height output.
+int jpeg_scale_denominator(int64_t native_width, int64_t native_height, int64_t width, int64_t height);
+
 }  // namespace trig::io

@@ -2,6 +2,7 @@
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <spdlog/spdlog.h>
 #include <zip.h>
@@ -19,10 +20,12 @@
 #include <sstream>
 
 #include "trig/core/error.h"
+#include "trig/core/stage_timer.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/io/resample.h"
 #include "trig/data/json_kind.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/text.h"
@@ -105,6 +108,7 @@ at::Tensor undistort_image(const at::Tensor& image, const Eigen::Matrix3d& K, co
   TORCH_CHECK(planar || interleaved, "undistort_image: expected float [3,H,W] or uint8 [H,W,3], got ",
               image.defined() ? image.sizes() : at::IntArrayRef{});
   if (std::all_of(coeffs.begin(), coeffs.end(), [](double c) { return c == 0.0; })) return image;
+  StageTimer timer(Stage::kUndistort);
   const auto c = padded_coeffs(coeffs);
   if (interleaved) {
     const at::Tensor src = image.contiguous();
@@ -628,17 +632,64 @@ class DdadScene final : public Scene {
     return img;
   }
 
+  View model_view(size_t frame, size_t camera, const ResizeOptions& o) const override {
+    check(frame, camera);
+    const auto& cam = info_.cameras[camera];
+    const auto [w1, h1] = resized_size(cam.width, cam.height, o);
+    const std::string& path = info_.frames[frame].images[camera];
+    at::Tensor img;
+    if (distortion_[camera].empty()) {
+      img = io::read_image_rgb_resized(path, cam.width, cam.height, w1, h1, o.reduced_decode);
+    } else {
+      // Undistortion needs the full-size pixels: remapped as bytes, then resized from them.
+      const at::Tensor hwc = undistort_image(decode_bgr(path, cam), cam.K, distortion_[camera]);
+      io::PixelSource src;
+      src.data = hwc.data_ptr();
+      src.width = hwc.size(1);
+      src.height = hwc.size(0);
+      img = io::resample_bicubic_aa(src, h1, w1);
+    }
+    at::Tensor d = depth_on_grid(frame, camera, w1, h1);
+    return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+  }
+
   at::Tensor depth(size_t frame, size_t camera) const override {
+    const auto& cam = info_.cameras.at(camera);
+    return depth_on_grid(frame, camera, cam.width, cam.height);
+  }
+
+ private:
+  // LiDAR depth binned onto a width × height grid of this camera (native size or model input).
+  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const {
     check(frame, camera);
     const FrameExtra& fx = extra_[frame];
     if (fx.lidar.empty()) return {};
     const at::Tensor points = cache_.get(frame, [&] { return read_npz_points(fx.lidar); });
     const auto& cam = info_.cameras[camera];
     const Eigen::Matrix4d cam_from_lidar = geometry::invert_rigid(fx.views[camera].world_from_cam) * fx.world_from_lidar;
-    return depth_from_points(transform_points(cam_from_lidar, points), cam.K, cam.width, cam.height);
+    return depth_from_points(points, cam_from_lidar, cam.K, cam.width, cam.height, width, height);
   }
 
- private:
+  // [H,W,3] uint8 BGR at the declared size (DDAD's images are 8-bit colour).
+  static at::Tensor decode_bgr(const std::string& path, const CameraInfo& cam) {
+    const std::string bytes = io::read_file(path);
+    TRIG_CHECK(!bytes.empty(), path, "", "empty file, cannot decode an image");
+    StageTimer timer(Stage::kDecode);
+    cv::Mat bgr;
+    try {
+      const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
+      bgr = cv::imdecode(buf, cv::IMREAD_COLOR);
+    } catch (const cv::Exception& e) {
+      TRIG_FAIL(path, "", "cannot decode image: ", e.what());
+    }
+    TRIG_CHECK(!bgr.empty(), path, "", "cannot decode image (corrupt file or unsupported format)");
+    TRIG_CHECK(bgr.rows == cam.height && bgr.cols == cam.width, path, "", "image is ", bgr.cols, "x", bgr.rows,
+               ", the scene declares ", cam.width, "x", cam.height, " for ", cam.name);
+    if (!bgr.isContinuous()) bgr = bgr.clone();
+    auto* hold = new cv::Mat(bgr);
+    return at::from_blob(hold->data, {bgr.rows, bgr.cols, 3}, [hold](void*) { delete hold; }, at::kByte);
+  }
+
   void check(size_t frame, size_t camera) const {
     TORCH_CHECK(frame < info_.frames.size() && camera < info_.cameras.size(), "ddad scene ", info_.scene, ": view (", frame,
                 ", ", camera, ") out of range (", info_.frames.size(), " frames, ", info_.cameras.size(), " cameras)");

@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "trig/core/error.h"
+#include "trig/core/stage_timer.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
@@ -212,6 +213,7 @@ std::vector<int64_t> read_kitti_timestamps(const fs::path& path) {
 }
 
 at::Tensor read_kitti_velodyne(const fs::path& path) {
+  StageTimer timer(Stage::kRead);
   static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the LiDAR readers assume a little-endian host");
   const std::string file = path.string();
   const io::MappedFile map(path);
@@ -250,6 +252,21 @@ at::Tensor KittiScene::depth(size_t frame, size_t camera) const {
   TRIG_CHECK(d.size(0) == cam.height && d.size(1) == cam.width, f.depth[camera].string(), "", "depth map is ", d.size(1),
              "x", d.size(0), " but S_rect of ", cam.name, " is ", cam.width, "x", cam.height);
   return d;
+}
+
+View KittiScene::model_view(size_t frame, size_t camera, const ResizeOptions& o) const {
+  const auto& f = frames_.at(frame);
+  const auto& cam = info_.cameras.at(camera);
+  const auto [w1, h1] = resized_size(cam.width, cam.height, o);
+  auto img = io::read_image_rgb_resized(f.images.at(camera), cam.width, cam.height, w1, h1, o.reduced_decode);
+  at::Tensor d;
+  if (f.official.at(camera)) {
+    d = resize_depth_nearest_valid(depth(frame, camera), h1, w1);
+  } else {
+    d = depth_from_points(read_kitti_velodyne(f.depth[camera]), calib_.cam_from_velo[camera], calib_.K[camera],
+                          calib_.width[camera], calib_.height[camera], w1, h1);
+  }
+  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
 }
 
 const fs::path& KittiScene::depth_source(size_t frame, size_t camera) const { return frames_.at(frame).depth.at(camera); }

@@ -110,6 +110,7 @@ class KittiScene : public Scene {
   at::Tensor image(size_t frame, size_t camera) const override;
   // The official PNG where present, else the velodyne projection (see `depth` above).
   at::Tensor depth(size_t frame, size_t camera) const override;
+  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const override;
 
   const KittiCalibration& calibration() const { return calib_; }
   int64_t frame_number(size_t frame) const { return frames_.at(frame).number; }

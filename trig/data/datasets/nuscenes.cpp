@@ -15,6 +15,7 @@
 
 #include "trig/core/config.h"
 #include "trig/core/error.h"
+#include "trig/core/stage_timer.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
@@ -199,6 +200,7 @@ const std::vector<std::string>& nuscenes_camera_names() {
 }
 
 at::Tensor read_nuscenes_lidar(const fs::path& path) {
+  StageTimer timer(Stage::kRead);
   static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the LiDAR readers assume a little-endian host");
   const std::string file = path.string();
   const io::MappedFile map(path);
@@ -467,7 +469,7 @@ std::vector<std::shared_ptr<NuScenesScene>> open_nuscenes(const ReaderOptions& o
                    "image size of ", cameras[c], " changes within scene ", rec.name, ": ", d.width, "x", d.height, " vs ",
                    cam.width, "x", cam.height);
         const Eigen::Matrix4d& world_from_ego = pose_of(d);
-        NuScenesScene::View view;
+        NuScenesScene::CameraView view;
         view.image = check_file(d);
         view.sample_data_token = d.token;
         view.world_from_cam = world_from_ego * calib.ego_from_sensor;
@@ -507,6 +509,15 @@ at::Tensor NuScenesScene::depth(size_t frame, size_t camera) const {
   const auto points = read_nuscenes_lidar(lidar_path(frame));
   const auto in_cam = transform_points(cam_from_lidar(frame, camera), points.narrow(1, 0, 3));
   return depth_from_points(in_cam, cam.K, cam.width, cam.height);
+}
+
+View NuScenesScene::model_view(size_t frame, size_t camera, const ResizeOptions& o) const {
+  const auto& cam = info_.cameras.at(camera);
+  const auto [w1, h1] = resized_size(cam.width, cam.height, o);
+  auto img = io::read_image_rgb_resized(image_path(frame, camera), cam.width, cam.height, w1, h1, o.reduced_decode);
+  const auto points = read_nuscenes_lidar(lidar_path(frame));
+  auto d = depth_from_points(points, cam_from_lidar(frame, camera), cam.K, cam.width, cam.height, w1, h1);
+  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
 }
 
 const Eigen::Matrix4d& NuScenesScene::world_from_cam(size_t frame, size_t camera) const {

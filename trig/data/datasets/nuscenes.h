@@ -50,6 +50,8 @@ class NuScenesScene : public Scene {
   at::Tensor image(size_t frame, size_t camera) const override;
   // [H,W] float32 metres from the frame's LIDAR_TOP sweep.
   at::Tensor depth(size_t frame, size_t camera) const override;
+  // Resized while decoding; the sweep binned straight onto the input grid.
+  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const override;
 
   // The camera's exact pose at its own exposure: world_from_ego(camera's ego pose) · ego_from_cam.
   const Eigen::Matrix4d& world_from_cam(size_t frame, size_t camera) const;
@@ -68,7 +70,7 @@ class NuScenesScene : public Scene {
 
  private:
   friend std::vector<std::shared_ptr<NuScenesScene>> open_nuscenes(const ReaderOptions& options);
-  struct View {
+  struct CameraView {
     std::filesystem::path image;
     std::string sample_data_token;
     Eigen::Matrix4d world_from_cam, cam_from_lidar;
@@ -76,7 +78,7 @@ class NuScenesScene : public Scene {
   struct Frame {
     std::string sample_token;
     std::filesystem::path lidar;
-    std::vector<View> views;
+    std::vector<CameraView> views;
   };
   SceneInfo info_;
   std::vector<Frame> frames_;

@@ -14,11 +14,13 @@
 #include <unordered_map>
 
 #include "trig/core/error.h"
+#include "trig/core/stage_timer.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/io/resample.h"
 
 namespace fs = std::filesystem;
 using trig::io::PickleValue;
@@ -737,12 +739,15 @@ namespace {
 
 // Decodes as io::read_image_rgb does (8/16-bit; grey, colour or colour+alpha), but remaps the
 // integer RGB pixels before widening them to float (a third of the memory traffic of a float remap).
-at::Tensor read_undistorted_rgb(const fs::path& path, const Undistortion& u) {
+// With out_width/out_height > 0 the remapped pixels are resized to that size instead
+// (io::resample_bicubic_aa, the model-input path).
+at::Tensor read_undistorted_rgb(const fs::path& path, const Undistortion& u, int64_t out_width = 0, int64_t out_height = 0) {
   const std::string name = path.string();
   const std::string bytes = io::read_file(path);
   TRIG_CHECK(!bytes.empty(), name, "", "empty file, cannot decode an image");
   cv::Mat img;
   try {
+    StageTimer timer(Stage::kDecode);
     const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
     img = cv::imdecode(buf, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
   } catch (const cv::Exception& e) {
@@ -752,17 +757,33 @@ at::Tensor read_undistorted_rgb(const fs::path& path, const Undistortion& u) {
   TRIG_CHECK(img.depth() == CV_8U || img.depth() == CV_16U, name, "", "unsupported pixel type (8- or 16-bit expected)");
   TRIG_CHECK(img.cols == u.in_width && img.rows == u.in_height, name, "", "image is ", img.cols, "x", img.rows,
              ", expected ", u.in_width, "x", u.in_height, " (set the reader options image_width/image_height)");
-  cv::Mat rgb;
-  switch (img.channels()) {
-    case 1: cv::cvtColor(img, rgb, cv::COLOR_GRAY2RGB); break;
-    case 3: cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB); break;
-    case 4: cv::cvtColor(img, rgb, cv::COLOR_BGRA2RGB); break;
-    default: TRIG_FAIL(name, "", "unsupported channel count ", img.channels());
-  }
+  TRIG_CHECK(img.channels() == 1 || img.channels() == 3 || img.channels() == 4, name, "", "unsupported channel count ",
+             img.channels());
   const auto tables = remap_cache().get(u);
   cv::Mat out;
-  cv::remap(rgb, out, tables->map1, tables->map2, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0, 0, 0));
+  {
+    StageTimer timer(Stage::kUndistort);
+    cv::remap(img, out, tables->map1, tables->map2, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+  }
   const bool sixteen = out.depth() == CV_16U;
+  if (out_width > 0) {
+    io::PixelSource src;
+    src.data = out.data;
+    src.width = out.cols;
+    src.height = out.rows;
+    src.row_stride = static_cast<int64_t>(out.step1());
+    src.channels = out.channels();
+    src.bgr = true;
+    src.sixteen = sixteen;
+    return io::resample_bicubic_aa(src, out_height, out_width);
+  }
+  cv::Mat rgb;
+  switch (out.channels()) {
+    case 1: cv::cvtColor(out, rgb, cv::COLOR_GRAY2RGB); break;
+    case 3: cv::cvtColor(out, rgb, cv::COLOR_BGR2RGB); break;
+    default: cv::cvtColor(out, rgb, cv::COLOR_BGRA2RGB); break;
+  }
+  out = rgb;
   if (sixteen) out.convertTo(out, CV_32S);
   const auto hwc = at::from_blob(out.data, {out.rows, out.cols, 3}, sixteen ? at::kInt : at::kByte);
   return hwc.permute({2, 0, 1}).to(at::kFloat).div_(sixteen ? 65535.f : 255.f).contiguous();
@@ -912,6 +933,17 @@ at::Tensor OpenSceneScene::depth(size_t frame, size_t camera) const {
   const auto& cam = info_.cameras.at(camera);
   const auto in_cam = transform_points(cam_from_lidar(frame, camera), lidar_points(frame));
   return depth_from_points(in_cam, cam.K, cam.width, cam.height);
+}
+
+View OpenSceneScene::model_view(size_t frame, size_t camera, const ResizeOptions& o) const {
+  const auto& path = image_path(frame, camera);
+  const auto& u = undistort_.at(camera);
+  const auto& cam = info_.cameras.at(camera);
+  const auto [w1, h1] = resized_size(cam.width, cam.height, o);
+  at::Tensor img = u.identity ? io::read_image_rgb_resized(path, u.in_width, u.in_height, w1, h1, o.reduced_decode)
+                              : read_undistorted_rgb(path, u, w1, h1);
+  at::Tensor d = depth_from_points(lidar_points(frame), cam_from_lidar(frame, camera), cam.K, cam.width, cam.height, w1, h1);
+  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
 }
 
 at::Tensor OpenSceneScene::lidar_points(size_t frame) const {

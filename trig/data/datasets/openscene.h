@@ -117,6 +117,7 @@ class OpenSceneScene : public Scene {
   const SceneInfo& info() const override { return info_; }
   at::Tensor image(size_t frame, size_t camera) const override;
   at::Tensor depth(size_t frame, size_t camera) const override;
+  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const override;
 
   const Undistortion& undistortion(size_t camera) const { return undistort_.at(camera); }
   const Eigen::Matrix4d& cam_from_lidar(size_t frame, size_t camera) const;

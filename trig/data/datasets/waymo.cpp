@@ -21,11 +21,13 @@
 #include <sstream>
 
 #include "trig/core/error.h"
+#include "trig/core/stage_timer.h"
 #include "trig/data/datasets/ddad.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/io/resample.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/text.h"
 
@@ -617,15 +619,43 @@ class WaymoScene final : public Scene {
   const SceneInfo& info() const override { return info_; }
 
   at::Tensor image(size_t frame, size_t camera) const override {
+    // Widened plane by plane, BGR -> RGB.
+    const at::Tensor bgr = undistorted_bgr(frame, camera);
+    return bgr.permute({2, 0, 1}).flip({0}).to(at::kFloat).div_(255.f).contiguous();
+  }
+
+  View model_view(size_t frame, size_t camera, const ResizeOptions& o) const override {
+    const auto& cam = info_.cameras.at(camera);
+    const auto [w1, h1] = resized_size(cam.width, cam.height, o);
+    // Undistortion needs the full-size pixels; the resize then runs on the bytes.
+    const at::Tensor bgr = undistorted_bgr(frame, camera);
+    io::PixelSource src;
+    src.data = bgr.data_ptr();
+    src.width = bgr.size(1);
+    src.height = bgr.size(0);
+    at::Tensor img = io::resample_bicubic_aa(src, h1, w1);
+    at::Tensor d = depth_on_grid(frame, camera, w1, h1);
+    return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+  }
+
+  at::Tensor depth(size_t frame, size_t camera) const override {
+    const auto& cam = info_.cameras.at(camera);
+    return depth_on_grid(frame, camera, cam.width, cam.height);
+  }
+
+ private:
+  // [H,W,3] uint8, BGR as decoded, undistorted.
+  at::Tensor undistorted_bgr(size_t frame, size_t camera) const {
     check(frame, camera);
     verify(frame);
     const auto& cam = info_.cameras[camera];
     const std::string what = file_->path() + ": record " + std::to_string(frames_[frame].record) + ": " + cam.name + " image";
-    // Decoded and undistorted as 8-bit interleaved RGB (remapping bytes is several times faster than
-    // remapping float planes), then widened.
+    // Undistorted as decoded, 8-bit interleaved BGR (remapping bytes is several times faster than
+    // remapping float planes).
     const std::string_view jpeg = frames_[frame].jpeg[camera];
     cv::Mat bgr;
     try {
+      StageTimer timer(Stage::kDecode);
       const cv::Mat buf(1, static_cast<int>(jpeg.size()), CV_8U, const_cast<char*>(jpeg.data()));
       bgr = cv::imdecode(buf, cv::IMREAD_COLOR);
     } catch (const cv::Exception& e) {
@@ -634,14 +664,15 @@ class WaymoScene final : public Scene {
     TRIG_CHECK(!bgr.empty(), what, "", "cannot decode image (corrupt JPEG or unsupported format)");
     TRIG_CHECK(bgr.rows == cam.height && bgr.cols == cam.width, what, "", "decoded image is ", bgr.cols, "x", bgr.rows,
                ", the calibration says ", cam.width, "x", cam.height);
-    at::Tensor hwc = at::empty({cam.height, cam.width, 3}, at::kByte);
-    cv::Mat rgb(bgr.rows, bgr.cols, CV_8UC3, hwc.data_ptr());
-    cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-    hwc = undistort_image(hwc, cam.K, distortion_[camera]);
-    return hwc.permute({2, 0, 1}).to(at::kFloat).div_(255.f).contiguous();
+    if (!bgr.isContinuous()) bgr = bgr.clone();
+    // The tensor keeps the decoded Mat alive (no copy).
+    auto* hold = new cv::Mat(bgr);
+    at::Tensor hwc = at::from_blob(hold->data, {cam.height, cam.width, 3}, [hold](void*) { delete hold; }, at::kByte);
+    return undistort_image(hwc, cam.K, distortion_[camera]);
   }
 
-  at::Tensor depth(size_t frame, size_t camera) const override {
+  // LiDAR depth binned onto a width × height grid of this camera (native size or model input).
+  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const {
     check(frame, camera);
     const FrameData& f = frames_[frame];
     if (f.lasers.empty()) return {};
@@ -650,10 +681,9 @@ class WaymoScene final : public Scene {
     const auto& cam = info_.cameras[camera];
     const Eigen::Matrix4d cam_from_vehicle = geometry::invert_rigid(cam.ego_from_cam) *
                                              geometry::invert_rigid(f.world_from_vehicle_cam[camera]) * f.world_from_vehicle;
-    return depth_from_points(transform_points(cam_from_vehicle, points), cam.K, cam.width, cam.height);
+    return depth_from_points(points, cam_from_vehicle, cam.K, cam.width, cam.height, width, height);
   }
 
- private:
   void check(size_t frame, size_t camera) const {
     TORCH_CHECK(frame < frames_.size() && camera < info_.cameras.size(), "waymo scene ", info_.scene, ": view (", frame, ", ",
                 camera, ") out of range");

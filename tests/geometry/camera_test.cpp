@@ -3,6 +3,11 @@
 #include "trig/geometry/camera.h"
 #include "trig/geometry/transform.h"
 
+#include <array>
+#include <vector>
+
+#include "trig/core/error.h"
+
 namespace trig::geometry {
 namespace {
 at::Tensor intrinsics(double fx, double fy, double cx, double cy) {
@@ -74,6 +79,39 @@ TEST(Camera, ClipScale) {
   const auto s = clip_scale(batch);
   EXPECT_NEAR(s[0].item<double>(), 3.0, 1e-12);
   EXPECT_DOUBLE_EQ(s[1].item<double>(), kMinClipScale);
+}
+
+// A 3-camera rig (centres (0,0,0), (1,0,0), (0,0,2) in the reference camera's frame) driving straight
+// ahead at `speed` m per frame for T frames: the rig scale is (1 + 2) / 2 whatever T and the speed,
+// while the clip scale grows with both (docs/learning.md).
+at::Tensor driving_clip(int64_t frames, double speed) {
+  std::vector<at::Tensor> views;
+  const std::vector<std::array<double, 3>> rig{{0, 0, 0}, {1, 0, 0}, {0, 0, 2}};
+  for (int64_t t = 0; t < frames; ++t) {
+    for (const auto& c : rig) {
+      const auto ref_from_cam =
+          make_transform(at::eye(3, at::kDouble), at::tensor({c[0], c[1], c[2] + speed * static_cast<double>(t)}, at::kDouble));
+      views.push_back(invert_rigid(ref_from_cam));
+    }
+  }
+  return at::stack(views);
+}
+
+TEST(Camera, RigScaleDependsOnTheRigOnly) {
+  for (const int64_t frames : {1, 2, 8}) {
+    for (const double speed : {0.0, 2.5, 7.5}) {
+      const auto clip = driving_clip(frames, speed);
+      EXPECT_NEAR(rig_scale(clip, 3).item<double>(), 1.5, 1e-12) << frames << " frames at " << speed;
+      EXPECT_NEAR(scale_of(clip, 3, "rig").item<double>(), 1.5, 1e-12);
+      EXPECT_TRUE(at::equal(scale_of(clip, 3, "clip"), clip_scale(clip)));
+    }
+  }
+  EXPECT_GT(clip_scale(driving_clip(8, 7.5)).item<double>(), 5 * clip_scale(driving_clip(2, 2.5)).item<double>());
+  // One camera: the rig has no baseline, the clip scale stands in.
+  const auto mono = driving_clip(4, 2.0).index_select(0, at::tensor({0, 3, 6, 9}, at::kLong));
+  EXPECT_TRUE(at::equal(rig_scale(mono, 1), clip_scale(mono)));
+  EXPECT_THROW(rig_scale(driving_clip(2, 1.0), 4), c10::Error);  // 6 views are not frames of 4
+  EXPECT_THROW(scale_of(mono, 1, "trajectory"), Error);
 }
 
 }  // namespace trig::geometry

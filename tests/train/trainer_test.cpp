@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <iostream>
 #include <limits>
 #include <thread>
 
@@ -18,6 +19,7 @@
 #include "trig/io/file.h"
 #include "trig/model/weights.h"
 #include "trig/train/scalar_log.h"
+#include "trig/train/losses.h"
 #include "trig/train/trainer.h"
 
 namespace trig::train {
@@ -290,7 +292,7 @@ TEST(TrainConfigs, EveryRecipeParsesAndThePaperMixIsThePapers) {
     EXPECT_FALSE(d.datasets.empty()) << e.path();
     parsed[e.path().stem().string()] = {m, t};
   }
-  ASSERT_EQ(parsed.size(), 8u);
+  ASSERT_EQ(parsed.size(), 9u);
   // Paper, appendix "Training Details" and the dataset table.
   const auto cfg = Config::load((dir / "paper_mix.yaml").string());
   const auto& [m, t] = parsed.at("paper_mix");
@@ -328,6 +330,93 @@ TEST(TrainConfigs, EveryRecipeParsesAndThePaperMixIsThePapers) {
     EXPECT_EQ(mt.first.prior.dropout, m.prior.dropout) << name;
     EXPECT_EQ(mt.first.checkpoint_activations, m.checkpoint_activations) << name;
   }
+}
+
+// Overrides that point a recipe at the tests' shared scenes (2 cameras, 112×56, no plots).
+std::string on_test_scenes(const fs::path& recipe, const std::string& extra = "") {
+  return "_base_: " + recipe.string() +
+         "\n"
+         "data:\n"
+         "  datasets: [{type: prepared, root: " + scenes_dir().string() + "}]\n"
+         "  resize: {width: 112, height: 56}\n"
+         "  loader: {workers: 1, prefetch: 1}\n"
+         "val_data:\n"
+         "  datasets: [{type: prepared, root: " + scenes_dir().string() + "}]\n"
+         "  resize: {width: 112, height: 56}\n"
+         "train: {plot: false, log_every: 1000}\n" + extra;
+}
+
+// The learning recipe and the miniature ablations (configs/train/synthetic_learn.yaml,
+// configs/train/synthetic_ablation/, docs/learning.md): each parses, builds the model it names, and
+// takes a finite optimizer step.
+TEST(TrainConfigs, LearningRecipeAndAblationsBuildTheirModelAndStep) {
+  struct Expect {
+    std::string file, schedule, prior, pose_loss;
+  };
+  const std::vector<Expect> expected{{"synthetic_learn.yaml", "trig", "decoupled", "decoupled"},
+                                     {"synthetic_ablation/trig.yaml", "trig", "decoupled", "decoupled"},
+                                     {"synthetic_ablation/vggt.yaml", "vggt", "decoupled", "decoupled"},
+                                     {"synthetic_ablation/no_rig.yaml", "no_rig", "decoupled", "decoupled"},
+                                     {"synthetic_ablation/frame_only.yaml", "frame_only", "decoupled", "decoupled"},
+                                     {"synthetic_ablation/entangled.yaml", "trig", "entangled", "decoupled"},
+                                     {"synthetic_ablation/no_prior.yaml", "trig", "none", "decoupled"},
+                                     {"synthetic_ablation/vggt_pose_loss.yaml", "trig", "decoupled", "vggt"}};
+  const auto dir = test::source_dir() / "configs/train";
+  size_t files = 0;
+  for (const auto& e : fs::directory_iterator(dir / "synthetic_ablation")) files += e.path().extension() == ".yaml";
+  EXPECT_EQ(files + 1, expected.size()) << "a synthetic ablation config without an expectation here";
+  test::ScratchDir tmp;
+  for (const auto& e : expected) {
+    const auto cfg = Config::from_string(on_test_scenes(dir / e.file), e.file);
+    const auto m = read_options<model::ModelOptions>(cfg, "model");
+    const auto t = read_options<TrainOptions>(cfg, "train");
+    EXPECT_EQ(m.schedule, e.schedule) << e.file;
+    EXPECT_EQ(m.prior.type, e.prior) << e.file;
+    EXPECT_EQ(m.prior.scale, "rig") << e.file;
+    EXPECT_EQ(t.loss.pose, e.pose_loss) << e.file;
+    EXPECT_EQ(t.optim.lr, 1e-3) << e.file;
+    Trainer trainer(cfg, run_options(tmp / fs::path(e.file).stem()));
+    auto loader = data::make_training_loader(read_options<data::DataOptions>(cfg, "data"));
+    const auto r = trainer.train_step({data::collate({*loader->next()})});
+    EXPECT_FALSE(r.skipped) << e.file;
+    EXPECT_TRUE(std::isfinite(r.terms.at("loss")) && r.terms.at("loss") > 0) << e.file;
+    // The pose loss the config asks for: L_traj + L_rig, or VGGT's.
+    EXPECT_EQ(r.terms.count("pose_traj"), e.pose_loss == "decoupled" ? 1u : 0u) << e.file;
+    EXPECT_EQ(r.terms.count("pose_T"), e.pose_loss == "vggt" ? 1u : 0u) << e.file;
+  }
+}
+
+// A regression guard for the losses and the optimiser (not a benchmark): the tiny model, from random
+// weights, fitted to one clip (2 frames × 2 cameras at 112×56, rig scale, no augmentation) for 40
+// steps. Its metric depth on that clip (normalised prediction × the prior's scale, against the
+// ground truth) starts near 0.9 Abs Rel (a near-constant depth) and measured 0.30 after 60 steps
+// and 0.40 after 40 (the bounds below); a broken depth loss, gradient path or optimizer leaves it near the start.
+TEST(Trainer, TinyModelOverfitsOneClip) {
+  test::ScratchDir tmp;
+  const auto cfg = Config::from_string(on_test_scenes(test::source_dir() / "configs/model/tiny.yaml",
+                                                      "model: {backbone: {frozen: false}, prior: {scale: rig}}\n"
+                                                      "train: {steps: 40, optim: {lr: 2.0e-3}}\n"),
+                                       "overfit.yaml");
+  Trainer t(cfg, run_options(tmp.path()));
+  auto loader = data::make_training_loader(read_options<data::DataOptions>(cfg, "data"));
+  const auto batch = data::collate({*loader->next()});
+  const auto abs_rel = [&] {
+    t.model()->eval();
+    at::NoGradGuard no_grad;
+    const auto targets = make_targets(batch, LossOptions{}, c10::kCPU, "rig");
+    const auto out = t.model()->forward(targets.images, targets.frames, targets.prior);
+    const auto gt = batch.depth.reshape({-1}).to(at::kFloat);
+    const auto pred = out.metric_depth().reshape({-1}).to(at::kFloat);
+    const auto valid = gt > 0;
+    t.model()->train();
+    return ((pred - gt).abs() / gt).masked_select(valid).mean().item<double>();
+  };
+  const double before = abs_rel();
+  for (int i = 0; i < 40; ++i) ASSERT_FALSE(t.train_step({batch}).skipped) << "step " << i;
+  const double after = abs_rel();
+  std::cout << "[overfit] depth Abs Rel on the clip: " << before << " -> " << after << "\n";
+  EXPECT_LT(after, 0.5);
+  EXPECT_LT(after, 0.7 * before);
 }
 
 TEST(Trainer, ConfigErrorsNameTheKey) {

@@ -1,5 +1,7 @@
 #include "trig/geometry/camera.h"
 
+#include "trig/core/error.h"
+
 #include "trig/geometry/transform.h"
 
 namespace trig::geometry {
@@ -47,6 +49,21 @@ at::Tensor project_points(const at::Tensor& intrinsics, const at::Tensor& points
 
 at::Tensor camera_centers(const at::Tensor& cam_from_ref) {
   return translation_of(invert_rigid(to_homogeneous(cam_from_ref)));
+}
+
+at::Tensor rig_scale(const at::Tensor& cam_from_ref, int64_t cameras) {
+  TORCH_CHECK(cam_from_ref.dim() >= 3 && cam_from_ref.size(-1) == 4,
+              "rig_scale: expected cam_from_ref [...,S,4,4] or [...,S,3,4], got ", cam_from_ref.sizes());
+  TORCH_CHECK(cameras >= 1 && cam_from_ref.size(-3) % cameras == 0, "rig_scale: ", cam_from_ref.size(-3),
+              " views are not whole frames of ", cameras, " cameras");
+  if (cameras == 1) return clip_scale(cam_from_ref);
+  const auto centres = camera_centers(cam_from_ref.narrow(-3, 1, cameras - 1));  // frame 0, cameras 1..C-1
+  return centres.norm(2, -1).mean(-1).clamp_min(kMinClipScale);
+}
+
+at::Tensor scale_of(const at::Tensor& cam_from_ref, int64_t cameras, const std::string& reference) {
+  TRIG_CHECK(reference == "clip" || reference == "rig", "", "model.prior.scale", "must be clip or rig, got '", reference, "'");
+  return reference == "rig" ? rig_scale(cam_from_ref, cameras) : clip_scale(cam_from_ref);
 }
 
 at::Tensor clip_scale(const at::Tensor& cam_from_ref) {

@@ -7,6 +7,8 @@
 
 #include <ATen/ATen.h>
 
+#include <string>
+
 namespace trig::geometry {
 
 // depth [...,H,W], intrinsics [...,3,3] -> points_in_cam [...,H,W,3].
@@ -26,6 +28,14 @@ at::Tensor camera_centers(const at::Tensor& cam_from_ref);
 // Returns [...] (one scale per clip).
 at::Tensor clip_scale(const at::Tensor& cam_from_ref);
 constexpr double kMinClipScale = 1e-3;
+
+// The rig scale (docs/learning.md): the mean ‖centre‖ of cameras c = 1..C−1 at frame 0, views
+// time-major (s = t·C + c). It depends on the rig only, not on the clip length or the ego speed, so
+// normalised depth keeps one distribution across clips; clip_scale when C = 1. Returns [...].
+at::Tensor rig_scale(const at::Tensor& cam_from_ref, int64_t cameras);
+
+// "clip" (DESIGN §4.3) or "rig"; anything else is a trig::Error naming the config key.
+at::Tensor scale_of(const at::Tensor& cam_from_ref, int64_t cameras, const std::string& reference);
 
 }  // namespace trig::geometry
 

@@ -28,9 +28,10 @@ struct PreparedPrior {
   at::Tensor scale;          // [B], the clip scale s
 };
 
-// cam_from_ref [B,S,4,4] (or [B,S,3,4]), intrinsics [B,S,3,3] of the H×W model input.
+// cam_from_ref [B,S,4,4] (or [B,S,3,4]), intrinsics [B,S,3,3] of the H×W model input; `cameras` per
+// frame and the scale reference ("clip" | "rig", geometry::scale_of).
 PreparedPrior prepare_prior(const at::Tensor& cam_from_ref, const at::Tensor& intrinsics, int64_t height,
-                            int64_t width);
+                            int64_t width, int64_t cameras = 1, const std::string& scale_reference = "clip");
 
 // Prior dropout for training: a [B] bool mask, true = keep the clip's prior, each clip dropped with
 // probability `drop_probability` (drawn from the given generator, or the default one).

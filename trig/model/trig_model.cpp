@@ -134,7 +134,9 @@ ModelOutputs TrigModelImpl::forward(const at::Tensor& images_in, int64_t frames,
 
   at::Tensor pose_encoding, keep;
   if (prior && prior->cam_from_ref.defined() && options_.prior.type != "none") {
-    const auto prepared = prepare_prior(prior->cam_from_ref.to(images.options()), prior->intrinsics.to(images.options()), h, w);
+    TORCH_CHECK(frames > 0 && images.size(1) % frames == 0, "TrigModel: ", images.size(1), " views are not ", frames, " whole frames");
+    const auto prepared = prepare_prior(prior->cam_from_ref.to(images.options()), prior->intrinsics.to(images.options()), h, w,
+                                        images.size(1) / frames, options_.prior.scale);
     pose_encoding = prepared.pose_encoding;
     out.scale = prepared.scale;
     out.metric = true;

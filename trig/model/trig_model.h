@@ -92,10 +92,15 @@ struct ModelOptions {
   struct Prior {
     std::string type = "decoupled";  // decoupled | entangled | none
     double dropout = 0.0;            // training: probability of dropping a clip's prior
+    // The metric scale s the prior and the targets are divided by: "clip" (DESIGN §4.3, mean ‖centre‖
+    // of all views) or "rig" (frame 0's cameras only: independent of clip length and ego speed;
+    // docs/learning.md).
+    std::string scale = "clip";
     template <class V>
     void visit(V&& v) {
       v("type", type);
       v("dropout", dropout);
+      v("scale", scale);
     }
   } prior;
 

@@ -37,7 +37,8 @@ void LossOptions::check() const {
     TRIG_CHECK(w >= 0 && std::isfinite(w), "", "pose_weight", "loss weights must be finite and >= 0");
 }
 
-Targets make_targets(const data::Batch& batch, const LossOptions& options, c10::Device device) {
+Targets make_targets(const data::Batch& batch, const LossOptions& options, c10::Device device,
+                     const std::string& scale_reference) {
   TRIG_CHECK(batch.images.defined() && batch.images.dim() == 6, "", "batch", "expected images [B,T,C,3,H,W]");
   Targets t;
   const int64_t b = batch.images.size(0);
@@ -56,7 +57,7 @@ Targets make_targets(const data::Batch& batch, const LossOptions& options, c10::
   const auto vv4 = t.view_valid.unsqueeze(-1).unsqueeze(-1);
   cfr = at::where(vv4, cfr, at::eye(4, dev64).expand_as(cfr));
   intr = at::where(vv4, intr, at::eye(3, dev64).expand_as(intr));
-  t.scale = geometry::clip_scale(cfr);  // [B], DESIGN §4.3
+  t.scale = geometry::scale_of(cfr, t.cameras, scale_reference);  // [B], DESIGN §4.3 / docs/learning.md
 
   auto depth = batch.depth.reshape({b, s, t.height, t.width}).to(dev64);
   auto mask = at::isfinite(depth) & (depth > 0) & t.view_valid.unsqueeze(-1).unsqueeze(-1);

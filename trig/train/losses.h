@@ -90,7 +90,9 @@ struct Targets {
 };
 
 // Builds the targets from a collated batch (on `device`).
-Targets make_targets(const data::Batch& batch, const LossOptions& options, c10::Device device);
+// `scale_reference`: the model's prior.scale ("clip" | "rig"), so that targets and predictions share s.
+Targets make_targets(const data::Batch& batch, const LossOptions& options, c10::Device device,
+                     const std::string& scale_reference = "clip");
 
 // Every loss term (0-d tensors) and the total under "loss".
 using LossTerms = std::map<std::string, at::Tensor>;

@@ -181,7 +181,7 @@ std::vector<std::string> Trainer::loss_term_names() const {
 
 at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches,
                                  model::ModelOutputs* outputs) {
-  const auto targets = make_targets(batch, options_.loss, run_.device);
+  const auto targets = make_targets(batch, options_.loss, run_.device, model_options_.prior.scale);
   model::ModelOutputs out;
   {
     const compat::CudaAutocastGuard autocast(run_.device.is_cuda() && options_.bf16);

@@ -45,8 +45,8 @@ for v in "${variants[@]}"; do
     --set eval.resize.width=224 --set eval.resize.height=126 --method "$v"
   # results.csv: one row per benchmark, columns named after the metrics.
   row=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; ++i) col[$i] = i; next }
-    NR == 2 { printf "%s | %s | %s | %s | %s | %s | %s", $col["abs_rel"], $col["delta_1.25"], $col["accuracy"],
-              $col["completeness"], $col["auc5"], $col["auc15"], $col["auc30"] }' "$OUT/$v/eval/results.csv")
+    NR == 2 { printf "%s | %s | %s | %s | %s | %s | %s", $col["abs_rel"], $col["delta_1.25"], $col["acc"],
+              $col["comp"], $col["auc@5"], $col["auc@15"], $col["auc@30"] }' "$OUT/$v/eval/results.csv")
   echo "| $v${align/none/} | $row | $per_step |" >>"$OUT/ablation.md"
   awk -F, -v v="$v" 'NR == 1 { for (i = 1; i <= NF; ++i) if ($i == "loss") c = i; next } c { print $1 "," v "," $c }' \
     "$OUT/$v/train/metrics.csv" >>"$OUT/loss_curves.csv"

@@ -2,8 +2,9 @@
 # The main job on the embedded default: build TRIG, check the environment, render synthetic driving
 # scenes (6 surround cameras, exact depth, poses) in the prepared format, read them back through the
 # clip loader, train the tiny model on them (configs/train/synthetic_tiny.yaml, about 4 min on 2
-# cores) with a PNG of its loss curve, then export the trained model to TorchScript and run it on a
-# scene. Output goes to ${TRIG_DEMO_OUT:-demo_out}.
+# cores) with a PNG of its loss curve, export the trained model to TorchScript, run it on a scene, and
+# score it on a held-out scene (trig_eval's metrics table: metric, no alignment). Output goes to
+# ${TRIG_DEMO_OUT:-demo_out}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD_DIR=${BUILD_DIR:-build}
@@ -30,4 +31,9 @@ echo "demo: trained model $CKPT: export to TorchScript and run on a synthetic sc
   --height 126 --width 224 --output "$OUT/tiny.torchscript.pt" --check
 "$T/trig_infer" --config configs/train/synthetic_tiny.yaml --checkpoint "$CKPT" \
   --scene "$OUT/synthetic/synth-s0-0000" --output "$OUT/inference" --frames 2 --height 126 --width 224 --voxel 0.1
-echo "demo: done; results in $OUT/ (synthetic/, contact_sheet.jpg, train/ with metrics.csv, loss_curve.png and checkpoints, tiny.torchscript.pt, inference/, environment.txt)"
+echo "demo: rendering 1 held-out scene (seed 2: neither trained nor validated on) and scoring the trained model on it"
+"$T/trig_synth" --output "$OUT/heldout/synthetic" --scenes 1 --frames 4 --cameras 6 --width 518 --height 294 --seed 2
+"$T/trig_eval" --config configs/train/synthetic_tiny.yaml --checkpoint "$CKPT" --benchmark synthetic --data-root "$OUT/heldout" \
+  --output "$OUT/eval" --set eval.clip_frames=2 --set eval.resize.width=224 --set eval.resize.height=126
+cat "$OUT/eval/results.md"
+echo "demo: done; results in $OUT/ (synthetic/, contact_sheet.jpg, train/ with metrics.csv, loss_curve.png and checkpoints, tiny.torchscript.pt, inference/, eval/ with results.md, environment.txt)"

@@ -12,7 +12,7 @@
 #  - more scenes (the script renders 8 × 12 frames) and more steps, with OneCycle as the paper.
 _base_: [synthetic_tiny.yaml]
 model:
-  prior: {scale: rig}
+  prior: {scale: rig}         # (as synthetic_tiny.yaml; restated because the recipe depends on it)
 data:
   clip: {frames: 2, frame_stride: 1}
   resize: {width: 224, height: 126}

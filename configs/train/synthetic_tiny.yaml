@@ -6,6 +6,7 @@
 _base_: [../model/tiny.yaml, ../data/synthetic.yaml]
 model:
   backbone: {frozen: false}   # a random DINO cannot stay frozen; the paper freezes a pretrained one
+  prior: {scale: rig}         # independent of clip length and speed (docs/learning.md)
 data:
   clip: {frames: 2, frame_stride: 1}
   resize: {width: 224, height: 126}

@@ -1133,6 +1133,9 @@ TEST(PcdReader, BadFilesAreErrorsNamingFileAndField) {
   check("VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n1 2 3\n", "one entry per field");
   check("FIELDS x y z\nSIZE 4 4 3\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n1 2 3\n", "unsupported type F of size 3");
   check("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nVIEWPOINT 1 0 0 1 0 0 0\nDATA ascii\n1 2 3\n", "VIEWPOINT");
+  // A fuzz finding: a COUNT of 2^63 made a column name per count (runaway memory); now a limit.
+  check("FIELDS x y z n\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 9223372036854775807\nWIDTH 1\nHEIGHT 1\nDATA binary\n",
+        "COUNT: field 'n' has count 9223372036854775807, more than the 4096 accepted");
   check("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nCOLOR 3\nDATA ascii\n1 2 3\n", "unknown PCD header line");
   check("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH -1\nHEIGHT 1\nDATA ascii\n1 2 3\n", "not a non-negative integer");
   write_bytes(f, "FIELDS a b c\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n1 2 3\n");

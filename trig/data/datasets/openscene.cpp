@@ -426,6 +426,10 @@ at::Tensor PointCloud::xyz(const std::string& file) const {
   return data.index_select(1, at::tensor(cols, at::kLong));
 }
 
+// Header limits of read_pcd (docs/reliability.md): fields per point and the COUNT of one field.
+constexpr size_t kMaxPcdFields = 256;
+constexpr int64_t kMaxPcdCount = 4096;
+
 PointCloud read_pcd(const fs::path& path) {
   const std::string file = path.string();
   const io::MappedFile map(path);
@@ -490,6 +494,7 @@ PointCloud read_pcd(const fs::path& path) {
     }
   }
   TRIG_CHECK(!fields.empty(), file, "FIELDS", "required header line is missing");
+  TRIG_CHECK(fields.size() <= kMaxPcdFields, file, "FIELDS", fields.size(), " fields, more than the ", kMaxPcdFields, " accepted");
   if (!have_count) counts.assign(fields.size(), 1);
   TRIG_CHECK(sizes.size() == fields.size() && types.size() == fields.size() && counts.size() == fields.size(), file,
              "SIZE", "FIELDS, SIZE, TYPE and COUNT must have one entry per field (", fields.size(), " fields, ",
@@ -507,6 +512,9 @@ PointCloud read_pcd(const fs::path& path) {
     const bool ok = (t == "F" && (s == 4 || s == 8)) || ((t == "I" || t == "U") && (s == 1 || s == 2 || s == 4 || s == 8));
     TRIG_CHECK(ok, file, "TYPE", "field '", fields[f], "' has unsupported type ", t, " of size ", s);
     TRIG_CHECK(counts[f] >= 1, file, "COUNT", "field '", fields[f], "' has count 0");
+    // Real clouds have counts of 1 to a few dozen (a 33-bin histogram); each count becomes a column.
+    TRIG_CHECK(counts[f] <= kMaxPcdCount, file, "COUNT", "field '", fields[f], "' has count ", counts[f], ", more than the ",
+               kMaxPcdCount, " accepted");
     for (int64_t k = 0; k < counts[f]; ++k) names.push_back(counts[f] == 1 ? fields[f] : fields[f] + "_" + std::to_string(k));
     record += s * counts[f];
   }

@@ -23,6 +23,13 @@ TEST(GeometryFiles, PlyRoundTripAndBadFiles) {
   const auto bytes = test::read_bytes(dir / "a.ply");
   test::write_bytes(dir / "cut.ply", bytes.substr(0, bytes.size() - 7));
   expect_error([&] { read_ply(dir / "cut.ply"); }, "cut.ply", "declares 257 vertices");
+  // A count whose n · 15 wraps to the 14 bytes present (2^64 + 14 = 15 · 1229782938247303442).
+  std::string wrap = bytes.substr(0, bytes.find("end_header\n") + 11) + std::string(14, '\0');
+  const size_t at = wrap.find("vertex 257");
+  ASSERT_NE(at, std::string::npos);
+  wrap.replace(at, 10, "vertex 1229782938247303442");
+  test::write_bytes(dir / "wrap.ply", wrap);
+  expect_error([&] { read_ply(dir / "wrap.ply"); }, "wrap.ply", "declares 1229782938247303442 vertices");
   test::write_bytes(dir / "no.ply", "hello");
   expect_error([&] { read_ply(dir / "no.ply"); }, "no.ply", "not a PLY file");
   expect_error([&] { write_ply(dir / "x.ply", at::zeros({3, 2})); }, "x.ply", "expected [N,3]");

@@ -162,6 +162,11 @@ TEST(Image, HeadersBeyondThePixelLimitAreErrors) {
   write_bytes(p, big);
   expect_error([&] { read_depth_png(p); }, p, "2560x131074 pixels, more than");
   expect_error([&] { read_image_rgb(p); }, p, "more than");
+  // Sides whose product does not fit int64 are caught side by side.
+  put32(16, 0xFFFFFFFFu);
+  put32(20, 0xFFFFFFFFu);
+  write_bytes(p, big);
+  expect_error([&] { read_depth_png(p); }, p, "4294967295x4294967295 pixels, more than");
   std::vector<uchar> jpg;
   ASSERT_TRUE(cv::imencode(".jpg", cv::Mat(16, 16, CV_8UC3, cv::Scalar(1, 2, 3)), jpg));
   std::string bigj(jpg.begin(), jpg.end());

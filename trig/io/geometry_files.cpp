@@ -103,7 +103,8 @@ PointCloud read_ply(const std::filesystem::path& path) {
   TRIG_CHECK(binary && n >= 0 && props == expected, path.string(), "header",
              "only binary little-endian PLY with float x y z + uchar red green blue is supported");
   const size_t body = header_end + end.size();
-  TRIG_CHECK(data.size() - body == static_cast<size_t>(n) * 15, path.string(), "vertex",
+  // Compared by division: n · 15 can wrap for a crafted n.
+  TRIG_CHECK((data.size() - body) % 15 == 0 && (data.size() - body) / 15 == static_cast<size_t>(n), path.string(), "vertex",
              "the header declares ", n, " vertices but the file holds ", (data.size() - body) / 15.0);
   PointCloud pc;
   pc.points = at::empty({n, 3}, at::kFloat);

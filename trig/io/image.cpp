@@ -70,14 +70,22 @@ std::pair<int64_t, int64_t> header_size(const std::string& b) {
   return {0, 0};
 }
 
+}  // namespace
+
+void check_image_header(const std::string& bytes, const std::string& name) {
+  const auto [w, h] = header_size(bytes);
+  // Each side first: w · h of two 32-bit sides can exceed int64.
+  if (w > kMaxImagePixels || h > kMaxImagePixels || w * h > kMaxImagePixels) {
+    TRIG_FAIL(name, "", "image header declares ", w, "x", h, " pixels, more than the ", kMaxImagePixels, " accepted (2^25)");
+  }
+}
+
+namespace {
+
 // Decodes a file's bytes (read_file gives the missing / unreadable / directory errors).
 cv::Mat decode(const std::string& name, const std::string& bytes, int flags) {
   if (bytes.empty()) TRIG_FAIL(name, "", "empty file, cannot decode an image");
-  const auto [w, h] = header_size(bytes);
-  if (w * h > kMaxImagePixels) {
-    TRIG_FAIL(name, "", "image header declares ", w, "x", h, " pixels, more than the ", kMaxImagePixels,
-              " accepted (2^25)");
-  }
+  check_image_header(bytes, name);
   StageTimer timer(Stage::kDecode);
   cv::Mat img;
   try {

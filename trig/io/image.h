@@ -48,6 +48,11 @@ at::Tensor read_image_rgb_resized(const std::filesystem::path& path, int64_t nat
 at::Tensor decode_image_rgb_resized(const std::string& bytes, const std::string& what, int64_t native_width,
                                     int64_t native_height, int64_t width, int64_t height, bool reduced_decode = true);
 
+// A PNG (IHDR) or JPEG (SOF) header declaring more than 2^25 pixels is a trig::Error naming `what`;
+// other formats and headers that are not found pass (the decoder reports them). Every decode in the
+// project checks this before allocating (docs/reliability.md).
+void check_image_header(const std::string& bytes, const std::string& what);
+
 // The DCT scale denominator (1, 2, 4 or 8) read_image_rgb_resized decodes a JPEG of the native size
 // at for a width × height output.
 int jpeg_scale_denominator(int64_t native_width, int64_t native_height, int64_t width, int64_t height);

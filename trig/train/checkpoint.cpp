@@ -24,7 +24,7 @@ std::string optimizer_file(size_t rank, size_t world) {
 
 // Step of a complete checkpoint folder name, or -1.
 int64_t step_of(const std::string& name) {
-  static const std::regex re("step_([0-9]{8,})");
+  static const std::regex re("step_([0-9]{8,18})");  // 18 digits: always within int64
   std::smatch m;
   if (!std::regex_match(name, m, re)) return -1;
   return std::stoll(m[1].str());

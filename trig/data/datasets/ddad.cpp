@@ -674,6 +674,7 @@ class DdadScene final : public Scene {
   static at::Tensor decode_bgr(const std::string& path, const CameraInfo& cam) {
     const std::string bytes = io::read_file(path);
     TRIG_CHECK(!bytes.empty(), path, "", "empty file, cannot decode an image");
+    io::check_image_header(bytes, path);
     StageTimer timer(Stage::kDecode);
     cv::Mat bgr;
     try {

@@ -753,6 +753,7 @@ at::Tensor read_undistorted_rgb(const fs::path& path, const Undistortion& u, int
   const std::string name = path.string();
   const std::string bytes = io::read_file(path);
   TRIG_CHECK(!bytes.empty(), name, "", "empty file, cannot decode an image");
+  io::check_image_header(bytes, name);
   cv::Mat img;
   try {
     StageTimer timer(Stage::kDecode);

@@ -417,7 +417,7 @@ std::string inflate_zlib(std::string_view in, const std::string& file, const std
   } end{&s};
   s.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(in.data()));
   s.avail_in = static_cast<uInt>(in.size());
-  std::string out(std::max<size_t>(in.size() * 4, 4096), '\0');
+  std::string out(std::min(std::max<size_t>(in.size() * 4, 4096), kMax), '\0');  // never above the cap
   while (true) {
     if (s.total_out == out.size()) {
       TRIG_CHECK(out.size() < kMax, file, where, "zlib: inflated data exceed ", kMax, " bytes");
@@ -653,6 +653,7 @@ class WaymoScene final : public Scene {
     // Undistorted as decoded, 8-bit interleaved BGR (remapping bytes is several times faster than
     // remapping float planes).
     const std::string_view jpeg = frames_[frame].jpeg[camera];
+    io::check_image_header(std::string(jpeg.substr(0, std::min<size_t>(jpeg.size(), 64 * 1024))), what);
     cv::Mat bgr;
     try {
       StageTimer timer(Stage::kDecode);

@@ -52,12 +52,17 @@ at::Tensor resize_depth_nearest_valid(const at::Tensor& depth, int64_t height, i
   auto out = at::full({height, width}, std::numeric_limits<float>::infinity(), at::kFloat);
   float* o = out.data_ptr<float>();
   const float* src = d.data_ptr<float>();
+  constexpr float kMax = std::numeric_limits<float>::max();
   for (int64_t y = 0; y < h0; ++y) {
     const float* row = src + y * w0;
     float* orow = o + tv[y] * width;
     for (int64_t x = 0; x < w0; ++x) {
       const float v = row[x];
-      if (v > 0.f && std::isfinite(v) && v < orow[tu[x]]) orow[tu[x]] = v;
+      // Positive and finite (NaN fails both comparisons).
+      if (v > 0.f && v <= kMax) {
+        float& cell = orow[tu[x]];
+        cell = std::min(cell, v);
+      }
     }
   }
   for (int64_t y = 0; y < height; ++y) {

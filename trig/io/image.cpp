@@ -238,9 +238,11 @@ at::Tensor read_depth_png(const std::filesystem::path& path, float scale) {
     TRIG_FAIL(name, "", "depth PNG must be 16-bit single-channel, got ", depth_name(img.depth()), " with ", img.channels(),
               " channel(s)");
   }
-  cv::Mat wide;
-  img.convertTo(wide, CV_32F, 1.0 / scale);  // 0 stays exactly 0
-  return at::from_blob(wide.data, {wide.rows, wide.cols}, at::kFloat).clone();
+  // Converted straight into the tensor's memory; 0 stays exactly 0.
+  auto out = at::empty({img.rows, img.cols}, at::kFloat);
+  cv::Mat wide(img.rows, img.cols, CV_32F, out.data_ptr<float>());
+  img.convertTo(wide, CV_32F, 1.0 / scale);
+  return out;
 }
 
 void write_depth_png(const std::filesystem::path& path, const at::Tensor& depth, float scale) {

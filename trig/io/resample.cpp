@@ -192,4 +192,14 @@ at::Tensor resample_bicubic_aa(const PixelSource& s, int64_t out_height, int64_t
   return out;
 }
 
+at::Tensor resample_bicubic_aa(const at::Tensor& hwc_bgr, int64_t out_height, int64_t out_width) {
+  TORCH_CHECK(hwc_bgr.dim() == 3 && hwc_bgr.size(2) == 3 && hwc_bgr.scalar_type() == at::kByte && hwc_bgr.is_contiguous(),
+              "resample_bicubic_aa: expected a contiguous uint8 [H,W,3] tensor, got ", hwc_bgr.sizes(), " ", hwc_bgr.scalar_type());
+  PixelSource src;
+  src.data = hwc_bgr.data_ptr();
+  src.width = hwc_bgr.size(1);
+  src.height = hwc_bgr.size(0);
+  return resample_bicubic_aa(src, out_height, out_width);
+}
+
 }  // namespace trig::io

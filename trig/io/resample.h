@@ -26,5 +26,7 @@ struct PixelSource {
 
 // -> [3,out_height,out_width] float32 RGB in [0,1] (clamped).
 at::Tensor resample_bicubic_aa(const PixelSource& source, int64_t out_height, int64_t out_width);
+// The same from a contiguous uint8 [H,W,3] BGR tensor (as the readers undistort them).
+at::Tensor resample_bicubic_aa(const at::Tensor& hwc_bgr, int64_t out_height, int64_t out_width);
 
 }  // namespace trig::io

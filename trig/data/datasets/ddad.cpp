@@ -642,12 +642,7 @@ class DdadScene final : public Scene {
       img = io::read_image_rgb_resized(path, cam.width, cam.height, w1, h1, o.reduced_decode);
     } else {
       // Undistortion needs the full-size pixels: remapped as bytes, then resized from them.
-      const at::Tensor hwc = undistort_image(decode_bgr(path, cam), cam.K, distortion_[camera]);
-      io::PixelSource src;
-      src.data = hwc.data_ptr();
-      src.width = hwc.size(1);
-      src.height = hwc.size(0);
-      img = io::resample_bicubic_aa(src, h1, w1);
+      img = io::resample_bicubic_aa(undistort_image(decode_bgr(path, cam), cam.K, distortion_[camera]).contiguous(), h1, w1);
     }
     at::Tensor d = depth_on_grid(frame, camera, w1, h1);
     return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);

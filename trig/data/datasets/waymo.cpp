@@ -628,12 +628,7 @@ class WaymoScene final : public Scene {
     const auto& cam = info_.cameras.at(camera);
     const auto [w1, h1] = resized_size(cam.width, cam.height, o);
     // Undistortion needs the full-size pixels; the resize then runs on the bytes.
-    const at::Tensor bgr = undistorted_bgr(frame, camera);
-    io::PixelSource src;
-    src.data = bgr.data_ptr();
-    src.width = bgr.size(1);
-    src.height = bgr.size(0);
-    at::Tensor img = io::resample_bicubic_aa(src, h1, w1);
+    at::Tensor img = io::resample_bicubic_aa(undistorted_bgr(frame, camera).contiguous(), h1, w1);
     at::Tensor d = depth_on_grid(frame, camera, w1, h1);
     return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
   }

@@ -4,8 +4,10 @@
 # then scored on the same held-out scenes by trig_eval (metric, no alignment; the no-prior variant,
 # whose outputs are in normalised units, with Sim(3) alignment).
 #   bash scripts/ablate_synthetic.sh OUT [STEPS]        (default 250 steps per variant; BUILD_DIR=build)
-# Writes OUT/<variant>/ (train/, eval/), OUT/ablation.md (the table in the paper's layout: Abs Rel,
-# delta<1.25, Acc, Comp, AUC@5/15/30, step time) and OUT/loss_curves.csv (step, variant, loss).
+# Writes OUT/<variant>/ (train/, eval/, predictions/), OUT/ablation.md (the table in the paper's
+# layout: Abs Rel, delta<1.25, Acc, Comp, AUC@5/15/30, step time), OUT/loss_curves.csv (step, variant,
+# loss) and, with numpy and Pillow in the project's .venv (or $PYTHON), OUT/loss_curves.png and
+# OUT/qualitative_trig.png (scripts/ablation_figures.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [[ $# -lt 1 ]]; then
@@ -41,7 +43,7 @@ for v in "${variants[@]}"; do
   align=none
   [[ $v == no_prior ]] && align=sim3
   "$T/trig_eval" --threads 2 --log-level warn --config "$OUT/$v/train/config.yaml" --checkpoint "$ckpt" --benchmark synthetic \
-    --data-root "$OUT/heldout" --output "$OUT/$v/eval" --align "$align" --set eval.clip_frames=2 \
+    --data-root "$OUT/heldout" --output "$OUT/$v/eval" --save-predictions "$OUT/$v/predictions" --align "$align" --set eval.clip_frames=2 \
     --set eval.resize.width=224 --set eval.resize.height=126 --method "$v"
   # results.csv: one row per benchmark, columns named after the metrics.
   row=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; ++i) col[$i] = i; next }
@@ -52,3 +54,10 @@ for v in "${variants[@]}"; do
     "$OUT/$v/train/metrics.csv" >>"$OUT/loss_curves.csv"
 done
 cat "$OUT/ablation.md"
+PY=${PYTHON:-.venv/bin/python}
+[[ -x $PY ]] || PY=python3
+if "$PY" -c "import numpy, PIL" 2>/dev/null; then
+  "$PY" scripts/ablation_figures.py "$OUT"
+else
+  echo "ablate: figures skipped ($PY lacks numpy or Pillow: $PY -m pip install numpy pillow)"
+fi

@@ -16,10 +16,10 @@ trig_add_test_binary(trig_geometry_tests
   SOURCES geometry/transform_test.cpp geometry/pose_encoding_test.cpp geometry/camera_test.cpp geometry/umeyama_test.cpp
   LIBS trig_geometry)
 trig_add_test_binary(trig_io_tests
-  SOURCES io/safetensors_test.cpp io/pickle_test.cpp io/torch_checkpoint_test.cpp io/image_test.cpp io/geometry_files_test.cpp
+  SOURCES io/safetensors_test.cpp io/pickle_test.cpp io/torch_checkpoint_test.cpp io/image_test.cpp io/geometry_files_test.cpp io/file_test.cpp
   LIBS trig_io)
 trig_add_test_binary(trig_model_tests
-  SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp model/export_test.cpp
+  SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp model/export_test.cpp model/part_profiler_test.cpp
   LIBS trig_model)
 target_compile_definitions(trig_model_tests PRIVATE TRIG_PYTHON="${TRIG_PYTHON}")
 if(TARGET trig_convert)

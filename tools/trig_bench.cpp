@@ -4,6 +4,7 @@
 //   trig_bench sgemm
 //   trig_bench layer --kind traj|rig|vggt --frames 21 --cameras 6 --dim 128 --heads 2 --height 112 --width 196
 //   trig_bench forward --config configs/model/tiny.yaml --frames 4 --cameras 6 --height 294 --width 518
+//   trig_bench forward ... --parts     (+ per part: seconds, GFLOP, GFLOP/s and % of this process's sgemm)
 //   trig_bench allreduce --mb 64 --device cuda     (one rank, or the ranks of a torchrun-style launch)
 //
 // Each prints one line: key=value pairs (seconds, peak_rss_mb, gflops, ...).
@@ -15,7 +16,9 @@
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <memory>
+#include <optional>
 #include <utility>
 
 #include "tools/common/cli.h"
@@ -25,6 +28,7 @@
 #include "trig/data/loader.h"
 #include "trig/data/sampler.h"
 #include "trig/model/aggregator.h"
+#include "trig/model/part_profiler.h"
 #include "trig/model/trig_model.h"
 #include "trig/train/distributed.h"
 #include "trig/core/compat.h"
@@ -117,6 +121,9 @@ int main(int argc, char** argv) {
   forward->add_flag("--backward", backward, "Time a training step instead: forward + backward of a loss on every output");
   bool bf16 = false;
   forward->add_flag("--bf16", bf16, "Run under bf16 autocast (CUDA only)");
+  bool parts = false;
+  forward->add_flag("--parts", parts, "Per part (dino, aggregator, camera_head, depth_head, point_head, backward): time, "
+                                      "FLOPs counted from the shapes (one untimed pass first), GFLOP/s and % of sgemm");
   auto* allreduce = app.add_subcommand("allreduce", "All-reduce through the project's communicator: one rank (NCCL on CUDA) "
                                                     "or the ranks of a torchrun-style launch; checks the sum and prints GB/s");
   int64_t allreduce_mb = 64;
@@ -252,14 +259,28 @@ int main(int argc, char** argv) {
       at::Tensor loss = out.pose_enc.abs().mean();
       if (out.depth.defined()) loss = loss + out.depth.mean() + out.depth_conf.mean();
       if (out.world_points.defined()) loss = loss + out.world_points.abs().mean() + out.world_points_conf.mean();
+      TRIG_PART("backward");
       loss.backward();
       sync(loss);
     };
+    // --parts: the sgemm rate of this process, then one untimed pass that counts the FLOPs per part;
+    // the timed passes below then run under a profiler that only times the parts.
+    double sgemm_rate = 0;
+    std::map<std::string, trig::model::PartStats> counted;
+    std::optional<trig::model::PartProfiler> part_timer;
+    if (parts) {
+      sgemm_rate = sgemm_gflops();
+      trig::model::PartProfiler counter(/*count_flops=*/true);
+      step();
+      counted = counter.parts();
+    }
+    if (parts) part_timer.emplace(/*count_flops=*/false);
     auto t0 = std::chrono::steady_clock::now();
     step();
     const double first = seconds_since(t0);
     double mean = first;
     if (reps > 0) {
+      if (part_timer) part_timer->reset();
       t0 = std::chrono::steady_clock::now();
       for (int64_t r = 0; r < reps; ++r) step();
       mean = seconds_since(t0) / reps;
@@ -270,6 +291,30 @@ int main(int argc, char** argv) {
                 trig::model::attention_kernel_name(trig::model::resolve_attention_kernel(trig::model::parse_attention_kernel(options.attention))),
                 device.str().c_str(), bf16 ? 1 : 0, cameras, frames, height, width, at::get_num_threads(), first, mean,
                 rss_model, peak_rss_mb());
+    if (parts) {
+      // Times are per step: the timed reps (or the single first step when --reps 0).
+      const auto timed = part_timer->parts();
+      const double steps = reps > 0 ? static_cast<double>(reps) : 1.0;
+      double flops_total = 0, parts_seconds = 0;
+      for (const auto& [name, c] : counted) flops_total += c.flops;
+      std::printf("case=part name=sgemm gflops=%.1f threads=%d\n", sgemm_rate, at::get_num_threads());
+      const auto row = [&](const std::string& name, double secs, double flops, double calls) {
+        const double rate = secs > 0 ? flops / secs / 1e9 : 0.0;
+        std::printf("case=part name=%s seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f calls=%.0f\n", name.c_str(),
+                    secs, flops / 1e9, rate, 100.0 * rate / sgemm_rate, calls);
+      };
+      for (const auto& [name, t] : timed) {
+        if (name.empty()) continue;
+        const auto it = counted.find(name);
+        parts_seconds += t.seconds / steps;
+        row(name, t.seconds / steps, it == counted.end() ? 0.0 : it->second.flops, static_cast<double>(t.calls) / steps);
+      }
+      // Outside every part: the loss, input preparation, the prior.
+      const auto outside = counted.find("");
+      row("other", mean - parts_seconds, outside == counted.end() ? 0.0 : outside->second.flops, 0);
+      std::printf("case=part name=total seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f\n", mean, flops_total / 1e9,
+                  flops_total / mean / 1e9, 100.0 * flops_total / mean / 1e9 / sgemm_rate);
+    }
     return 0;
   });
 }

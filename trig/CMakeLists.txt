@@ -18,13 +18,13 @@ trig_library(trig_geometry
   PUBLIC_LIBS trig_core Eigen3::Eigen)
 
 trig_library(trig_io
-  SOURCES io/file.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/resample.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp
+  SOURCES io/file.cpp io/json.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/resample.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp
   PUBLIC_LIBS trig_geometry nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 trig_library(trig_model
   SOURCES model/layers.cpp model/dinov2.cpp model/aggregator.cpp model/pose_prior.cpp model/camera_head.cpp
-          model/dpt_head.cpp model/trig_model.cpp model/weights.cpp model/export.cpp
+          model/dpt_head.cpp model/trig_model.cpp model/weights.cpp model/export.cpp model/part_profiler.cpp
   PUBLIC_LIBS trig_io)
 
 trig_library(trig_data

@@ -236,6 +236,33 @@ TEST(Config, NearestKey) {
 namespace trig {
 // A YAML key that is not a plain name ("? [a, b]: 1", or a map as the key) is a trig::Error naming the
 // file, not yaml-cpp's own exception (found by fuzz_rig_yaml).
+TEST(Config, AliasExpansionAndNestingAreBounded) {
+  // Seven levels of ten aliases each: 10^7 paths through 70 nodes ("billion laughs").
+  std::string yaml = "a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n";
+  for (int level = 1; level < 7; ++level) {
+    const std::string prev = "*a" + std::to_string(level - 1);
+    yaml += "a" + std::to_string(level) + ": &a" + std::to_string(level) + " [";
+    for (int k = 0; k < 10; ++k) yaml += (k ? ", " : "") + prev;
+    yaml += "]\n";
+  }
+  try {
+    (void)Config::from_string(yaml, "bomb.yaml");
+    ADD_FAILURE() << "an alias bomb was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("bomb.yaml: more than 1048576 nodes counted along paths"), std::string::npos) << e.what();
+  }
+  const std::string deep = "k: " + std::string(100, '[') + std::string(100, ']') + "\n";
+  try {
+    (void)Config::from_string(deep, "deep.yaml");
+    ADD_FAILURE() << "100 nested lists were accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("deep.yaml: nested deeper than 64 levels"), std::string::npos) << e.what();
+  }
+  // Ordinary anchors still work.
+  const auto ok = Config::from_string("base: &b {lr: 0.5}\ntrain: *b\n", "ok.yaml");
+  EXPECT_EQ(ok.at("train.lr").as<double>(), 0.5);
+}
+
 TEST(Config, NonScalarKeysAreAnError) {
   for (const char* text : {"? [a, b]\n: 1\n", "model:\n  ? {x: 1}\n  : 2\n"}) {
     try {

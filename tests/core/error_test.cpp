@@ -17,6 +17,20 @@ TEST(Error, CarriesFileFieldAndReason) {
   }
 }
 
+TEST(Error, LongFieldsAndReasonsKeepTheirHeadAndTail) {
+  // A message quoting a hostile file (a 1 MB CSV cell) stays one readable line.
+  const std::string cell = "head" + std::string(1 << 20, 'x') + "tail";
+  const Error e("m.csv", "row 2." + cell, "cell '" + cell + "' is not a number");
+  const std::string what = e.what();
+  EXPECT_LT(what.size(), 1500u);
+  EXPECT_EQ(what.rfind("m.csv: row 2.head", 0), 0u) << what.substr(0, 80);
+  EXPECT_NE(what.find("characters left out"), std::string::npos);
+  EXPECT_NE(what.find("is not a number"), std::string::npos);
+  EXPECT_LE(e.field().size(), 300u);
+  const Error short_one("f", "k", std::string(1024, 'y'));
+  EXPECT_EQ(short_one.reason(), std::string(1024, 'y'));  // at the limit: unchanged
+}
+
 TEST(Error, OmitsEmptyParts) {
   EXPECT_STREQ(Error("", "", "bad").what(), "bad");
   EXPECT_STREQ(Error("a.yaml", "", "bad").what(), "a.yaml: bad");

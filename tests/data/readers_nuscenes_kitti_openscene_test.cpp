@@ -1027,6 +1027,9 @@ TEST(OpenScenePickle, ArraysFromBuffersListsAndScalars) {
   expect_error([] { to_numpy_array(np_frombuffer(f64_bytes({1, 2, 3}), "f8", {2, 2}, "C"), "f.pkl", "cams.K"); }, "f.pkl",
                "cams.K: numpy data has 24 bytes, but 4 elements of f8 need 32");
   expect_error([] { to_numpy_array(np_frombuffer("", "c16", {0}, "C"), "f.pkl", "x"); }, "f.pkl", "unsupported");
+  // Item sizes from the file are bounded before they are summed or multiplied.
+  expect_error([] { to_numpy_array(np_frombuffer("", "<U99999999999999999999", {1}, "C"), "f.pkl", "x"); }, "f.pkl",
+               "item size has more than 6 digits");
   expect_error([] { to_numpy_array(np_frombuffer("", "f8", {int64_t(1) << 31, int64_t(1) << 31}, "C"), "f.pkl", "x"); }, "f.pkl",
                "implausibly large");
   expect_error([] { to_matrix(np_frombuffer(f64_bytes({1, 2, 3}), "f8", {3}, "C"), "f.pkl", "t", 4, 1); }, "f.pkl",
@@ -1123,7 +1126,10 @@ TEST(PcdReader, BadFilesAreErrorsNamingFileAndField) {
   // The header lies about the point count (binary and ascii).
   check(pcd_header("binary", 100) + pcd_binary_records(pts), "POINTS: the header says 100 points of 18 bytes but only 180");
   check(pcd_header("binary", 10) + pcd_binary_records(pts).substr(0, 170), "truncated");
-  check(pcd_header("ascii", 3) + "1 2 3 4 5\n1 2 3 4 5\n", "the header says 3 points but the data has 2 lines");
+  check(pcd_header("ascii", 3) + "1 2 3 4 5\n1 2 3 4 5\n" + std::string(20, '\n'),
+        "the header says 3 points but the data has 2 lines");
+  // Before allocating: every ascii value needs a digit and a separator.
+  check(pcd_header("ascii", 1000) + "1 2 3 4 5\n", "the header says 1000 points of 5 values but only 10 bytes of data follow (room for 1 points)");
   check(pcd_header("ascii", 1) + "1 2 3 4 5\n1 2 3 4 5\n", "more lines");
   check(pcd_header("ascii", 1) + "1 2 3 4\n", "point 0: has 4 values, expected 5");
   check(pcd_header("ascii", 1) + "1 2 x 4 5\n", "'x' is not a number");

@@ -259,6 +259,25 @@ TEST(TorchCheckpoint, CorruptZip) {
     write_bytes(p, flipped);
     expect_error([&] { TorchCheckpoint::open(p); }, f, "zip");
   }
+  // Central-directory sizes are checked before LibTorch allocates a member: a member re-labelled as
+  // deflated and declaring 2 GiB, and a stored member whose two sizes differ.
+  {
+    const auto entry = raw.find("PK\x01\x02");
+    ASSERT_NE(entry, std::string::npos);
+    const auto put = [](std::string& b, size_t at, uint64_t v, int bytes) {
+      for (int i = 0; i < bytes; ++i) b[at + i] = static_cast<char>((v >> (8 * i)) & 0xFF);
+    };
+    std::string deflated = raw;
+    put(deflated, entry + 10, 8, 2);            // method: deflate
+    put(deflated, entry + 24, 0x7FFFFFFFu, 4);  // uncompressed size
+    write_bytes(p, deflated);
+    expect_error([&] { TorchCheckpoint::open(p); }, f, "compressed zip member declares 2147483647 bytes");
+    std::string stored = raw;
+    const uint64_t packed = static_cast<unsigned char>(raw[entry + 20]) | static_cast<unsigned char>(raw[entry + 21]) << 8;
+    put(stored, entry + 24, packed + 1, 4);
+    write_bytes(p, stored);
+    expect_error([&] { TorchCheckpoint::open(p); }, f, "stored zip member declares");
+  }
   // Legacy (pre-1.6) format: a raw pickle stream.
   write_bytes(p, std::string("\x80\x02\x8a\x0al\xfc\x9c\x46\xf9\x20\x6a\xa8\x50\x19.", 15));
   expect_error([&] { TorchCheckpoint::open(p); }, f, "legacy");

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 
 namespace fs = std::filesystem;
@@ -14,6 +15,34 @@ namespace {
 
 constexpr const char* kBaseKey = "_base_";
 constexpr int kMaxBaseDepth = 32;
+// Files read for one config, bases included: a base shared by several parents is read once per parent,
+// so fan-out alone could make the reads exponential in the depth.
+constexpr int kMaxConfigFiles = 256;
+
+// Anchors and aliases make a document a graph whose paths can outnumber its nodes exponentially (and
+// yaml-cpp lets an alias close a cycle); merging walks paths. A document is refused when its nodes,
+// counted along paths, exceed kMaxYamlPaths or nest deeper than kMaxYamlDepth (docs/reliability.md).
+// The configs in configs/ have a few hundred nodes and depth < 8.
+constexpr int64_t kMaxYamlPaths = int64_t{1} << 20;
+constexpr int kMaxYamlDepth = 64;
+
+void check_yaml_size(const YAML::Node& root, const std::string& name) {
+  int64_t visited = 0;
+  std::function<void(const YAML::Node&, int)> walk = [&](const YAML::Node& n, int depth) {
+    TRIG_CHECK(++visited <= kMaxYamlPaths, name, "", "more than ", kMaxYamlPaths,
+               " nodes counted along paths (anchors and aliases expand)");
+    TRIG_CHECK(depth <= kMaxYamlDepth, name, "", "nested deeper than ", kMaxYamlDepth, " levels");
+    if (n.IsMap()) {
+      for (const auto& kv : n) {
+        walk(kv.first, depth + 1);
+        walk(kv.second, depth + 1);
+      }
+    } else if (n.IsSequence()) {
+      for (const auto& c : n) walk(c, depth + 1);
+    }
+  };
+  walk(root, 0);
+}
 
 YAML::Node parse_yaml(const std::string& text, const std::string& name) {
   YAML::Node node;
@@ -22,6 +51,7 @@ YAML::Node parse_yaml(const std::string& text, const std::string& name) {
   } catch (const YAML::ParserException& e) {
     TRIG_FAIL(name, "", "YAML syntax error at line ", e.mark.line + 1, ", column ", e.mark.column + 1, ": ", e.msg);
   }
+  check_yaml_size(node, name);
   if (!node.IsDefined() || node.IsNull()) return YAML::Node(YAML::NodeType::Map);
   TRIG_CHECK(node.IsMap(), name, "", "a config must be a YAML map of keys, got ", config_detail::yaml_kind(node));
   return node;
@@ -31,6 +61,9 @@ std::string read_text(const fs::path& path) {
   std::error_code ec;
   TRIG_CHECK(fs::exists(path, ec), path.string(), "", "config file not found");
   TRIG_CHECK(!fs::is_directory(path, ec), path.string(), "", "is a directory, expected a YAML file");
+  constexpr std::uintmax_t kMaxConfigBytes = 16u << 20;  // configs are a few kB
+  const auto bytes = fs::file_size(path, ec);
+  TRIG_CHECK(ec || bytes <= kMaxConfigBytes, path.string(), "", "is ", bytes, " bytes; a config may have at most 16 MiB");
   std::ifstream in(path, std::ios::binary);
   TRIG_CHECK(in.good(), path.string(), "", "cannot open config file");
   std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
@@ -220,7 +253,7 @@ Config::Config() : root_(YAML::NodeType::Map), name_("<defaults>") {}
 
 namespace {
 
-void load_recursive(const fs::path& file, std::vector<fs::path>& chain,
+void load_recursive(const fs::path& file, std::vector<fs::path>& chain, int& files_read,
                     const std::function<void(const YAML::Node&, const std::string&)>& merge) {
   const fs::path canonical = fs::weakly_canonical(file);
   for (const auto& c : chain) {
@@ -231,6 +264,8 @@ void load_recursive(const fs::path& file, std::vector<fs::path>& chain,
     }
   }
   TRIG_CHECK(chain.size() < kMaxBaseDepth, file.string(), kBaseKey, "inheritance is deeper than ", kMaxBaseDepth);
+  TRIG_CHECK(++files_read <= kMaxConfigFiles, file.string(), kBaseKey, "more than ", kMaxConfigFiles,
+             " config files read through _base_ for one config");
   const YAML::Node node = parse_yaml(read_text(file), file.string());
   chain.push_back(canonical);
   for (const auto& base : base_list(node, file.string())) {
@@ -239,7 +274,7 @@ void load_recursive(const fs::path& file, std::vector<fs::path>& chain,
     std::error_code ec;
     TRIG_CHECK(fs::exists(base_path, ec), file.string(), kBaseKey, "base config '", base, "' not found (looked for ",
                base_path.string(), ")");
-    load_recursive(base_path, chain, merge);
+    load_recursive(base_path, chain, files_read, merge);
   }
   chain.pop_back();
   merge(node, file.string());
@@ -251,7 +286,8 @@ Config Config::load(const std::string& path, const std::vector<std::string>& ove
   Config config;
   config.name_ = path;
   std::vector<fs::path> chain;
-  load_recursive(path, chain, [&](const YAML::Node& n, const std::string& origin) { config.merge(n, origin); });
+  int files_read = 0;
+  load_recursive(path, chain, files_read, [&](const YAML::Node& n, const std::string& origin) { config.merge(n, origin); });
   for (const auto& o : overrides) config.set(o);
   return config;
 }
@@ -261,10 +297,11 @@ Config Config::from_string(const std::string& yaml, const std::string& name, con
   config.name_ = name;
   const YAML::Node node = parse_yaml(yaml, name);
   std::vector<fs::path> chain;
+  int files_read = 0;
   for (const auto& base : base_list(node, name)) {
     fs::path base_path = base;
     if (base_path.is_relative()) base_path = fs::path(base_dir) / base_path;
-    load_recursive(base_path, chain, [&](const YAML::Node& n, const std::string& origin) { config.merge(n, origin); });
+    load_recursive(base_path, chain, files_read, [&](const YAML::Node& n, const std::string& origin) { config.merge(n, origin); });
   }
   config.merge(node, name);
   return config;

@@ -11,7 +11,8 @@ namespace trig {
 
 class Error : public std::runtime_error {
  public:
-  // `file` may be empty (no file involved); `field` may be empty (the whole file is at fault).
+  // `file` may be empty (no file involved); `field` may be empty (the whole file is at fault). A field
+  // over 256 characters or a reason over 1024 keeps its head and tail ("[... N characters left out ...]").
   Error(std::string file, std::string field, std::string reason);
 
   const std::string& file() const { return file_; }

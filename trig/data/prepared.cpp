@@ -14,6 +14,7 @@
 #include "trig/data/datasets/openscene.h"
 #include "trig/data/datasets/waymo.h"
 #include "trig/geometry/transform.h"
+#include "trig/io/json.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
 #include "trig/data/json_kind.h"
@@ -84,12 +85,7 @@ std::string frame_name(size_t index, const std::string& ext) {
 
 SceneInfo read_scene_json(const fs::path& path) {
   const Ctx c{path.string()};
-  json j;
-  try {
-    j = json::parse(io::read_file(path));
-  } catch (const json::exception& e) {
-    TRIG_FAIL(c.file, "", "not valid JSON: ", e.what());
-  }
+  const json j = io::parse_json(io::read_file(path), c.file);
   TRIG_CHECK(j.is_object(), c.file, "", "expected a JSON object, got ", kind_of(j));
   TRIG_CHECK(c.string(j, "format", "") == kFormat, c.file, "format", "expected '", kFormat, "'");
   const int64_t version = c.integer(j, "version", "");
@@ -105,7 +101,7 @@ SceneInfo read_scene_json(const fs::path& path) {
     cam.name = c.string(cams[i], "name", where);
     cam.width = c.integer(cams[i], "width", where);
     cam.height = c.integer(cams[i], "height", where);
-    TRIG_CHECK(cam.width > 0 && cam.height > 0, c.file, where, "image size must be positive, got ", cam.width, "x", cam.height);
+    io::check_image_size(cam.width, cam.height, c.file, where);
     cam.K = c.matrix<3, 3>(c.require(cams[i], "K", where), where + ".K");
     TRIG_CHECK(cam.K(0, 0) > 0 && cam.K(1, 1) > 0 && cam.K(2, 2) == 1.0 && cam.K(1, 0) == 0 && cam.K(2, 0) == 0 &&
                    cam.K(2, 1) == 0,

@@ -107,6 +107,8 @@ std::string read_file(const std::filesystem::path& path) {
   const int fd = open_regular_file(name, size);
   std::string out;
   try {
+    TRIG_CHECK(size <= kMaxReadFileBytes, name, "", "is ", size, " bytes; files read whole are limited to ",
+               kMaxReadFileBytes >> 20, " MiB");
     out.resize(size);
     std::size_t got = 0;
     while (got < size) {

@@ -40,7 +40,11 @@ class MappedFile {
   std::string path_;
 };
 
-// The whole file as bytes. Same errors as MappedFile, plus read errors.
+// The largest file read whole into memory (configs, JSON, images, pickles); bigger inputs (nuScenes
+// tables, Waymo segments) are memory-mapped. docs/reliability.md.
+constexpr std::size_t kMaxReadFileBytes = std::size_t{1} << 30;
+
+// The whole file as bytes. Same errors as MappedFile, plus read errors and files over kMaxReadFileBytes.
 std::string read_file(const std::filesystem::path& path);
 
 // Receives the bytes of a file being written, in order; throws trig::Error on a write error.

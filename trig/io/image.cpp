@@ -31,10 +31,6 @@ std::string depth_name(int cv_depth) {
   }
 }
 
-// The largest image decoded: 2^25 pixels (33.5 M: 8K UHD fits), checked on the header before
-// anything is allocated (docs/reliability.md); OpenCV's own limit is 2^30.
-constexpr int64_t kMaxImagePixels = int64_t{1} << 25;
-
 uint32_t big_endian(const std::string& b, size_t at, int bytes) {
   uint32_t v = 0;
   for (int i = 0; i < bytes; ++i) v = v << 8 | static_cast<unsigned char>(b[at + i]);
@@ -71,6 +67,13 @@ std::pair<int64_t, int64_t> header_size(const std::string& b) {
 }
 
 }  // namespace
+
+void check_image_size(int64_t width, int64_t height, const std::string& file, const std::string& field) {
+  TRIG_CHECK(width > 0 && height > 0, file, field, "image size must be positive, got ", width, "x", height);
+  // Each side first: the product of two large sides can exceed int64.
+  TRIG_CHECK(width <= kMaxImagePixels && height <= kMaxImagePixels && width * height <= kMaxImagePixels, file, field,
+             "image size ", width, "x", height, " is more than the ", kMaxImagePixels, " pixels accepted (2^25)");
+}
 
 void check_image_header(const std::string& bytes, const std::string& name) {
   const auto [w, h] = header_size(bytes);

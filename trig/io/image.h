@@ -48,6 +48,14 @@ at::Tensor read_image_rgb_resized(const std::filesystem::path& path, int64_t nat
 at::Tensor decode_image_rgb_resized(const std::string& bytes, const std::string& what, int64_t native_width,
                                     int64_t native_height, int64_t width, int64_t height, bool reduced_decode = true);
 
+// The largest image decoded or declared: 2^25 pixels (33.5 M: 8K UHD fits), checked on headers before
+// anything is allocated (docs/reliability.md); OpenCV's own limit is 2^30.
+constexpr int64_t kMaxImagePixels = int64_t{1} << 25;
+
+// A camera size read from a file (calibration, scene.json): positive, at most kMaxImagePixels in all;
+// otherwise a trig::Error naming the file and field.
+void check_image_size(int64_t width, int64_t height, const std::string& file, const std::string& field);
+
 // A PNG (IHDR) or JPEG (SOF) header declaring more than 2^25 pixels is a trig::Error naming `what`;
 // other formats and headers that are not found pass (the decoder reports them). Every decode in the
 // project checks this before allocating (docs/reliability.md).

@@ -187,6 +187,49 @@ GlobalTable checkpoint_globals() {
   return g;
 }
 
+uint64_t little_endian(const uint8_t* p, int bytes) {
+  uint64_t v = 0;
+  for (int i = bytes - 1; i >= 0; --i) v = v << 8 | p[i];
+  return v;
+}
+
+// LibTorch's zip reader allocates a member's declared uncompressed size before inflating it. Before it
+// runs, every central-directory entry must be stored with equal sizes (torch.save's layout) or, if
+// compressed, declare at most kMaxReadFileBytes and no more than deflate's 1032:1 ratio. Entries
+// with 64-bit sizes (0xFFFFFFFF here) are left to the reader, which checks them against the file.
+void check_zip_members(const MappedFile& map, const std::string& file) {
+  const uint8_t* d = map.data();
+  const size_t n = map.size();
+  constexpr size_t kEocd = 22;
+  if (n < kEocd) return;  // the reader reports it
+  // The end-of-central-directory record: in the last 22 + 65535 bytes (its comment is at most 64 KiB).
+  size_t eocd = n - kEocd;
+  const size_t lowest = n > kEocd + 65535 ? n - kEocd - 65535 : 0;
+  while (little_endian(d + eocd, 4) != 0x06054b50) {
+    if (eocd == lowest) return;
+    --eocd;
+  }
+  const uint64_t entries = little_endian(d + eocd + 10, 2);
+  uint64_t at = little_endian(d + eocd + 16, 4);
+  for (uint64_t e = 0; e < entries; ++e) {
+    if (at > n || n - at < 46 || little_endian(d + at, 4) != 0x02014b50) return;  // the reader reports it
+    const uint64_t method = little_endian(d + at + 10, 2), packed = little_endian(d + at + 20, 4);
+    const uint64_t unpacked = little_endian(d + at + 24, 4), name_len = little_endian(d + at + 28, 2);
+    if (n - at - 46 < name_len) return;
+    const std::string name(reinterpret_cast<const char*>(d + at + 46), name_len);
+    if (packed != 0xFFFFFFFFu && unpacked != 0xFFFFFFFFu) {
+      if (method == 0) {
+        TRIG_CHECK(packed == unpacked, file, name, "stored zip member declares ", unpacked, " bytes but holds ", packed);
+      } else {
+        TRIG_CHECK(unpacked <= kMaxReadFileBytes && unpacked <= 1032 * packed + 1024, file, name,
+                   "compressed zip member declares ", unpacked, " bytes from ", packed, " (more than ",
+                   kMaxReadFileBytes >> 20, " MiB or deflate's 1032:1 ratio)");
+      }
+    }
+    at += 46 + name_len + little_endian(d + at + 30, 2) + little_endian(d + at + 32, 2);
+  }
+}
+
 }  // namespace
 
 TorchCheckpoint TorchCheckpoint::open(const std::filesystem::path& path) {
@@ -202,6 +245,7 @@ TorchCheckpoint TorchCheckpoint::open(const std::filesystem::path& path) {
     TRIG_FAIL(file, "", "not a zip archive (a torch.save checkpoint starts with 'PK')");
   }
 
+  check_zip_members(*map, file);
   std::unique_ptr<ser::PyTorchStreamReader> reader;
   try {
     reader = std::make_unique<ser::PyTorchStreamReader>(std::make_shared<MappedReadAdapter>(map));

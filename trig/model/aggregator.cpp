@@ -1,4 +1,5 @@
 #include "trig/model/aggregator.h"
+#include "trig/model/part_profiler.h"
 
 #include <ATen/ATen.h>
 
@@ -189,10 +190,14 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
                     at::full({1, 1, 1, 1, 1}, values[2], images.options())},
                    2);
   };
-  const auto mean = channel_constants(kMean);
-  const auto std = channel_constants(kStd);
-  const auto normalised = ((images - mean) / std).reshape({b * s, 3, h, w});
-  const auto patches = patch_embed->forward(normalised);  // [B·S, P, D]
+  at::Tensor patches;  // [B·S, P, D]
+  {
+    TRIG_PART("dino");
+    const auto mean = channel_constants(kMean);
+    const auto std = channel_constants(kStd);
+    patches = patch_embed->forward(((images - mean) / std).reshape({b * s, 3, h, w}));
+  }
+  TRIG_PART("aggregator");
 
   // The prior: z_geo [B,S,D] (decoupled) or the raw encodings (entangled); dropped clips get zeros.
   at::Tensor z_geo, enc = pose_encoding;

@@ -250,7 +250,9 @@ std::pair<at::Tensor, at::Tensor> DptHeadImpl::forward_frames(const std::vector<
     const auto& t = layer_tokens[options_.intermediate_layer_idx[l]];
     auto x = t.narrow(1, frame_start, frames).narrow(2, patch_start_idx, hp * wp).reshape({n, hp * wp, c});
     x = norm->forward(x);
-    x = x.permute({0, 2, 1}).reshape({n, c, hp, wp});  // tokens in raster order -> feature map
+    // Tokens in raster order -> feature map; channels-last, that is a view of the tokens.
+    x = options_.channels_last ? x.reshape({n, hp, wp, c}).permute({0, 3, 1, 2})
+                               : x.permute({0, 2, 1}).reshape({n, c, hp, wp});
     x = project_convs_[l]->forward(x);
     if (options_.pos_embed) add_uv_position_embedding_(x, width, height);
     switch (l) {

@@ -98,6 +98,10 @@ struct DptHeadOptions {
   bool pos_embed = true;
   int64_t frames_chunk_size = 8;  // frames per chunk (memory only; the numbers do not change); <= 0: all
   bool checkpoint_activations = false;  // training: recompute each frame chunk in the backward pass
+  // Feature maps in NHWC memory (channels-last strides of the same NCHW tensors): oneDNN convolves
+  // them without reordering, the tokens become the first map without a copy, and the outputs are
+  // already channels-last. The numbers equal the contiguous path's up to float rounding.
+  bool channels_last = true;
 };
 
 class DptHeadImpl : public torch::nn::Module {

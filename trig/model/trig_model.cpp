@@ -1,4 +1,5 @@
 #include "trig/model/trig_model.h"
+#include "trig/model/part_profiler.h"
 
 #include <ATen/ATen.h>
 
@@ -109,6 +110,7 @@ TrigModelImpl::TrigModelImpl(const ModelOptions& o) : options_(o) {
   dpt.out_channels = o.dpt.out_channels;
   dpt.intermediate_layer_idx = o.dpt.layers;
   dpt.frames_chunk_size = o.dpt.frames_chunk_size;
+  dpt.channels_last = o.dpt.channels_last;
   dpt.checkpoint_activations = o.checkpoint_activations;
   if (o.dpt.points) {
     auto p = dpt;
@@ -155,13 +157,16 @@ ModelOutputs TrigModelImpl::forward(const at::Tensor& images_in, int64_t frames,
   auto agg = aggregator->forward(images, frames, pose_encoding, keep, keep_layers);
 
   if (!camera_head.is_empty()) {
+    TRIG_PART("camera_head");
     out.pose_enc_list = camera_head->forward(agg.layers.back(), options_.camera_head.iterations);
     out.pose_enc = out.pose_enc_list.back();
   }
   if (!depth_head.is_empty()) {
+    TRIG_PART("depth_head");
     std::tie(out.depth, out.depth_conf) = depth_head->forward(agg.layers, h, w, agg.patch_start_idx);
   }
   if (!point_head.is_empty()) {
+    TRIG_PART("point_head");
     std::tie(out.world_points, out.world_points_conf) = point_head->forward(agg.layers, h, w, agg.patch_start_idx);
   }
   if (keep_all_layers) out.aggregator_layers = std::move(agg.layers);

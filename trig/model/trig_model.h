@@ -78,6 +78,7 @@ struct ModelOptions {
     std::vector<int64_t> out_channels{256, 512, 1024, 1024};
     std::vector<int64_t> layers{4, 11, 17, 23};  // VGGT's intermediate_layer_idx
     int64_t frames_chunk_size = 8;
+    bool channels_last = true;  // NHWC feature maps (DptHeadOptions::channels_last; docs/benchmarks.md)
     template <class V>
     void visit(V&& v) {
       v("depth", depth);
@@ -86,6 +87,7 @@ struct ModelOptions {
       v("out_channels", out_channels);
       v("layers", layers);
       v("frames_chunk_size", frames_chunk_size);
+      v("channels_last", channels_last);
     }
   } dpt;
 

@@ -9,6 +9,7 @@
 #include <regex>
 
 #include "trig/core/error.h"
+#include "trig/io/json.h"
 #include "trig/io/file.h"
 
 namespace trig::train {
@@ -103,12 +104,7 @@ CheckpointContents read_checkpoint(const fs::path& folder) {
   TRIG_CHECK(fs::is_directory(folder), folder.string(), "", "is not a checkpoint folder");
   CheckpointContents c;
   const auto state_file = folder / "trainer_state.json";
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(io::read_file(state_file));
-  } catch (const nlohmann::json::exception& e) {
-    TRIG_FAIL(state_file.string(), "", "not valid JSON: ", e.what());
-  }
+  const nlohmann::json j = io::parse_json(io::read_file(state_file), state_file.string());
   TRIG_CHECK(j.is_object(), state_file.string(), "", "expected a JSON object");
   const auto f = state_file.string();
   const int version = json_get<int>(j, "format_version", f);

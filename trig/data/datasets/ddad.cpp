@@ -23,6 +23,7 @@
 #include "trig/core/stage_timer.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
+#include "trig/io/json.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
 #include "trig/io/resample.h"
@@ -146,13 +147,7 @@ std::string join(const std::string& where, const std::string& key) { return wher
 struct Json {
   std::string file;
 
-  json parse(const fs::path& path) const {
-    try {
-      return json::parse(io::read_file(path));
-    } catch (const json::exception& e) {
-      TRIG_FAIL(file, "", "not valid JSON: ", e.what());
-    }
-  }
+  json parse(const fs::path& path) const { return io::parse_json(io::read_file(path), file); }
   const json& require(const json& obj, const std::string& key, const std::string& where) const {
     TRIG_CHECK(obj.is_object(), file, where, "expected an object, got ", kind_of(obj));
     const auto it = obj.find(key);
@@ -828,7 +823,7 @@ ScenePtr open_scene(const fs::path& scene_json, const Options& options, const st
       const fs::path file = dir / j.string(im, "filename", iw);
       require_file(j.file, iw + ".filename", file);
       const int64_t width = j.integer(im, "width", iw), height = j.integer(im, "height", iw);
-      TRIG_CHECK(width > 0 && height > 0, j.file, iw, "image size must be positive, got ", width, "x", height);
+      io::check_image_size(width, height, j.file, iw);
       ViewExtra view;
       view.world_from_cam = j.pose(im, "pose", iw);
       const auto cal = calib.sensors.find(upper(name));

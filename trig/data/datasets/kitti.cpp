@@ -123,6 +123,9 @@ KittiCalibration read_kitti_calibration(const fs::path& date_dir) {
     const auto s = cam.numbers("S_rect_" + suffix, 2);
     TRIG_CHECK(s[0] >= 1 && s[1] >= 1 && s[0] == std::floor(s[0]) && s[1] == std::floor(s[1]), cam.file(),
                "S_rect_" + suffix, "expected a positive integer width and height");
+    TRIG_CHECK(s[0] <= io::kMaxImagePixels && s[1] <= io::kMaxImagePixels, cam.file(), "S_rect_" + suffix, "image size ",
+               s[0], "x", s[1], " is more than the ", io::kMaxImagePixels, " pixels accepted (2^25)");
+    io::check_image_size(static_cast<int64_t>(s[0]), static_cast<int64_t>(s[1]), cam.file(), "S_rect_" + suffix);
     c.width[n] = static_cast<int64_t>(s[0]);
     c.height[n] = static_cast<int64_t>(s[1]);
     // P = K·[I | b] with b the position of rectified camera 0's origin in camera N: b = K⁻¹·P[:,3].

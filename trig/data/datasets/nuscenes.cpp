@@ -18,6 +18,7 @@
 #include "trig/core/stage_timer.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
+#include "trig/io/json.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
 #include "trig/data/json_kind.h"
@@ -118,6 +119,7 @@ void for_each_record(const fs::path& path, Fn&& fn) {
   size_t index = 0;
   auto callback = [&](int depth, json::parse_event_t event, json& parsed) -> bool {
     using E = json::parse_event_t;
+    io::check_json_depth(depth, event, file);
     if (depth == 0) {
       TRIG_CHECK(event != E::object_start && event != E::value, file, "", "expected a JSON list of records, got ",
                  event == E::object_start ? "an object" : kind_of(parsed));
@@ -327,8 +329,7 @@ std::vector<std::shared_ptr<NuScenesScene>> open_nuscenes(const ReaderOptions& o
       if (d.channel != kLidar) {
         d.width = r.integer("width");
         d.height = r.integer("height");
-        TRIG_CHECK(d.width > 0 && d.height > 0, file, r.field("width"), "image size must be positive, got ", d.width, "x",
-                   d.height);
+        io::check_image_size(d.width, d.height, file, r.field("width"));
         TRIG_CHECK(it->second.has_K, table("calibrated_sensor").string(),
                    "[" + std::to_string(it->second.index) + "].camera_intrinsic", "camera ", d.channel,
                    " has no intrinsic matrix");

@@ -101,6 +101,9 @@ Dtype parse_dtype(const PickleValue& v, const std::string& file, const std::stri
   d.kind = descr[0];
   const std::string digits = descr.substr(1);
   int64_t n = 0;
+  // Sizes are 1–8 bytes for numbers and string widths stay far below 10^6 characters; more digits
+  // would overflow the sum.
+  if (digits.size() > 6) fail_at(file, field, "numpy dtype '" + descr + "': item size has more than 6 digits");
   for (char c : digits) {
     if (c < '0' || c > '9') fail_at(file, field, "unsupported numpy dtype '" + args[0].as_string() + "'");
     n = n * 10 + (c - '0');
@@ -157,6 +160,12 @@ double half_to_double(uint16_t h) {
 // Decodes raw element bytes into `out` (numeric) or `strings`.
 void decode_bytes(const std::string& raw, const Dtype& d, int64_t n, NumpyArray& out, const std::string& file,
                   const std::string& field) {
+  // n · size from the file can wrap int64: compared by division first.
+  if (n < 0 || d.size <= 0 || (n > 0 && d.size > std::numeric_limits<int64_t>::max() / n)) {
+    std::ostringstream os;
+    os << "numpy data: " << n << " elements of " << d.name << " overflow a byte count";
+    fail_at(file, field, os.str());
+  }
   const int64_t need = n * d.size;
   if (static_cast<int64_t>(raw.size()) != need) {
     std::ostringstream os;
@@ -526,8 +535,10 @@ PointCloud read_pcd(const fs::path& path) {
                " bytes but only ", available, " bytes of data follow (room for ", available / record,
                " points); truncated?");
   } else if (data_kind == "ascii") {
-    TRIG_CHECK(points <= available, file, "POINTS", "the header says ", points, " points but only ", available,
-               " bytes of data follow; truncated?");
+    // Each value takes at least a digit and a separator (the last one may lack its separator).
+    TRIG_CHECK(points <= (available + 1) / (2 * columns), file, "POINTS", "the header says ", points, " points of ",
+               columns, " values but only ", available, " bytes of data follow (room for ",
+               (available + 1) / (2 * columns), " points); truncated?");
   }
   PointCloud cloud;
   cloud.fields = names;
@@ -987,7 +998,7 @@ std::vector<std::shared_ptr<OpenSceneScene>> open_openscene(const ReaderOptions&
   if (logs.empty()) logs = root / "meta_datas" / subset;
   if (blobs.empty()) blobs = root / "sensor_blobs" / subset;
   const int64_t width = extra.get_int("image_width", 1920), height = extra.get_int("image_height", 1080);
-  TRIG_CHECK(width > 0 && height > 0, options.root, "image_width", "image size must be positive");
+  io::check_image_size(width, height, options.root, "image_width");
   const std::string mode = extra.get_string("undistort", "crop");
   TRIG_CHECK(mode == "crop" || mode == "keep_k" || mode == "none", options.root, "undistort",
              "must be crop, keep_k or none, got '", mode, "'");

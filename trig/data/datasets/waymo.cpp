@@ -860,8 +860,7 @@ ScenePtr open_segment(const fs::path& path, const Options& options) {
         TRIG_CHECK(calib->intrinsic.size() == 9, name, cw + ".intrinsic", "missing");
         TRIG_CHECK(calib->intrinsic[0] > 0 && calib->intrinsic[1] > 0, name, cw + ".intrinsic", "focal lengths must be positive");
         TRIG_CHECK(calib->extrinsic.size() == 16, name, cw + ".extrinsic", "missing");
-        TRIG_CHECK(calib->width > 0 && calib->height > 0, name, cw, "image size must be positive, got ", calib->width, "x",
-                   calib->height);
+        io::check_image_size(calib->width, calib->height, name, cw);
         const Eigen::Matrix4d vehicle_from_cam = to_matrix(calib->extrinsic);
         TRIG_CHECK(geometry::is_rigid(vehicle_from_cam), name, cw + ".extrinsic", "is not a rigid transform");
         CameraInfo ci;

@@ -1,0 +1,199 @@
+#include "trig/model/part_profiler.h"
+
+#include <ATen/core/ivalue.h>
+#include <c10/util/Exception.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstring>
+#include <memory>
+#include <mutex>
+
+namespace trig::model {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+constexpr const char* kPrefix = "trig::";
+constexpr size_t kPrefixLength = 6;
+
+struct OpenPart {
+  std::string path;
+  Clock::time_point resumed;
+};
+
+// Process-wide: parts open on the thread that runs the model, counted calls on any thread (a worker of
+// an intra-op parallel region that dispatches an op still books into the open part).
+struct State {
+  std::mutex mutex;
+  std::vector<OpenPart> open;
+  std::map<std::string, PartStats> stats;
+};
+State& state() {
+  static State s;
+  return s;
+}
+std::atomic<bool> g_active{false};
+thread_local int t_counted_depth = 0;
+
+bool is_part(const at::RecordFunction& fn) { return std::strncmp(fn.name(), kPrefix, kPrefixLength) == 0; }
+
+std::unique_ptr<at::ObserverContext> part_enter(const at::RecordFunction& fn) {
+  if (!is_part(fn)) return nullptr;
+  auto& s = state();
+  const auto now = Clock::now();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  std::string path = fn.name() + kPrefixLength;
+  if (!s.open.empty()) {
+    auto& outer = s.open.back();
+    s.stats[outer.path].seconds += std::chrono::duration<double>(now - outer.resumed).count();
+    path = outer.path + "/" + path;
+  }
+  ++s.stats[path].calls;
+  s.open.push_back({std::move(path), now});
+  return nullptr;
+}
+
+void part_exit(const at::RecordFunction& fn, at::ObserverContext*) {
+  if (!is_part(fn)) return;
+  auto& s = state();
+  const auto now = Clock::now();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  if (s.open.empty()) return;  // opened before the profiler started
+  s.stats[s.open.back().path].seconds += std::chrono::duration<double>(now - s.open.back().resumed).count();
+  s.open.pop_back();
+  if (!s.open.empty()) s.open.back().resumed = now;
+}
+
+// A counted call: its FLOPs are fixed at the start (the boxed operands do not outlive the start
+// callback), except a forward convolution's, which needs the output's spatial size.
+struct CountedCall : at::ObserverContext {
+  bool outer = false;
+  double flops = 0;
+  double per_output_pixel = 0;  // forward convolution: 2·N·|weight|, times the output's spatial size
+};
+
+std::vector<int64_t> sizes_of(c10::ArrayRef<const c10::IValue> in, size_t i) {
+  if (i >= in.size() || !in[i].isTensor()) return {};
+  const auto sizes = in[i].toTensor().sizes();
+  return {sizes.begin(), sizes.end()};
+}
+
+double product(const std::vector<int64_t>& v, size_t from, size_t to) {
+  double p = 1;
+  for (size_t i = from; i < to && i < v.size(); ++i) p *= static_cast<double>(v[i]);
+  return p;
+}
+
+double matmul_flops(const std::vector<int64_t>& a, const std::vector<int64_t>& b) {
+  if (a.size() < 2 || b.size() < 2) return 0;
+  // [..., M, K] × [..., K, N]: 2·batch·M·K·N.
+  return 2.0 * product(a, 0, a.size()) * static_cast<double>(b.back());
+}
+
+double attention_flops(const std::vector<int64_t>& q, const std::vector<int64_t>& k, const std::vector<int64_t>& v) {
+  if (q.size() < 2 || k.size() < 2 || v.size() < 2) return 0;
+  // Q·Kᵀ then P·V: 2·batch·L·S·E + 2·batch·L·S·E_v.
+  const double rows = product(q, 0, q.size() - 1), keys = static_cast<double>(k[k.size() - 2]);
+  return 2.0 * rows * keys * (static_cast<double>(q.back()) + static_cast<double>(v.back()));
+}
+
+bool flag(c10::ArrayRef<const c10::IValue> in, size_t i) { return i < in.size() && in[i].isBool() && in[i].toBool(); }
+
+std::unique_ptr<at::ObserverContext> call_enter(const at::RecordFunction& fn) {
+  const std::string_view name = fn.name();
+  const auto in = fn.inputs();
+  auto call = std::make_unique<CountedCall>();
+  if (name == "aten::mm" || name == "aten::bmm") {
+    call->flops = matmul_flops(sizes_of(in, 0), sizes_of(in, 1));
+  } else if (name == "aten::addmm" || name == "aten::baddbmm") {
+    call->flops = matmul_flops(sizes_of(in, 1), sizes_of(in, 2));
+  } else if (name == "aten::scaled_dot_product_attention") {
+    call->flops = attention_flops(sizes_of(in, 0), sizes_of(in, 1), sizes_of(in, 2));
+  } else if (name == "aten::_scaled_dot_product_flash_attention_for_cpu_backward" ||
+             name == "aten::_scaled_dot_product_flash_attention_backward" ||
+             name == "aten::_scaled_dot_product_efficient_attention_backward") {
+    // Recomputes Q·Kᵀ and forms dV, dP, dQ, dK: 2.5× the forward count.
+    call->flops = 2.5 * attention_flops(sizes_of(in, 1), sizes_of(in, 2), sizes_of(in, 3));
+  } else if (name == "aten::convolution") {
+    // (input, weight, bias, stride, padding, dilation, transposed, output_padding, groups)
+    const auto x = sizes_of(in, 0), w = sizes_of(in, 1);
+    if (x.size() < 3 || w.size() < 3) return nullptr;
+    const double n_weight = 2.0 * static_cast<double>(x[0]) * product(w, 0, w.size());
+    if (flag(in, 6)) {
+      call->flops = n_weight * product(x, 2, x.size());  // every input pixel scatters into C_out/groups·k
+    } else {
+      call->per_output_pixel = n_weight;
+    }
+  } else if (name == "aten::convolution_backward") {
+    // (grad_output, input, weight, bias_sizes, stride, padding, dilation, transposed, output_padding,
+    //  groups, output_mask): the forward count once per requested gradient of input and weight.
+    const auto dy = sizes_of(in, 0), x = sizes_of(in, 1), w = sizes_of(in, 2);
+    if (dy.size() < 3 || x.size() < 3 || w.size() < 3) return nullptr;
+    const double forward = 2.0 * static_cast<double>(x[0]) * product(w, 0, w.size()) *
+                           (flag(in, 7) ? product(x, 2, x.size()) : product(dy, 2, dy.size()));
+    int grads = 2;
+    if (in.size() > 10 && in[10].isBoolList()) {
+      const auto mask = in[10].toBoolList();
+      grads = (mask.size() > 0 && mask.get(0)) + (mask.size() > 1 && mask.get(1));
+    }
+    call->flops = forward * grads;
+  } else {
+    return nullptr;
+  }
+  call->outer = t_counted_depth++ == 0;
+  return call;
+}
+
+void call_exit(const at::RecordFunction& fn, at::ObserverContext* context) {
+  auto* call = static_cast<CountedCall*>(context);
+  if (call == nullptr) return;
+  --t_counted_depth;
+  if (!call->outer) return;
+  double flops = call->flops;
+  if (call->per_output_pixel > 0) {
+    const auto& out = fn.outputs();
+    if (out.empty() || !out[0].isTensor()) return;
+    const auto y = out[0].toTensor().sizes();
+    double spatial = 1;
+    for (size_t i = 2; i < y.size(); ++i) spatial *= static_cast<double>(y[i]);
+    flops = call->per_output_pixel * spatial;
+  }
+  auto& s = state();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  s.stats[s.open.empty() ? std::string() : s.open.back().path].flops += flops;
+}
+
+}  // namespace
+
+PartProfiler::PartProfiler(bool count_flops) {
+  TORCH_CHECK(!g_active.exchange(true), "PartProfiler: another profiler is already alive");
+  reset();
+  handles_.push_back(at::addGlobalCallback(
+      at::RecordFunctionCallback(part_enter, part_exit).scopes({at::RecordScope::USER_SCOPE})));
+  if (count_flops) {
+    handles_.push_back(at::addGlobalCallback(at::RecordFunctionCallback(call_enter, call_exit)
+                                                 .needsInputs(true)
+                                                 .needsOutputs(true)
+                                                 .scopes({at::RecordScope::FUNCTION, at::RecordScope::BACKWARD_FUNCTION})));
+  }
+}
+
+PartProfiler::~PartProfiler() {
+  for (auto h : handles_) at::removeCallback(h);
+  g_active = false;
+}
+
+std::map<std::string, PartStats> PartProfiler::parts() const {
+  auto& s = state();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  return s.stats;
+}
+
+void PartProfiler::reset() {
+  auto& s = state();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  s.stats.clear();
+  s.open.clear();
+}
+
+}  // namespace trig::model

@@ -1,0 +1,50 @@
+#pragma once
+// Where a forward or training step spends its time and how fast each part computes (docs/benchmarks.md).
+//
+// The model marks its parts with TRIG_PART("dino") scopes (ATen user-scope RecordFunctions, free when
+// nothing listens). While a PartProfiler lives it sums, per part, the wall time spent inside the scope
+// (exclusive of nested parts) and, with count_flops, the floating-point operations of every matrix
+// product, convolution and attention call made inside it, counted from the operands' shapes:
+//   mm / addmm / bmm / baddbmm       2·M·K·N (per batch)
+//   convolution                      2·N·C_out·H_out·W_out·(C_in/groups)·k_h·k_w (transposed: over the input)
+//   convolution_backward             the forward count per requested gradient (input, weight)
+//   scaled_dot_product_attention     2·L·S·(E + E_v) per batch·head; the CPU flash backward 2.5× that
+// A call nested in a counted call (addmm inside a fused op, bmm inside SDPA's math path) is not counted
+// again. Element-wise work (norms, GELU, softmax outside SDPA, interpolation) is not counted: it is time
+// without FLOPs, which is what lowers a part's rate. Parts nested in an open part are reported under
+// "outer/inner" (e.g. "backward/aggregator" for recomputation).
+#include <ATen/record_function.h>
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+// Marks the rest of the enclosing block as one part of the model; `name` is a string literal.
+#define TRIG_PART(name) RECORD_USER_SCOPE("trig::" name)
+
+namespace trig::model {
+
+struct PartStats {
+  double seconds = 0;  // wall time inside the part, nested parts excluded
+  double flops = 0;    // counted operations (0 unless count_flops)
+  int64_t calls = 0;   // times the part was entered
+};
+
+class PartProfiler {
+ public:
+  // Only one profiler may be alive at a time (it registers process-wide callbacks).
+  explicit PartProfiler(bool count_flops);
+  ~PartProfiler();
+  PartProfiler(const PartProfiler&) = delete;
+  PartProfiler& operator=(const PartProfiler&) = delete;
+
+  // Part path -> stats; operations outside every part are under "".
+  std::map<std::string, PartStats> parts() const;
+  void reset();
+
+ private:
+  std::vector<uint64_t> handles_;
+};
+
+}  // namespace trig::model

@@ -49,7 +49,9 @@ for v in "${variants[@]}"; do
   row=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; ++i) col[$i] = i; next }
     NR == 2 { printf "%s | %s | %s | %s | %s | %s | %s", $col["abs_rel"], $col["delta_1.25"], $col["acc"],
               $col["comp"], $col["auc@5"], $col["auc@15"], $col["auc@30"] }' "$OUT/$v/eval/results.csv")
-  echo "| $v${align/none/} | $row | $per_step |" >>"$OUT/ablation.md"
+  label=$v
+  [[ $align == sim3 ]] && label="$v (Sim(3))"
+  echo "| $label | $row | $per_step |" >>"$OUT/ablation.md"
   awk -F, -v v="$v" 'NR == 1 { for (i = 1; i <= NF; ++i) if ($i == "loss") c = i; next } c { print $1 "," v "," $c }' \
     "$OUT/$v/train/metrics.csv" >>"$OUT/loss_curves.csv"
 done

@@ -1131,7 +1131,7 @@ TEST(PcdReader, BadFilesAreErrorsNamingFileAndField) {
   // Before allocating: every ascii value needs a digit and a separator.
   check(pcd_header("ascii", 1000) + "1 2 3 4 5\n", "the header says 1000 points of 5 values but only 10 bytes of data follow (room for 1 points)");
   check(pcd_header("ascii", 1) + "1 2 3 4 5\n1 2 3 4 5\n", "more lines");
-  check(pcd_header("ascii", 1) + "1 2 3 4\n", "point 0: has 4 values, expected 5");
+  check(pcd_header("ascii", 1) + "1 2 3 4\n" + std::string(4, '\n'), "point 0: has 4 values, expected 5");
   check(pcd_header("ascii", 1) + "1 2 x 4 5\n", "'x' is not a number");
   check(pcd_header("binary", 10, 5) + pcd_binary_records(pts), "POINTS 10 differs from WIDTH x HEIGHT = 5 x 1");
   check(pcd_header("binary_compressed", 10) + pcd_binary_records(pts), "binary_compressed");

@@ -1,3 +1,10 @@
+// LibTorch's libraries are built with NDEBUG; in a Debug build of this file the inline
+// RecordFunction::inputs() would assert a debug-only flag (`inputs_valid_`) that the release library
+// never sets, and read an uninitialised byte. This file reads inputs only in start callbacks, where
+// they are valid, so it compiles RecordFunction's accessors as the library does.
+#ifndef NDEBUG
+#define NDEBUG
+#endif
 #include "trig/model/part_profiler.h"
 
 #include <ATen/core/ivalue.h>

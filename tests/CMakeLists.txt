@@ -31,7 +31,7 @@ trig_add_test_binary(trig_data_tests
           data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp data/infer_test.cpp data/prepare_tool_test.cpp
   LIBS trig_data)
 trig_add_test_binary(trig_eval_tests
-  SOURCES eval/metrics_test.cpp eval/protocol_test.cpp eval/cli_test.cpp
+  SOURCES eval/metrics_test.cpp eval/protocol_test.cpp eval/predict_test.cpp eval/cli_test.cpp
   LIBS trig_eval)
 if(TARGET trig_infer)
   add_dependencies(trig_data_tests trig_infer trig_prepare)

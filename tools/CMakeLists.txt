@@ -10,7 +10,7 @@ endfunction()
 
 trig_tool(trig_info trig_model)
 trig_tool(trig_convert trig_model)
-trig_tool(trig_infer trig_data)
+trig_tool(trig_infer trig_eval)
 trig_tool(trig_bench trig_data trig_train_dist)
 trig_tool(trig_synth trig_data)
 trig_tool(trig_prepare trig_data)

@@ -275,6 +275,15 @@ int main(int argc, char** argv) {
       counted = counter.parts();
     }
     if (parts) part_timer.emplace(/*count_flops=*/false);
+    // The part profiler resets the resident high-water mark at each part, so the process's peak is the
+    // largest of what getrusage reports now and every part's peak.
+    const auto process_peak_mb = [&] {
+      double peak = std::max(rss_model, peak_rss_mb());
+      for (const auto& [name, t] : counted) peak = std::max(peak, t.peak_rss_mb);
+      if (part_timer)
+        for (const auto& [name, t] : part_timer->parts()) peak = std::max(peak, t.peak_rss_mb);
+      return peak;
+    };
     auto t0 = std::chrono::steady_clock::now();
     step();
     const double first = seconds_since(t0);
@@ -290,7 +299,7 @@ int main(int argc, char** argv) {
                 backward ? "train_step" : "forward", options.name.c_str(), options.schedule.c_str(),
                 trig::model::attention_kernel_name(trig::model::resolve_attention_kernel(trig::model::parse_attention_kernel(options.attention))),
                 device.str().c_str(), bf16 ? 1 : 0, cameras, frames, height, width, at::get_num_threads(), first, mean,
-                rss_model, peak_rss_mb());
+                rss_model, process_peak_mb());
     if (parts) {
       // Times are per step: the timed reps (or the single first step when --reps 0).
       const auto timed = part_timer->parts();
@@ -298,20 +307,21 @@ int main(int argc, char** argv) {
       double flops_total = 0, parts_seconds = 0;
       for (const auto& [name, c] : counted) flops_total += c.flops;
       std::printf("case=part name=sgemm gflops=%.1f threads=%d\n", sgemm_rate, at::get_num_threads());
-      const auto row = [&](const std::string& name, double secs, double flops, double calls) {
+      const auto row = [&](const std::string& name, double secs, double flops, double calls, double peak_mb) {
         const double rate = secs > 0 ? flops / secs / 1e9 : 0.0;
-        std::printf("case=part name=%s seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f calls=%.0f\n", name.c_str(),
-                    secs, flops / 1e9, rate, 100.0 * rate / sgemm_rate, calls);
+        std::printf("case=part name=%s seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f calls=%.0f peak_rss_mb=%.0f\n",
+                    name.c_str(), secs, flops / 1e9, rate, 100.0 * rate / sgemm_rate, calls, peak_mb);
       };
       for (const auto& [name, t] : timed) {
         if (name.empty()) continue;
         const auto it = counted.find(name);
         parts_seconds += t.seconds / steps;
-        row(name, t.seconds / steps, it == counted.end() ? 0.0 : it->second.flops, static_cast<double>(t.calls) / steps);
+        row(name, t.seconds / steps, it == counted.end() ? 0.0 : it->second.flops, static_cast<double>(t.calls) / steps,
+            t.peak_rss_mb);
       }
       // Outside every part: the loss, input preparation, the prior.
       const auto outside = counted.find("");
-      row("other", mean - parts_seconds, outside == counted.end() ? 0.0 : outside->second.flops, 0);
+      row("other", mean - parts_seconds, outside == counted.end() ? 0.0 : outside->second.flops, 0, 0);
       std::printf("case=part name=total seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f\n", mean, flops_total / 1e9,
                   flops_total / mean / 1e9, 100.0 * flops_total / mean / 1e9 / sgemm_rate);
     }

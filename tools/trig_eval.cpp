@@ -24,9 +24,9 @@
 #include "trig/core/error.h"
 #include "trig/core/log.h"
 #include "trig/data/loader.h"
+#include "trig/eval/predict.h"
 #include "trig/eval/protocol.h"
 #include "trig/eval/report.h"
-#include "trig/geometry/pose_encoding.h"
 #include "trig/model/trig_model.h"
 #include "trig/model/weights.h"
 
@@ -56,30 +56,6 @@ std::vector<std::string> split_commas(const std::string& s) {
     b = e + 1;
   }
   return out;
-}
-
-// Model outputs of one clip -> the predictions format (metric when a prior fixed the scale).
-eval::ClipPrediction predict(model::TrigModel& net, const data::Clip& clip, bool use_prior, c10::Device device) {
-  const int64_t T = clip.frames(), C = clip.cameras(), H = clip.images.size(3), W = clip.images.size(4);
-  const auto images = clip.images.reshape({1, T * C, 3, H, W}).to(device);
-  std::optional<model::PriorInputs> prior;
-  if (use_prior && net->options().prior.type != "none")
-    prior = model::PriorInputs{data::cam_from_ref(clip).reshape({1, T * C, 4, 4}).to(device, at::kFloat),
-                               clip.intrinsics.reshape({1, T * C, 3, 3}).to(device, at::kFloat)};
-  const auto out = net->forward(images, T, prior);
-  eval::ClipPrediction p;
-  p.frame_index = at::tensor(clip.frame_indices, at::kLong);
-  const auto depth = out.metric ? out.metric_depth() : out.depth;
-  const auto points = out.metric ? out.metric_world_points() : out.world_points;
-  const auto pose = out.metric ? out.metric_pose_enc() : out.pose_enc;
-  TRIG_CHECK(depth.defined() && points.defined() && pose.defined(), "", "model",
-             "evaluation needs the camera, depth and point heads enabled");
-  p.depth = depth.to(at::kCPU, at::kFloat).reshape({T, C, H, W});
-  p.points = points.to(at::kCPU, at::kFloat).reshape({T, C, H, W, 3});
-  p.cam_from_ref = geometry::extrinsics_from_pose_encoding(pose.to(at::kCPU, at::kDouble)[0], H, W).cam_from_ref.reshape({T, C, 4, 4});
-  p.depth_conf = out.depth_conf.to(at::kCPU, at::kFloat).reshape({T, C, H, W});
-  p.points_conf = out.world_points_conf.to(at::kCPU, at::kFloat).reshape({T, C, H, W});
-  return p;
 }
 
 }  // namespace
@@ -223,7 +199,7 @@ int main(int argc, char** argv) {
         for (size_t k = 0; k < refs.size(); ++k) {
           const auto clip = loader.next();
           TRIG_CHECK(clip.has_value(), "", "loader", "ended early");
-          const auto pred = predict(net, *clip, options.use_prior, device);
+          const auto pred = eval::predict_clip(net, *clip, options.use_prior, options.points, device);
           if (!warned && (!options.use_prior || model_options.prior.type == "none") && options.align == "none") {
             spdlog::warn("no camera prior: predictions are in normalised units; consider --align sim3");
             warned = true;

@@ -30,8 +30,8 @@
 #include "trig/data/prepared.h"
 #include "trig/data/rig_folder.h"
 #include "trig/data/sampler.h"
+#include "trig/eval/predict.h"
 #include "trig/geometry/camera.h"
-#include "trig/geometry/pose_encoding.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/colormap.h"
 #include "trig/io/file.h"
@@ -50,6 +50,7 @@ struct SceneArgs {
   double conf_quantile = 0.5;  // keep the points above this quantile of the point confidence
   double voxel = 0.0;          // metres; 0 = no down-sampling
   bool colmap = false;
+  std::string points = "head";  // head | depth (trig/eval/predict.h)
 };
 
 std::string frame_file(int64_t frame, const std::string& suffix) {
@@ -91,33 +92,23 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
     const auto t0 = std::chrono::steady_clock::now();
     const auto clip = trig::data::load_clip(*scene, clips[k], resize);
     const int64_t t = clip.frames(), c = clip.cameras(), h = a.height, w = a.width;
-    const auto images = clip.images.reshape({1, t * c, 3, h, w}).to(device);
-    std::optional<trig::model::PriorInputs> prior;
-    if (use_prior) {
-      prior = trig::model::PriorInputs{trig::data::cam_from_ref(clip).reshape({1, t * c, 4, 4}).to(device, at::kFloat),
-                                       clip.intrinsics.reshape({1, t * c, 3, 3}).to(device, at::kFloat)};
-    }
-    at::NoGradGuard no_grad;
-    const auto o = model->forward(images, t, prior);
-    const auto scale = o.scale.to(at::kCPU).item<double>();
-    const auto depth = (o.depth.squeeze(-1) * scale).reshape({t, c, h, w}).to(at::kCPU);
-    const auto points = (o.world_points * scale).reshape({t, c, h, w, 3}).to(at::kCPU);
-    const auto depth_conf = o.depth_conf.reshape({t, c, h, w}).to(at::kCPU);
-    const auto points_conf = o.world_points_conf.reshape({t, c, h, w}).to(at::kCPU);
-    auto pose_enc = o.pose_enc.to(at::kCPU, at::kDouble).reshape({t, c, 9});
-    const auto decoded = trig::geometry::extrinsics_from_pose_encoding(pose_enc, h, w);
-    auto cam_from_ref = decoded.cam_from_ref.clone();
-    cam_from_ref.narrow(-2, 0, 3).select(-1, 3).mul_(scale);
+    // Metric when the prior is given; cameras re-expressed in the predicted view 0 (trig/eval/predict.h).
+    const auto pred = trig::eval::predict_clip(model, clip, use_prior, a.points, device);
+    const auto& depth = pred.depth;
+    const auto& points = pred.points;
+    const auto& depth_conf = pred.depth_conf;
+    const auto& points_conf = pred.points_conf;
+    const auto cam_from_ref = pred.cam_from_ref.to(at::kDouble);
     const std::string stem = "clip_" + std::to_string(k);
     fs::create_directories(out);
     trig::io::save_safetensors(out / (stem + ".safetensors"),
-                               {{"frame_index", at::tensor(clips[k].frames, at::kLong)},
+                               {{"frame_index", pred.frame_index},
                                 {"depth", depth},
                                 {"points", points},
-                                {"cam_from_ref", cam_from_ref.to(at::kFloat)},
+                                {"cam_from_ref", pred.cam_from_ref},
                                 {"depth_conf", depth_conf},
                                 {"points_conf", points_conf}},
-                               {{"scene", info.scene}, {"metric", use_prior ? "true" : "false"}});
+                               {{"scene", info.scene}, {"metric", use_prior ? "true" : "false"}, {"points", a.points}});
     // Per view: depth (16-bit and colourised) and confidence.
     for (int64_t ti = 0; ti < t; ++ti) {
       for (int64_t ci = 0; ci < c; ++ci) {
@@ -211,6 +202,8 @@ int main(int argc, char** argv) {
   app.add_flag("--no-prior", no_prior, "--scene: do not give the scene's camera poses to the model (normalised output)");
   app.add_option("--conf-quantile", scene_args.conf_quantile, "--scene: keep points above this confidence quantile");
   app.add_option("--voxel", scene_args.voxel, "--scene: voxel size (m) for down-sampling the point cloud (0 = off)");
+  app.add_option("--points", scene_args.points, "--scene: point map from the point head or from depth + predicted cameras")
+      ->check(CLI::IsMember({"head", "depth"}));
   app.add_flag("--colmap", scene_args.colmap, "--scene: also write a COLMAP text model per clip");
   app.add_option("--frames", frames, "T: timestamps per clip (--tensors: S = T·C time-major, default S; --scene: default 4)");
   app.add_flag("--bf16", bf16, "--tensors on CUDA: run the forward under bf16 autocast (outputs are written as float32)");

@@ -35,7 +35,7 @@ trig_library(trig_data
 
 find_package(nanoflann REQUIRED)
 trig_library(trig_eval
-  SOURCES eval/metrics.cpp eval/protocol.cpp eval/report.cpp
+  SOURCES eval/metrics.cpp eval/predict.cpp eval/protocol.cpp eval/report.cpp
   PUBLIC_LIBS trig_data nanoflann::nanoflann)
 
 # Scalar logs (CSV, TensorBoard events, loss plot): no LibTorch headers, so it compiles fast.

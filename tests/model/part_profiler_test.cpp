@@ -113,4 +113,31 @@ TEST(PartProfiler, TheModelsPartsAndTheDinoCountFromItsShapes) {
   EXPECT_DOUBLE_EQ(parts.at("dino").flops, s * per_view);
 }
 
+TEST(PartProfiler, PeakResidentMemoryIsPerPart) {
+  if (!PartProfiler::tracks_peak_rss()) GTEST_SKIP() << "this kernel cannot reset the resident high-water mark";
+  constexpr int64_t kMb = 1 << 20;
+  PartProfiler profiler(/*count_flops=*/false);
+  {
+    TRIG_PART("big");
+    {
+      TRIG_PART("inner");
+      at::Tensor a = at::empty({256 * kMb}, at::kByte);
+      a.fill_(1);  // 256 MB resident inside "big/inner", freed at the end of the scope
+    }
+  }
+  {
+    TRIG_PART("small");
+    at::Tensor b = at::empty({16 * kMb}, at::kByte);
+    b.fill_(1);
+  }
+  const auto parts = profiler.parts();
+  const double big = parts.at("big").peak_rss_mb, inner = parts.at("big/inner").peak_rss_mb;
+  const double small = parts.at("small").peak_rss_mb;
+  EXPECT_GE(inner, 256.0);
+  EXPECT_GE(big, inner);  // a nested part's peak is also its parent's
+  // The 256 MB were returned before "small" began; its peak is its own 16 MB on top of the rest.
+  EXPECT_LT(small, inner - 200.0) << "big " << big << " inner " << inner << " small " << small;
+  EXPECT_GT(small, 16.0);
+}
+
 }  // namespace trig::model

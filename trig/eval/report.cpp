@@ -101,7 +101,8 @@ std::string markdown_tables(const std::vector<BenchmarkResult>& results, const E
   if (!report.source.empty()) os << "Source: `" << report.source << "`. ";
   os << "Protocol: non-overlapping " << options.clip_frames << "-frame clips, all cameras, first-frame ego frame (RDF), "
      << "valid = depth ≥ " << options.min_depth << " m and ego ray depth < " << options.max_ray_depth
-     << " m; alignment: " << options.align << ". Acc/Comp in metres, δ and AUC in %. " << report.note << "\n\n";
+     << " m; alignment: " << options.align
+     << (options.points == "depth" ? "; points: depth map + predicted cameras" : "") << ". Acc/Comp in metres, δ and AUC in %. " << report.note << "\n\n";
   os << table("Reconstruction", {"acc", "comp"}, results, report);
   os << table("Depth", {"abs_rel", "delta_1.25"}, results, report);
   os << table("Pose", pose, results, report);

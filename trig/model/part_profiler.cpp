@@ -12,6 +12,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <memory>
 #include <mutex>
@@ -26,7 +27,28 @@ constexpr size_t kPrefixLength = 6;
 struct OpenPart {
   std::string path;
   Clock::time_point resumed;
+  double peak_rss_mb = 0;  // resident peak seen so far inside the part (nested parts fold in on exit)
 };
+
+// The resident high-water mark of the process (VmHWM), MB; 0 when unreadable.
+double resident_peak_mb() {
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (f == nullptr) return 0;
+  char line[256];
+  double kb = 0;
+  while (std::fgets(line, sizeof(line), f) != nullptr)
+    if (std::sscanf(line, "VmHWM: %lf kB", &kb) == 1) break;
+  std::fclose(f);
+  return kb / 1024.0;
+}
+
+// Resets VmHWM to the current resident size; false where the kernel does not allow it.
+bool reset_resident_peak() {
+  std::FILE* f = std::fopen("/proc/self/clear_refs", "w");
+  if (f == nullptr) return false;
+  const bool ok = std::fputs("5", f) >= 0;
+  return (std::fclose(f) == 0) && ok;
+}
 
 // Process-wide: parts open on the thread that runs the model, counted calls on any thread (a worker of
 // an intra-op parallel region that dispatches an op still books into the open part).
@@ -40,6 +62,7 @@ State& state() {
   return s;
 }
 std::atomic<bool> g_active{false};
+std::atomic<bool> g_track_rss{false};
 thread_local int t_counted_depth = 0;
 
 bool is_part(const at::RecordFunction& fn) { return std::strncmp(fn.name(), kPrefix, kPrefixLength) == 0; }
@@ -50,13 +73,16 @@ std::unique_ptr<at::ObserverContext> part_enter(const at::RecordFunction& fn) {
   const auto now = Clock::now();
   std::lock_guard<std::mutex> lock(s.mutex);
   std::string path = fn.name() + kPrefixLength;
+  const bool rss = g_track_rss.load();
   if (!s.open.empty()) {
     auto& outer = s.open.back();
     s.stats[outer.path].seconds += std::chrono::duration<double>(now - outer.resumed).count();
+    if (rss) outer.peak_rss_mb = std::max(outer.peak_rss_mb, resident_peak_mb());
     path = outer.path + "/" + path;
   }
   ++s.stats[path].calls;
-  s.open.push_back({std::move(path), now});
+  if (rss) reset_resident_peak();
+  s.open.push_back({std::move(path), now, 0.0});
   return nullptr;
 }
 
@@ -66,9 +92,18 @@ void part_exit(const at::RecordFunction& fn, at::ObserverContext*) {
   const auto now = Clock::now();
   std::lock_guard<std::mutex> lock(s.mutex);
   if (s.open.empty()) return;  // opened before the profiler started
-  s.stats[s.open.back().path].seconds += std::chrono::duration<double>(now - s.open.back().resumed).count();
+  auto& part = s.stats[s.open.back().path];
+  part.seconds += std::chrono::duration<double>(now - s.open.back().resumed).count();
+  double peak = 0;
+  if (g_track_rss.load()) {
+    peak = std::max(s.open.back().peak_rss_mb, resident_peak_mb());
+    part.peak_rss_mb = std::max(part.peak_rss_mb, peak);
+  }
   s.open.pop_back();
-  if (!s.open.empty()) s.open.back().resumed = now;
+  if (!s.open.empty()) {
+    s.open.back().resumed = now;
+    s.open.back().peak_rss_mb = std::max(s.open.back().peak_rss_mb, peak);
+  }
 }
 
 // A counted call: its FLOPs are fixed at the start (the boxed operands do not outlive the start
@@ -175,6 +210,7 @@ void call_exit(const at::RecordFunction& fn, at::ObserverContext* context) {
 PartProfiler::PartProfiler(bool count_flops) {
   TORCH_CHECK(!g_active.exchange(true), "PartProfiler: another profiler is already alive");
   reset();
+  g_track_rss = tracks_peak_rss();
   handles_.push_back(at::addGlobalCallback(
       at::RecordFunctionCallback(part_enter, part_exit).scopes({at::RecordScope::USER_SCOPE})));
   if (count_flops) {
@@ -194,6 +230,11 @@ std::map<std::string, PartStats> PartProfiler::parts() const {
   auto& s = state();
   std::lock_guard<std::mutex> lock(s.mutex);
   return s.stats;
+}
+
+bool PartProfiler::tracks_peak_rss() {
+  static const bool ok = reset_resident_peak() && resident_peak_mb() > 0;
+  return ok;
 }
 
 void PartProfiler::reset() {

@@ -13,6 +13,10 @@
 // again. Element-wise work (norms, GELU, softmax outside SDPA, interpolation) is not counted: it is time
 // without FLOPs, which is what lowers a part's rate. Parts nested in an open part are reported under
 // "outer/inner" (e.g. "backward/aggregator" for recomputation).
+//
+// Memory: on entry to a part the process's resident high-water mark is reset (Linux: "5" written to
+// /proc/self/clear_refs) and read back (VmHWM) on exit, so peak_rss_mb is the most resident memory the
+// process held while the part ran (nested parts included; what earlier parts left alive counts too).
 #include <ATen/record_function.h>
 
 #include <cstdint>
@@ -29,6 +33,7 @@ struct PartStats {
   double seconds = 0;  // wall time inside the part, nested parts excluded
   double flops = 0;    // counted operations (0 unless count_flops)
   int64_t calls = 0;   // times the part was entered
+  double peak_rss_mb = 0;  // max over calls of the process's resident peak inside the part; 0 = unknown
 };
 
 class PartProfiler {
@@ -42,6 +47,8 @@ class PartProfiler {
   // Part path -> stats; operations outside every part are under "".
   std::map<std::string, PartStats> parts() const;
   void reset();
+  // Whether this kernel lets the resident high-water mark be reset (else peak_rss_mb stays 0).
+  static bool tracks_peak_rss();
 
  private:
   std::vector<uint64_t> handles_;

@@ -1,0 +1,64 @@
+#include "trig/eval/predict.h"
+
+#include <optional>
+
+#include "trig/core/error.h"
+#include "trig/geometry/camera.h"
+#include "trig/geometry/pose_encoding.h"
+#include "trig/geometry/transform.h"
+
+namespace trig::eval {
+
+at::Tensor cam_from_view0(const at::Tensor& cam_from_x) {
+  TRIG_CHECK(cam_from_x.dim() >= 3 && cam_from_x.size(-1) == 4 && cam_from_x.size(-2) == 4, "", "cam_from_x",
+             "expected [...,S,4,4], got ", cam_from_x.sizes());
+  const auto view0 = cam_from_x.select(-3, 0).unsqueeze(-3);  // [...,1,4,4]
+  return geometry::relative_transform(cam_from_x, view0.expand_as(cam_from_x));
+}
+
+ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t frames, int64_t height, int64_t width,
+                                       const at::Tensor& frame_index, const std::string& points) {
+  TRIG_CHECK(points == "head" || points == "depth", "", "eval.points", "must be head or depth, got '", points, "'");
+  const auto depth = out.metric ? out.metric_depth() : out.depth;
+  const auto pose = out.metric ? out.metric_pose_enc() : out.pose_enc;
+  TRIG_CHECK(depth.defined() && pose.defined(), "", "model", "evaluation needs the camera and depth heads enabled");
+  TRIG_CHECK(points == "depth" || out.world_points.defined(), "", "model",
+             "eval.points: head needs the point head enabled (or set eval.points: depth)");
+  const int64_t T = frames, S = depth.size(1), C = S / T, H = height, W = width;
+  TRIG_CHECK(out.depth.size(0) == 1 && S == T * C, "", "model", "expected one clip of ", T, " frames, got outputs ",
+             out.depth.sizes());
+  ClipPrediction p;
+  p.frame_index = frame_index;
+  p.depth = depth.to(at::kCPU, at::kFloat).reshape({T, C, H, W});
+  const auto decoded = geometry::extrinsics_from_pose_encoding(pose.to(at::kCPU, at::kDouble)[0], H, W);
+  const auto cam_from_ref = cam_from_view0(decoded.cam_from_ref);  // [S,4,4]
+  p.cam_from_ref = cam_from_ref.to(at::kFloat).reshape({T, C, 4, 4});
+  p.depth_conf = out.depth_conf.to(at::kCPU, at::kFloat).reshape({T, C, H, W});
+  if (points == "head") {
+    const auto world = out.metric ? out.metric_world_points() : out.world_points;
+    p.points = world.to(at::kCPU, at::kFloat).reshape({T, C, H, W, 3});
+    p.points_conf = out.world_points_conf.to(at::kCPU, at::kFloat).reshape({T, C, H, W});
+  } else {
+    p.points = geometry::points_in_ref_from_depth(p.depth.reshape({S, H, W}).to(at::kDouble), decoded.intrinsics,
+                                                  geometry::invert_rigid(cam_from_ref))
+                   .to(at::kFloat)
+                   .reshape({T, C, H, W, 3});
+    p.points_conf = p.depth_conf;
+  }
+  return p;
+}
+
+ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, bool use_prior, const std::string& points,
+                            c10::Device device) {
+  const int64_t T = clip.frames(), C = clip.cameras(), H = clip.images.size(3), W = clip.images.size(4);
+  const auto images = clip.images.reshape({1, T * C, 3, H, W}).to(device);
+  std::optional<model::PriorInputs> prior;
+  if (use_prior && net->options().prior.type != "none")
+    prior = model::PriorInputs{data::cam_from_ref(clip).reshape({1, T * C, 4, 4}).to(device, at::kFloat),
+                               clip.intrinsics.reshape({1, T * C, 3, 3}).to(device, at::kFloat)};
+  at::NoGradGuard no_grad;
+  const auto out = net->forward(images, T, prior);
+  return prediction_from_outputs(out, T, H, W, at::tensor(clip.frame_indices, at::kLong), points);
+}
+
+}  // namespace trig::eval

@@ -1,0 +1,40 @@
+#pragma once
+// One clip through the model -> the predictions of DESIGN §7 (what trig_eval scores and trig_infer
+// writes), metric when a prior fixed the scale.
+//
+// The gauge. TRIG is trained with relative pose losses (L_traj + L_rig, after π³), which leave free the
+// frame the camera head predicts in: its view 0 need not be the identity (a 250-step `tiny` model put
+// it ~100° away). The format has view 0 = identity, so the predicted cameras are re-expressed in the
+// predicted view 0's frame: cam_from_ref[s] = cam_from_x[s] · (cam_from_x[0])⁻¹. Relative poses, and so
+// the pose AUC, do not change; for a VGGT-trained model (view 0 supervised at the identity) it removes
+// only its residual error at view 0.
+//
+// Points ("eval.points"): "head" = the point head's map (in the reference frame the point loss fixes);
+// "depth" = the depth head's map back-projected with the predicted intrinsics (from the FoV) and the
+// gauge-fixed cameras, which VGGT's README reports as usually more accurate than its point head.
+
+#include <ATen/ATen.h>
+#include <c10/core/Device.h>
+
+#include <string>
+
+#include "trig/data/scene.h"
+#include "trig/eval/protocol.h"
+#include "trig/model/trig_model.h"
+
+namespace trig::eval {
+
+// cam_from_x [...,S,4,4] (any common frame x) -> cam_from_ref [...,S,4,4] with view 0 the identity.
+at::Tensor cam_from_view0(const at::Tensor& cam_from_x);
+
+// Model outputs of a clip of T frames (views time-major) at H×W -> predictions. `points` as above;
+// anything else is a trig::Error naming eval.points.
+ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t frames, int64_t height, int64_t width,
+                                       const at::Tensor& frame_index, const std::string& points);
+
+// Runs `net` (in eval mode, under no-grad) on the clip, with the clip's ground-truth cameras as the
+// pose prior when use_prior and the model has one.
+ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, bool use_prior, const std::string& points,
+                            c10::Device device);
+
+}  // namespace trig::eval

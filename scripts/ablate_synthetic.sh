@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The paper's ablation table in miniature (docs/learning.md): every variant of
 # configs/train/synthetic_ablation/ trained on the same rendered scenes for the same number of steps,
-# then scored on the same held-out scenes by trig_eval (metric, no alignment; the no-prior variant,
-# whose outputs are in normalised units, with Sim(3) alignment).
+# then scored on the same held-out scenes by trig_eval at the recipe's 168x98 (metric, no alignment,
+# points from the depth map and the predicted cameras as the recipe; the no-prior variant, whose
+# outputs are in normalised units, with Sim(3) alignment).
 #   bash scripts/ablate_synthetic.sh OUT [STEPS]        (default 250 steps per variant; BUILD_DIR=build)
 # Writes OUT/<variant>/ (train/, eval/, predictions/), OUT/ablation.md (the table in the paper's
 # layout: Abs Rel, delta<1.25, Acc, Comp, AUC@5/15/30, step time), OUT/loss_curves.csv (step, variant,
@@ -20,9 +21,9 @@ T=${BUILD_DIR:-build}/tools
 variants=(trig vggt no_rig frame_only entangled no_prior vggt_pose_loss)
 mkdir -p "$OUT"
 if [[ ! -d $OUT/scenes/train ]]; then
-  "$T/trig_synth" --threads 2 --log-level warn --output "$OUT/scenes/train" --scenes 8 --frames 12 --seed 100 --width 448 --height 252
-  "$T/trig_synth" --threads 2 --log-level warn --output "$OUT/scenes/val" --scenes 1 --frames 4 --seed 900 --width 448 --height 252
-  "$T/trig_synth" --threads 2 --log-level warn --output "$OUT/heldout/synthetic" --scenes 2 --frames 4 --seed 2000 --width 448 --height 252
+  "$T/trig_synth" --threads 2 --log-level warn --output "$OUT/scenes/train" --scenes 8 --frames 12 --seed 100 --width 336 --height 196
+  "$T/trig_synth" --threads 2 --log-level warn --output "$OUT/scenes/val" --scenes 1 --frames 4 --seed 900 --width 336 --height 196
+  "$T/trig_synth" --threads 2 --log-level warn --output "$OUT/heldout/synthetic" --scenes 2 --frames 4 --seed 2000 --width 336 --height 196
 fi
 echo "step,variant,loss" >"$OUT/loss_curves.csv"
 {
@@ -44,7 +45,7 @@ for v in "${variants[@]}"; do
   [[ $v == no_prior ]] && align=sim3
   "$T/trig_eval" --threads 2 --log-level warn --config "$OUT/$v/train/config.yaml" --checkpoint "$ckpt" --benchmark synthetic \
     --data-root "$OUT/heldout" --output "$OUT/$v/eval" --save-predictions "$OUT/$v/predictions" --align "$align" --set eval.clip_frames=2 \
-    --set eval.resize.width=224 --set eval.resize.height=126 --method "$v"
+    --set eval.resize.width=168 --set eval.resize.height=98 --set eval.points=depth --method "$v"
   # results.csv: one row per benchmark, columns named after the metrics.
   row=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; ++i) col[$i] = i; next }
     NR == 2 { printf "%s | %s | %s | %s | %s | %s | %s", $col["abs_rel"], $col["delta_1.25"], $col["acc"],

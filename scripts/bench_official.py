@@ -70,11 +70,35 @@ def build(p, official):
     return model
 
 
+def resident_peak_mb():
+    """The process's resident high-water mark (VmHWM), MB; 0 when unreadable."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
+
+
+def reset_resident_peak():
+    """VmHWM back to the current resident size (Linux clear_refs "5"), as trig::model::PartProfiler."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
 class PartTimer:
-    """Exclusive wall time per part from forward hooks (dino is nested in the aggregator)."""
+    """Exclusive wall time per part from forward hooks (dino is nested in the aggregator), and the
+    process's resident peak inside each part (nested parts included), as trig_bench --parts."""
 
     def __init__(self, model):
-        self.seconds, self.calls, self.open = {}, {}, []
+        self.seconds, self.calls, self.open, self.peak = {}, {}, [], {}
+        self.track_rss = reset_resident_peak() and resident_peak_mb() > 0
         parts = [("dino", model["aggregator"].patch_embed)] + [(n, model[n]) for n in
                                                                ("aggregator", "camera_head", "depth_head", "point_head")]
         for name, module in parts:
@@ -86,23 +110,28 @@ class PartTimer:
         if self.open:
             outer = self.open[-1]
             self.seconds[outer[0]] = self.seconds.get(outer[0], 0.0) + now - outer[1]
+            if self.track_rss:
+                outer[2] = max(outer[2], resident_peak_mb())
         self.calls[name] = self.calls.get(name, 0) + 1
-        self.open.append([name, now])
+        if self.track_rss:
+            reset_resident_peak()
+        self.open.append([name, now, 0.0])
 
     def exit(self):
         now = time.perf_counter()
-        name, start = self.open.pop()
+        name, start, peak = self.open.pop()
         self.seconds[name] = self.seconds.get(name, 0.0) + now - start
+        if self.track_rss:
+            peak = max(peak, resident_peak_mb())
+            self.peak[name] = max(self.peak.get(name, 0.0), peak)
         if self.open:
             self.open[-1][1] = now
-
-    def add(self, name, seconds):
-        self.seconds[name] = self.seconds.get(name, 0.0) + seconds
-        self.calls[name] = self.calls.get(name, 0) + 1
+            self.open[-1][2] = max(self.open[-1][2], peak)
 
     def reset(self):
         self.seconds.clear()
         self.calls.clear()
+        self.peak.clear()
 
 
 def main():
@@ -135,9 +164,9 @@ def main():
             points, points_conf = model["point_head"](tokens, images=images, patch_start_idx=start)
             if args.backward:
                 loss = pose.abs().mean() + depth.mean() + depth_conf.mean() + points.abs().mean() + points_conf.mean()
-                t0 = time.perf_counter()
+                timer.enter("backward")
                 loss.backward()
-                timer.add("backward", time.perf_counter() - t0)
+                timer.exit()
 
     t0 = time.perf_counter()
     step()
@@ -156,7 +185,8 @@ def main():
         if name in timer.seconds:
             secs = timer.seconds[name] / reps
             total += secs
-            print(f"case=official_part name={name} seconds={secs:.3f} calls={timer.calls[name] / reps:.0f}")
+            print(f"case=official_part name={name} seconds={secs:.3f} calls={timer.calls[name] / reps:.0f} "
+                  f"peak_rss_mb={timer.peak.get(name, 0.0):.0f}")
     print(f"case=official_part name=other seconds={mean - total:.3f}")
     print(f"case=official_part name=total seconds={mean:.3f}")
 

@@ -34,6 +34,6 @@ echo "demo: trained model $CKPT: export to TorchScript and run on a synthetic sc
 echo "demo: rendering 1 held-out scene (seed 2: neither trained nor validated on) and scoring the trained model on it"
 "$T/trig_synth" --output "$OUT/heldout/synthetic" --scenes 1 --frames 4 --cameras 6 --width 518 --height 294 --seed 2
 "$T/trig_eval" --config configs/train/synthetic_tiny.yaml --checkpoint "$CKPT" --benchmark synthetic --data-root "$OUT/heldout" \
-  --output "$OUT/eval" --set eval.clip_frames=2 --set eval.resize.width=224 --set eval.resize.height=126
+  --output "$OUT/eval" --set eval.clip_frames=2 --set eval.resize.width=224 --set eval.resize.height=126 --set eval.points=depth
 cat "$OUT/eval/results.md"
 echo "demo: done; results in $OUT/ (synthetic/, contact_sheet.jpg, train/ with metrics.csv, loss_curve.png and checkpoints, tiny.torchscript.pt, inference/, eval/ with results.md, environment.txt)"

@@ -13,6 +13,7 @@
 #include <spdlog/spdlog.h>
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -263,30 +264,34 @@ int main(int argc, char** argv) {
       loss.backward();
       sync(loss);
     };
-    // --parts: the sgemm rate of this process, then one untimed pass that counts the FLOPs per part;
-    // the timed passes below then run under a profiler that only times the parts.
+    // The first (cold) step; with --parts then the sgemm rate of this process and one untimed pass that
+    // counts the FLOPs and the time inside the counted kernels per part; the timed passes below run
+    // under a profiler that only times the parts.
+    auto t0 = std::chrono::steady_clock::now();
+    step();
+    const double first = seconds_since(t0);
+    const double cold_peak = peak_rss_mb();
     double sgemm_rate = 0;
     std::map<std::string, trig::model::PartStats> counted;
     std::optional<trig::model::PartProfiler> part_timer;
     if (parts) {
       sgemm_rate = sgemm_gflops();
-      trig::model::PartProfiler counter(/*count_flops=*/true);
-      step();
-      counted = counter.parts();
+      {
+        trig::model::PartProfiler counter(/*count_flops=*/true);
+        step();
+        counted = counter.parts();
+      }
+      part_timer.emplace(/*count_flops=*/false);
     }
-    if (parts) part_timer.emplace(/*count_flops=*/false);
     // The part profiler resets the resident high-water mark at each part, so the process's peak is the
-    // largest of what getrusage reports now and every part's peak.
+    // largest of the peak before it, what getrusage reports now and every part's peak.
     const auto process_peak_mb = [&] {
-      double peak = std::max(rss_model, peak_rss_mb());
+      double peak = std::max({rss_model, cold_peak, peak_rss_mb()});
       for (const auto& [name, t] : counted) peak = std::max(peak, t.peak_rss_mb);
       if (part_timer)
         for (const auto& [name, t] : part_timer->parts()) peak = std::max(peak, t.peak_rss_mb);
       return peak;
     };
-    auto t0 = std::chrono::steady_clock::now();
-    step();
-    const double first = seconds_since(t0);
     double mean = first;
     if (reps > 0) {
       if (part_timer) part_timer->reset();
@@ -301,27 +306,35 @@ int main(int argc, char** argv) {
                 device.str().c_str(), bf16 ? 1 : 0, cameras, frames, height, width, at::get_num_threads(), first, mean,
                 rss_model, process_peak_mb());
     if (parts) {
-      // Times are per step: the timed reps (or the single first step when --reps 0).
-      const auto timed = part_timer->parts();
+      // Times are per step: the timed reps (or the counting pass when --reps 0). kernel_pct: the share
+      // of the part's time (in the counting pass) spent inside the counted matrix, convolution and
+      // attention calls, kernel_gflops their own rate; the rest is element-wise work and copies.
+      const auto timed = reps > 0 ? part_timer->parts() : counted;
       const double steps = reps > 0 ? static_cast<double>(reps) : 1.0;
       double flops_total = 0, parts_seconds = 0;
       for (const auto& [name, c] : counted) flops_total += c.flops;
       std::printf("case=part name=sgemm gflops=%.1f threads=%d\n", sgemm_rate, at::get_num_threads());
-      const auto row = [&](const std::string& name, double secs, double flops, double calls, double peak_mb) {
-        const double rate = secs > 0 ? flops / secs / 1e9 : 0.0;
-        std::printf("case=part name=%s seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f calls=%.0f peak_rss_mb=%.0f\n",
-                    name.c_str(), secs, flops / 1e9, rate, 100.0 * rate / sgemm_rate, calls, peak_mb);
+      const trig::model::PartStats none;
+      const auto row = [&](const std::string& name, double secs, const trig::model::PartStats& c, double calls,
+                           double peak_mb) {
+        const double rate = secs > 0 ? c.flops / secs / 1e9 : 0.0;
+        const double kernel_pct = c.seconds > 0 ? 100.0 * c.kernel_seconds / c.seconds : 0.0;
+        const double kernel_rate = c.kernel_seconds > 0 ? c.flops / c.kernel_seconds / 1e9 : 0.0;
+        std::printf("case=part name=%s seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f calls=%.0f peak_rss_mb=%.0f "
+                    "kernel_pct=%.0f kernel_gflops=%.1f\n",
+                    name.c_str(), secs, c.flops / 1e9, rate, 100.0 * rate / sgemm_rate, calls, peak_mb, kernel_pct,
+                    kernel_rate);
       };
       for (const auto& [name, t] : timed) {
         if (name.empty()) continue;
         const auto it = counted.find(name);
         parts_seconds += t.seconds / steps;
-        row(name, t.seconds / steps, it == counted.end() ? 0.0 : it->second.flops, static_cast<double>(t.calls) / steps,
+        row(name, t.seconds / steps, it == counted.end() ? none : it->second, static_cast<double>(t.calls) / steps,
             t.peak_rss_mb);
       }
-      // Outside every part: the loss, input preparation, the prior.
+      // Outside every part: the loss, input preparation, the prior ("other" has no counting-pass time).
       const auto outside = counted.find("");
-      row("other", mean - parts_seconds, outside == counted.end() ? 0.0 : outside->second.flops, 0, 0);
+      row("other", mean - parts_seconds, outside == counted.end() ? none : outside->second, 0, 0);
       std::printf("case=part name=total seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f\n", mean, flops_total / 1e9,
                   flops_total / mean / 1e9, 100.0 * flops_total / mean / 1e9 / sgemm_rate);
     }

@@ -41,6 +41,11 @@ TEST(PartProfiler, CountsMatrixProductsAndConvolutionsFromTheirShapes) {
   EXPECT_DOUBLE_EQ(flops_of(parts, "conv"), 2.0 * 2 * 4 * 8 * 9 * 5 * 6);
   EXPECT_DOUBLE_EQ(flops_of(parts, "up"), 2.0 * 2 * 8 * 4 * 16 * 5 * 6);
   EXPECT_EQ(parts.at("conv").calls, 1);
+  // The time inside the counted calls is part of the part's time.
+  for (const char* name : {"linear", "conv", "up"}) {
+    EXPECT_GT(parts.at(name).kernel_seconds, 0.0) << name;
+    EXPECT_LE(parts.at(name).kernel_seconds, parts.at(name).seconds) << name;
+  }
 }
 
 TEST(PartProfiler, CountsAttentionOnceWhateverTheKernelAndTheBackwardPerGradient) {

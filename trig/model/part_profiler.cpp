@@ -110,6 +110,7 @@ void part_exit(const at::RecordFunction& fn, at::ObserverContext*) {
 // callback), except a forward convolution's, which needs the output's spatial size.
 struct CountedCall : at::ObserverContext {
   bool outer = false;
+  Clock::time_point start;
   double flops = 0;
   double per_output_pixel = 0;  // forward convolution: 2·N·|weight|, times the output's spatial size
 };
@@ -183,6 +184,7 @@ std::unique_ptr<at::ObserverContext> call_enter(const at::RecordFunction& fn) {
     return nullptr;
   }
   call->outer = t_counted_depth++ == 0;
+  call->start = Clock::now();
   return call;
 }
 
@@ -191,6 +193,7 @@ void call_exit(const at::RecordFunction& fn, at::ObserverContext* context) {
   if (call == nullptr) return;
   --t_counted_depth;
   if (!call->outer) return;
+  const double seconds = std::chrono::duration<double>(Clock::now() - call->start).count();
   double flops = call->flops;
   if (call->per_output_pixel > 0) {
     const auto& out = fn.outputs();
@@ -202,7 +205,9 @@ void call_exit(const at::RecordFunction& fn, at::ObserverContext* context) {
   }
   auto& s = state();
   std::lock_guard<std::mutex> lock(s.mutex);
-  s.stats[s.open.empty() ? std::string() : s.open.back().path].flops += flops;
+  auto& part = s.stats[s.open.empty() ? std::string() : s.open.back().path];
+  part.flops += flops;
+  part.kernel_seconds += seconds;
 }
 
 }  // namespace

@@ -32,6 +32,8 @@ namespace trig::model {
 struct PartStats {
   double seconds = 0;  // wall time inside the part, nested parts excluded
   double flops = 0;    // counted operations (0 unless count_flops)
+  double kernel_seconds = 0;  // wall time inside the counted calls (count_flops); the rest of `seconds`
+                              // is element-wise work, copies and dispatch
   int64_t calls = 0;   // times the part was entered
   double peak_rss_mb = 0;  // max over calls of the process's resident peak inside the part; 0 = unknown
 };

@@ -75,6 +75,8 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
   } else {
     scene = trig::data::PreparedScene::open(scene_dir);
   }
+  // A model without a prior encoder cannot take the poses (its outputs stay normalised).
+  if (model->options().prior.type == "none") use_prior = false;
   const auto& info = scene->info();
   trig::data::ClipOptions clip_options;
   clip_options.frames = a.frames;

@@ -9,21 +9,26 @@
 #    2-frame clips (s ≈ 2–2.6 m) is not what a 16-frame evaluation clip asks for (s ≈ 6 m): the
 #    earlier Abs Rel 0.89 was that factor. The rig scale (frame 0's camera baselines) is a property of
 #    the vehicle only (docs/learning.md).
-#  - more scenes (the script renders 8 × 12 frames) and more steps, with OneCycle as the paper.
+#  - more scenes (the script renders 8 × 12 frames at 336×196) and more steps, with OneCycle as the paper.
+#  - 168×98 input (12×7 patches): a step costs 0.65 s against 1.38 s at 224×126 (trig_bench, same
+#    machine), so 720 steps fit the 15 minutes where 450 did, with room for the machine's drift
+#    (0.8–1.2 s per training step measured on the same 2 cores).
+#  - lr 2e-3, the OneCycle peak: at 900 steps held-out Abs Rel 0.186 with 1e-3, 0.164 with 2e-3, 0.168
+#    with 3e-3 (whose Comp was worse); docs/learning.md.
 _base_: [synthetic_tiny.yaml]
 model:
   prior: {scale: rig}         # (as synthetic_tiny.yaml; restated because the recipe depends on it)
 data:
   clip: {frames: 2, frame_stride: 1}
-  resize: {width: 224, height: 126}
+  resize: {width: 168, height: 98}
 val_data:
   clip: {frames: 2, frame_stride: 1}
-  resize: {width: 224, height: 126}
+  resize: {width: 168, height: 98}
 train:
-  steps: 450
+  steps: 720
   log_every: 10
-  val_every: 150
+  val_every: 240
   val_clips: 6
-  checkpoint_every: 150
+  checkpoint_every: 240
   keep_checkpoints: 1
-  optim: {lr: 1.0e-3}
+  optim: {lr: 2.0e-3}

@@ -374,7 +374,7 @@ TEST(TrainConfigs, LearningRecipeAndAblationsBuildTheirModelAndStep) {
     EXPECT_EQ(m.prior.type, e.prior) << e.file;
     EXPECT_EQ(m.prior.scale, "rig") << e.file;
     EXPECT_EQ(t.loss.pose, e.pose_loss) << e.file;
-    EXPECT_EQ(t.optim.lr, 1e-3) << e.file;
+    EXPECT_EQ(t.optim.lr, 2e-3) << e.file;  // the recipe's OneCycle peak (configs/train/synthetic_learn.yaml)
     Trainer trainer(cfg, run_options(tmp / fs::path(e.file).stem()));
     auto loader = data::make_training_loader(read_options<data::DataOptions>(cfg, "data"));
     const auto r = trainer.train_step({data::collate({*loader->next()})});

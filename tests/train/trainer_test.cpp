@@ -90,9 +90,16 @@ TEST(Trainer, ResumeContinuesBitExactly) {
   test::ScratchDir tmp;
   // 6 steps straight.
   Trainer straight(make_config(6), run_options(tmp.path() / "straight"));
+  const auto wall_start = std::chrono::steady_clock::now();
   const auto a = straight.run();
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   ASSERT_EQ(a.steps_done, 6);
   ASSERT_EQ(a.losses.size(), 6u);
+  // The step-time breakdown covers every step and no more than the run's wall time.
+  const auto& t = a.times;
+  EXPECT_EQ(t.steps, 6);
+  for (double part : {t.data, t.forward, t.loss, t.backward, t.optimizer, t.bookkeeping}) EXPECT_GT(part, 0.0);
+  EXPECT_LE(t.data + t.forward + t.loss + t.backward + t.optimizer + t.validation + t.bookkeeping, wall);
   // 3 steps, stop (as an interrupted run), then a new process-like trainer resumes for the other 3.
   {
     Trainer first(make_config(6), run_options(tmp.path() / "split", "", 3));

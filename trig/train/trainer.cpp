@@ -26,6 +26,9 @@ namespace {
 
 std::atomic<bool> g_stop_requested{false};
 
+using Clock = std::chrono::steady_clock;
+double seconds_between(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+
 extern "C" void on_stop_signal(int) { g_stop_requested.store(true); }
 
 const std::vector<std::string> kSections = {"model", "data", "val_data", "train"};
@@ -181,15 +184,22 @@ std::vector<std::string> Trainer::loss_term_names() const {
 
 at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string, double>& sums, int64_t micro_batches,
                                  model::ModelOutputs* outputs) {
+  const auto t0 = Clock::now();
   const auto targets = make_targets(batch, options_.loss, run_.device, model_options_.prior.scale);
   model::ModelOutputs out;
   {
     const compat::CudaAutocastGuard autocast(run_.device.is_cuda() && options_.bf16);
     out = model_->forward(targets.images, targets.frames, targets.prior);
   }
+  const auto t1 = Clock::now();
   const auto terms = compute_losses(out, targets, options_.loss);
   for (const auto& [name, value] : terms) sums[name] += value.item<double>() / static_cast<double>(micro_batches);
-  if (outputs) *outputs = out;
+  if (outputs) {
+    *outputs = out;
+  } else {  // a training step (validation is timed as a whole)
+    times_.forward += seconds_between(t0, t1);
+    times_.loss += seconds_between(t1, Clock::now());
+  }
   return terms.at("loss");
 }
 
@@ -207,8 +217,11 @@ StepResult Trainer::train_step(const std::vector<data::Batch>& micro_batches) {
       r.skipped = true;
       break;
     }
+    const auto t0 = Clock::now();
     (loss / static_cast<double>(n)).backward();
+    times_.backward += seconds_between(t0, Clock::now());
   }
+  const auto optimizer_start = Clock::now();
   if (distributed()) {
     // One small all-reduce agrees on the logged terms (mean over ranks), on skipping (any rank's
     // non-finite loss skips the step everywhere) and on stopping (a signal seen by any rank).
@@ -243,6 +256,8 @@ StepResult Trainer::train_step(const std::vector<data::Batch>& micro_batches) {
     if (options_.distributed.zero1) all_gather_parameters();
     state_.nonfinite_in_a_row = 0;
   }
+  times_.optimizer += seconds_between(optimizer_start, Clock::now());
+  ++times_.steps;
   ++state_.step;
   return r;
 }
@@ -469,6 +484,7 @@ RunResult Trainer::run() {
       }
       micro.push_back(data::collate(clips));
     }
+    times_.data += seconds_between(t0, Clock::now());
     const int64_t step = state_.step;
     const auto r = train_step(micro);
     state_.samples = loader->position() * world;
@@ -482,8 +498,11 @@ RunResult Trainer::run() {
     row["skipped"] = r.skipped ? 1.0 : 0.0;
     row["step_seconds"] = dt;
     row["clips_per_second"] = static_cast<double>(per_step) / dt;
+    const auto bookkeeping_start = Clock::now();
     if (val_options_ && options_.val_every > 0 && state_.step % options_.val_every == 0) {
+      const auto val_start = Clock::now();
       const auto val = validate();
+      times_.validation += seconds_between(val_start, Clock::now());
       row.insert(val.begin(), val.end());
       auto metric = [&](const char* k) { return val.count(k) ? val.at(k) : std::numeric_limits<double>::quiet_NaN(); };
       if (val.count("val_loss"))
@@ -516,7 +535,9 @@ RunResult Trainer::run() {
       saved_at_current = true;
       if (tb) tb->flush();
     }
+    times_.bookkeeping += seconds_between(bookkeeping_start, Clock::now());
   }
+  times_.bookkeeping -= times_.validation;  // validation ran inside the bookkeeping interval
   if (run_.progress && tty && is_root_) std::fprintf(stderr, "\n");
   if (!saved_at_current && state_.step > first_step) result.last_checkpoint = save_checkpoint();
   if (result.interrupted) {
@@ -535,8 +556,18 @@ RunResult Trainer::run() {
     spdlog::info("rank {} put {:.2f} MiB into collectives in {} steps ({:.2f} MiB per step{})", comm_->rank(), mb, state_.step - first_step,
                  mb / static_cast<double>(state_.step - first_step), options_.distributed.zero1 ? ", ZeRO-1" : "");
   }
+  if (is_root_ && times_.steps > 0) {
+    const auto& t = times_;
+    const double n = static_cast<double>(t.steps);
+    const double total = t.data + t.forward + t.loss + t.backward + t.optimizer + t.validation + t.bookkeeping;
+    spdlog::info("time per step ({} steps, {:.3f} s): data {:.3f}, forward {:.3f}, loss {:.3f}, backward {:.3f}, clip + optimizer {:.3f}, "
+                 "validation {:.3f}, logging + checkpoints {:.3f} s",
+                 t.steps, total / n, t.data / n, t.forward / n, t.loss / n, t.backward / n, t.optimizer / n, t.validation / n,
+                 t.bookkeeping / n);
+  }
   result.steps_done = state_.step;
   result.skipped_steps = state_.skipped_steps;
+  result.times = times_;
   return result;
 }
 

@@ -102,12 +102,26 @@ struct StepResult {
   double lr = 0;
 };
 
+// Where the training loop's wall time went: seconds summed over the steps run in this process
+// (Trainer::run logs the per-step means at the end; docs/learning.md).
+struct StepTimes {
+  double data = 0;         // waiting for the loader, and collation
+  double forward = 0;      // training targets and the model's forward
+  double loss = 0;         // compute_losses and reading the terms
+  double backward = 0;
+  double optimizer = 0;    // gradient clipping (with its all-reduce when distributed) and AdamW
+  double validation = 0;
+  double bookkeeping = 0;  // metrics.csv, TensorBoard, console, checkpoints
+  int64_t steps = 0;
+};
+
 struct RunResult {
   int64_t steps_done = 0;        // total optimizer steps completed (incl. before a resume)
   int64_t skipped_steps = 0;
   bool interrupted = false;      // SIGINT / SIGTERM / stop_after
   std::filesystem::path last_checkpoint;
   std::vector<double> losses;    // the loss of every step run in this process (NaN for skipped ones)
+  StepTimes times;
 };
 
 class Trainer {
@@ -161,6 +175,7 @@ class Trainer {
   bool is_root_ = true;
   std::shared_ptr<Communicator> comm_;
   bool stop_agreed_ = false;  // a stop request seen by any rank (agreed at each step)
+  StepTimes times_;           // train_step and run() add to it
   // ZeRO-1: parameter i covers [offsets_[i], offsets_[i] + numel) of the flat index space, which is
   // split into world_size shards of shard_length_ elements (the last zero-padded).
   std::vector<int64_t> offsets_;

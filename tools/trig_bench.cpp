@@ -272,7 +272,7 @@ int main(int argc, char** argv) {
     const double first = seconds_since(t0);
     const double cold_peak = peak_rss_mb();
     double sgemm_rate = 0;
-    std::map<std::string, trig::model::PartStats> counted;
+    std::map<std::string, trig::model::PartStats> counted, op_times;
     std::optional<trig::model::PartProfiler> part_timer;
     if (parts) {
       sgemm_rate = sgemm_gflops();
@@ -280,6 +280,7 @@ int main(int argc, char** argv) {
         trig::model::PartProfiler counter(/*count_flops=*/true);
         step();
         counted = counter.parts();
+        op_times = counter.ops();
       }
       part_timer.emplace(/*count_flops=*/false);
     }
@@ -335,6 +336,21 @@ int main(int argc, char** argv) {
       // Outside every part: the loss, input preparation, the prior ("other" has no counting-pass time).
       const auto outside = counted.find("");
       row("other", mean - parts_seconds, outside == counted.end() ? none : outside->second, 0, 0);
+      // The operators behind each part (counting pass), the 8 longest per part.
+      std::map<std::string, std::vector<std::pair<double, std::string>>> by_part;
+      for (const auto& [key, t] : op_times) {
+        const auto colon = key.find(':');
+        by_part[key.substr(0, colon)].push_back({t.seconds, key.substr(colon + 1) + " " + std::to_string(t.calls)});
+      }
+      for (auto& [part, list] : by_part) {
+        if (part.empty()) continue;
+        std::sort(list.rbegin(), list.rend());
+        for (size_t i = 0; i < list.size() && i < 8; ++i) {
+          const auto space = list[i].second.rfind(' ');
+          std::printf("case=op part=%s name=%s seconds=%.3f calls=%s\n", part.c_str(), list[i].second.substr(0, space).c_str(),
+                      list[i].first, list[i].second.substr(space + 1).c_str());
+        }
+      }
       std::printf("case=part name=total seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f\n", mean, flops_total / 1e9,
                   flops_total / mean / 1e9, 100.0 * flops_total / mean / 1e9 / sgemm_rate);
     }

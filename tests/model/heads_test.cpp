@@ -365,7 +365,7 @@ TEST(CameraHead, FirstIterationStartsFromEmptyPoseTokens) {
 // input is detached: p1 = p0 + δ1(detach(p0)), so the translation+quaternion sum of iteration 1 has
 // the same gradient w.r.t. empty_pose_tokens as that of iteration 0 (without the detach, δ1 would
 // add its own term).
-TEST(CameraHead, BackwardReachesEveryParameterAndDetachesTheIterationInput) {
+TEST(CameraHead, BackwardReachesEveryParameterAndDetachesTheIterationsAsVggt) {
   at::manual_seed(7);
   CameraHead head(tiny_camera());
   randomise(*head, 0.5);
@@ -379,14 +379,19 @@ TEST(CameraHead, BackwardReachesEveryParameterAndDetachesTheIterationInput) {
     ASSERT_TRUE(p.value().grad().defined()) << p.key();
     EXPECT_GT(p.value().grad().abs().sum().item<double>(), 0.0) << p.key();
   }
+  // VGGT's trunk_fn detaches the running pose sum as well as the next iteration's input ("to avoid
+  // backprop through time"): iteration 1's output reaches only its own delta, which sees iteration 0
+  // through the detached input alone, so nothing of it flows back to the empty pose token, while
+  // iteration 0's output does.
   auto linear_part_grad = [&](int iteration) {
     head->zero_grad();
     head->forward(tokens, 2)[iteration].narrow(-1, 0, 7).sum().backward();
-    return head->empty_pose_tokens.grad().clone();
+    const auto g = head->empty_pose_tokens.grad();
+    return g.defined() ? g.clone() : at::zeros_like(head->empty_pose_tokens);
   };
   const auto g0 = linear_part_grad(0), g1 = linear_part_grad(1);
   EXPECT_GT(g0.abs().max().item<double>(), 1e-3);
-  EXPECT_LT(max_abs_diff(g0, g1), 1e-6) << g0 << g1;
+  EXPECT_EQ(g1.abs().max().item<double>(), 0.0) << g1;
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -61,7 +61,9 @@ std::vector<at::Tensor> CameraHeadImpl::forward(const at::Tensor& tokens, int64_
     auto x = mod[2] * (c_normed * (1 + mod[1]) + mod[0]) + c;
     for (auto& blk : blocks_) x = blk->forward(x);
     const auto delta = pose_branch->forward(trunk_norm->forward(x));
-    pose = it == 0 ? delta : pose + delta;
+    // VGGT detaches the running sum too ("to avoid backprop through time"): a later iteration's loss
+    // reaches only its own delta, not the earlier iterations' trunk passes. Values are unchanged.
+    pose = it == 0 ? delta : pose.detach() + delta;
     outputs.push_back(activate_pose_encoding(pose));
   }
   return outputs;

@@ -56,6 +56,7 @@ struct State {
   std::mutex mutex;
   std::vector<OpenPart> open;
   std::map<std::string, PartStats> stats;
+  std::map<std::string, PartStats> ops;  // "part:operator"
 };
 State& state() {
   static State s;
@@ -64,6 +65,7 @@ State& state() {
 std::atomic<bool> g_active{false};
 std::atomic<bool> g_track_rss{false};
 thread_local int t_counted_depth = 0;
+thread_local int t_op_depth = 0;
 
 bool is_part(const at::RecordFunction& fn) { return std::strncmp(fn.name(), kPrefix, kPrefixLength) == 0; }
 
@@ -210,6 +212,30 @@ void call_exit(const at::RecordFunction& fn, at::ObserverContext* context) {
   part.kernel_seconds += seconds;
 }
 
+// The outermost operator of a thread: its wall time goes to "part:operator".
+struct TimedOp : at::ObserverContext {
+  Clock::time_point start;
+};
+
+std::unique_ptr<at::ObserverContext> op_enter(const at::RecordFunction&) {
+  if (t_op_depth++ != 0) return nullptr;
+  auto op = std::make_unique<TimedOp>();
+  op->start = Clock::now();
+  return op;
+}
+
+void op_exit(const at::RecordFunction& fn, at::ObserverContext* context) {
+  --t_op_depth;
+  auto* op = static_cast<TimedOp*>(context);
+  if (op == nullptr) return;
+  const double seconds = std::chrono::duration<double>(Clock::now() - op->start).count();
+  auto& s = state();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  auto& entry = s.ops[(s.open.empty() ? std::string() : s.open.back().path) + ":" + fn.name()];
+  entry.seconds += seconds;
+  ++entry.calls;
+}
+
 }  // namespace
 
 PartProfiler::PartProfiler(bool count_flops) {
@@ -223,6 +249,8 @@ PartProfiler::PartProfiler(bool count_flops) {
                                                  .needsInputs(true)
                                                  .needsOutputs(true)
                                                  .scopes({at::RecordScope::FUNCTION, at::RecordScope::BACKWARD_FUNCTION})));
+    handles_.push_back(at::addGlobalCallback(
+        at::RecordFunctionCallback(op_enter, op_exit).scopes({at::RecordScope::FUNCTION, at::RecordScope::BACKWARD_FUNCTION})));
   }
 }
 
@@ -242,10 +270,17 @@ bool PartProfiler::tracks_peak_rss() {
   return ok;
 }
 
+std::map<std::string, PartStats> PartProfiler::ops() const {
+  auto& s = state();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  return s.ops;
+}
+
 void PartProfiler::reset() {
   auto& s = state();
   std::lock_guard<std::mutex> lock(s.mutex);
   s.stats.clear();
+  s.ops.clear();
   s.open.clear();
 }
 

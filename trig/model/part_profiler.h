@@ -48,6 +48,10 @@ class PartProfiler {
 
   // Part path -> stats; operations outside every part are under "".
   std::map<std::string, PartStats> parts() const;
+  // With count_flops: wall time and calls of every outermost operator on the model's threads (an ATen
+  // op, or an autograd node in the backward pass), keyed "part:operator" (part "" = outside every
+  // part). What the per-part time is made of, for comparing with torch.profiler on the Python side.
+  std::map<std::string, PartStats> ops() const;
   void reset();
   // Whether this kernel lets the resident high-water mark be reset (else peak_rss_mb stays 0).
   static bool tracks_peak_rss();

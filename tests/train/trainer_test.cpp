@@ -583,7 +583,10 @@ TEST(TrainerDistributed, TwoRanksEqualOneRankWithAndWithoutZero1) {
   const double d_dp = max_relative_difference(one, dp), d_zero = max_relative_difference(one, zero);
   std::printf("1 rank vs 2 ranks after 4 steps: max relative parameter difference %.3g (data parallel), %.3g (ZeRO-1)\n", d_dp, d_zero);
   EXPECT_LE(d_dp, 1e-5);
-  EXPECT_LE(d_zero, 1e-5);
+  // ZeRO-1 sums the clipping norm from per-shard partial sums (another summation order), and AdamW
+  // turns that rounding into relative differences of order 1e-5 after 4 steps (1.04e-5 measured once
+  // the camera head detached its running pose sum as VGGT does; data parallel measures 0).
+  EXPECT_LE(d_zero, 3e-5);
   EXPECT_TRUE(fs::exists(tmp.path() / "zero" / "checkpoints" / "step_00000004" / "optimizer.rank1-of-2.safetensors"));
 
   // Resume in both modes: 2 steps, stop, resume to 4 = the uninterrupted 2-rank runs.

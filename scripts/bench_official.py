@@ -145,6 +145,9 @@ def main():
     ap.add_argument("--reps", type=int, default=1, help="timed repetitions after one warm-up")
     ap.add_argument("--backward", action="store_true", help="a training step: forward + backward")
     ap.add_argument("--no-recompute", action="store_true", help="--backward: no block recomputation in the aggregator")
+    ap.add_argument("--ops", action="store_true",
+                    help="--backward: after the timed steps, one more backward under torch.profiler; prints its 8 longest "
+                         "autograd nodes (inclusive CPU time), as trig_bench --parts prints case=op part=backward")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -156,14 +159,18 @@ def main():
     timer = PartTimer(model)
     images = torch.rand(1, args.views, 3, args.height, args.width)
 
+    def forward_loss():
+        """VGGT.forward's order; the loss touches every output, as trig_bench's."""
+        tokens, start = model["aggregator"](images)
+        pose = model["camera_head"](tokens)[-1]
+        depth, depth_conf = model["depth_head"](tokens, images=images, patch_start_idx=start)
+        points, points_conf = model["point_head"](tokens, images=images, patch_start_idx=start)
+        return pose.abs().mean() + depth.mean() + depth_conf.mean() + points.abs().mean() + points_conf.mean()
+
     def step():
         with torch.set_grad_enabled(args.backward):
-            tokens, start = model["aggregator"](images)
-            pose = model["camera_head"](tokens)[-1]
-            depth, depth_conf = model["depth_head"](tokens, images=images, patch_start_idx=start)
-            points, points_conf = model["point_head"](tokens, images=images, patch_start_idx=start)
+            loss = forward_loss()
             if args.backward:
-                loss = pose.abs().mean() + depth.mean() + depth_conf.mean() + points.abs().mean() + points_conf.mean()
                 timer.enter("backward")
                 loss.backward()
                 timer.exit()
@@ -189,6 +196,15 @@ def main():
                   f"peak_rss_mb={timer.peak.get(name, 0.0):.0f}")
     print(f"case=official_part name=other seconds={mean - total:.3f}")
     print(f"case=official_part name=total seconds={mean:.3f}")
+    if args.ops and args.backward:
+        from torch.profiler import ProfilerActivity, profile
+        loss = forward_loss()
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            loss.backward()
+        nodes = [e for e in prof.key_averages() if e.key.startswith("autograd::engine::evaluate_function")]
+        nodes.sort(key=lambda e: -e.cpu_time_total)
+        for e in nodes[:8]:
+            print(f"case=official_op part=backward name={e.key} seconds={e.cpu_time_total / 1e6:.3f} calls={e.count}")
 
 
 if __name__ == "__main__":

@@ -337,19 +337,17 @@ int main(int argc, char** argv) {
       const auto outside = counted.find("");
       row("other", mean - parts_seconds, outside == counted.end() ? none : outside->second, 0, 0);
       // The operators behind each part (counting pass), the 8 longest per part.
-      std::map<std::string, std::vector<std::pair<double, std::string>>> by_part;
+      std::map<std::string, std::vector<std::pair<std::string, trig::model::PartStats>>> by_part;
       for (const auto& [key, t] : op_times) {
         const auto colon = key.find(':');
-        by_part[key.substr(0, colon)].push_back({t.seconds, key.substr(colon + 1) + " " + std::to_string(t.calls)});
+        by_part[key.substr(0, colon)].emplace_back(key.substr(colon + 1), t);
       }
       for (auto& [part, list] : by_part) {
         if (part.empty()) continue;
-        std::sort(list.rbegin(), list.rend());
-        for (size_t i = 0; i < list.size() && i < 8; ++i) {
-          const auto space = list[i].second.rfind(' ');
-          std::printf("case=op part=%s name=%s seconds=%.3f calls=%s\n", part.c_str(), list[i].second.substr(0, space).c_str(),
-                      list[i].first, list[i].second.substr(space + 1).c_str());
-        }
+        std::sort(list.begin(), list.end(), [](const auto& a, const auto& b) { return a.second.seconds > b.second.seconds; });
+        for (size_t i = 0; i < list.size() && i < 8; ++i)
+          std::printf("case=op part=%s name=%s seconds=%.3f calls=%ld\n", part.c_str(), list[i].first.c_str(),
+                      list[i].second.seconds, static_cast<long>(list[i].second.calls));
       }
       std::printf("case=part name=total seconds=%.3f gflop=%.2f gflops=%.1f pct_sgemm=%.0f\n", mean, flops_total / 1e9,
                   flops_total / mean / 1e9, 100.0 * flops_total / mean / 1e9 / sgemm_rate);

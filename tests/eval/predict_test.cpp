@@ -94,6 +94,7 @@ TEST(Predict, DepthPointsUndoTheGaugeAndMatchTheGroundTruth) {
   EXPECT_TRUE(at::allclose(h.cam_from_ref, p.cam_from_ref));
   EXPECT_THROW(prediction_from_outputs(out, g.T, g.H, g.W, frames, "lidar"), trig::Error);
   EXPECT_THROW(prediction_from_outputs(out, 4, g.H, g.W, frames, "depth"), trig::Error);  // 6 views are not 4 frames
+  EXPECT_THROW(prediction_from_outputs(out, 0, g.H, g.W, frames, "depth"), trig::Error);
 }
 
 TEST(Predict, PointsOptionIsChecked) {

@@ -361,10 +361,9 @@ TEST(CameraHead, FirstIterationStartsFromEmptyPoseTokens) {
   EXPECT_TRUE(at::equal(head->forward(other, 1)[0], after));
 }
 
-// Gradients reach every parameter (the in-place ops are autograd-safe), and the next iteration's
-// input is detached: p1 = p0 + δ1(detach(p0)), so the translation+quaternion sum of iteration 1 has
-// the same gradient w.r.t. empty_pose_tokens as that of iteration 0 (without the detach, δ1 would
-// add its own term).
+// Gradients reach every parameter (the in-place ops are autograd-safe), and the iterations are
+// detached as in VGGT's trunk_fn: p1 = detach(p0) + δ1(detach(p0)), so iteration 1's output sends no
+// gradient to empty_pose_tokens (iteration 0's does).
 TEST(CameraHead, BackwardReachesEveryParameterAndDetachesTheIterationsAsVggt) {
   at::manual_seed(7);
   CameraHead head(tiny_camera());

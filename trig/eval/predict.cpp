@@ -24,6 +24,8 @@ ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t f
   TRIG_CHECK(depth.defined() && pose.defined(), "", "model", "evaluation needs the camera and depth heads enabled");
   TRIG_CHECK(points == "depth" || out.world_points.defined(), "", "model",
              "eval.points: head needs the point head enabled (or set eval.points: depth)");
+  TRIG_CHECK(frames >= 1 && depth.dim() >= 2, "", "frames", "expected >= 1 frames and outputs [1,S,...], got ", frames,
+             " and ", depth.sizes());
   const int64_t T = frames, S = depth.size(1), C = S / T, H = height, W = width;
   TRIG_CHECK(out.depth.size(0) == 1 && S == T * C, "", "model", "expected one clip of ", T, " frames, got outputs ",
              out.depth.sizes());

@@ -5,6 +5,7 @@
 //   trig_bench layer --kind traj|rig|vggt --frames 21 --cameras 6 --dim 128 --heads 2 --height 112 --width 196
 //   trig_bench forward --config configs/model/tiny.yaml --frames 4 --cameras 6 --height 294 --width 518
 //   trig_bench forward ... --parts     (+ per part: seconds, GFLOP, GFLOP/s and % of this process's sgemm)
+//   trig_bench conv3x3 --batch 6 --in 256 --out 256 --height 84 --width 148   (direct vs Winograd)
 //   trig_bench allreduce --mb 64 --device cuda     (one rank, or the ranks of a torchrun-style launch)
 //
 // Each prints one line: key=value pairs (seconds, peak_rss_mb, gflops, ...).
@@ -15,7 +16,9 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
+#include <functional>
 #include <iostream>
 #include <map>
 #include <memory>
@@ -31,6 +34,7 @@
 #include "trig/model/aggregator.h"
 #include "trig/model/part_profiler.h"
 #include "trig/model/trig_model.h"
+#include "trig/model/winograd.h"
 #include "trig/train/distributed.h"
 #include "trig/core/compat.h"
 
@@ -125,6 +129,16 @@ int main(int argc, char** argv) {
   bool parts = false;
   forward->add_flag("--parts", parts, "Per part (dino, aggregator, camera_head, depth_head, point_head, backward): time, "
                                       "FLOPs counted from the shapes (one untimed pass first), GFLOP/s and % of sgemm");
+  auto* conv3x3 = app.add_subcommand("conv3x3", "One 3×3 stride-1 convolution: oneDNN direct (NCHW and channels-last) "
+                                                "against Winograd F(4×4, 3×3); the rates count the direct FLOPs");
+  int64_t conv_batch = 6, conv_in = 256, conv_out = 256, conv_height = 84, conv_width = 148, conv_block = 0;
+  conv3x3->add_option("--batch", conv_batch, "N");
+  conv3x3->add_option("--in", conv_in, "Input channels");
+  conv3x3->add_option("--out", conv_out, "Output channels");
+  conv3x3->add_option("--height", conv_height, "Feature map height");
+  conv3x3->add_option("--width", conv_width, "Feature map width");
+  conv3x3->add_option("--block", conv_block, "Winograd tiles per block (0: the default)");
+  conv3x3->add_option("--reps", reps, "Timed repetitions (the best is reported; one warm-up run first)");
   auto* allreduce = app.add_subcommand("allreduce", "All-reduce through the project's communicator: one rank (NCCL on CUDA) "
                                                     "or the ranks of a torchrun-style launch; checks the sum and prints GB/s");
   int64_t allreduce_mb = 64;
@@ -154,6 +168,42 @@ int main(int argc, char** argv) {
     if (!backward) no_grad.emplace();
     if (sgemm->parsed()) {
       std::printf("case=sgemm threads=%d gflops=%.1f\n", at::get_num_threads(), sgemm_gflops());
+      return 0;
+    }
+    if (conv3x3->parsed()) {
+      const auto x = at::randn({conv_batch, conv_in, conv_height, conv_width});
+      const auto w = at::randn({conv_out, conv_in, 3, 3}) * std::sqrt(2.0 / (9.0 * conv_in));
+      const auto b = at::randn({conv_out});
+      const double gflop = 2.0 * conv_batch * conv_out * conv_in * 9 * conv_height * conv_width / 1e9;
+      const auto x_last = x.contiguous(at::MemoryFormat::ChannelsLast);
+      const auto w_last = w.contiguous(at::MemoryFormat::ChannelsLast);
+      const auto best_of = [&](const std::function<at::Tensor()>& run) {
+        (void)run();
+        double best = 1e30;
+        for (int64_t r = 0; r < std::max<int64_t>(reps, 1); ++r) {
+          const auto t0 = std::chrono::steady_clock::now();
+          (void)run();
+          best = std::min(best, seconds_since(t0));
+        }
+        return best;
+      };
+      const double sgemm_rate = sgemm_gflops();
+      const auto reference = at::conv2d(x.to(at::kDouble), w.to(at::kDouble), b.to(at::kDouble), 1, 1);
+      const auto error = [&](const at::Tensor& y) {
+        return ((y.to(at::kDouble) - reference).abs().max() / reference.abs().max()).item<double>();
+      };
+      std::printf("case=conv3x3 name=sgemm gflops=%.1f threads=%d\n", sgemm_rate, at::get_num_threads());
+      const std::vector<std::pair<std::string, std::function<at::Tensor()>>> runs{
+          {"direct_nchw", [&] { return at::conv2d(x, w, b, 1, 1); }},
+          {"direct_channels_last", [&] { return at::conv2d(x_last, w_last, b, 1, 1); }},
+          {"winograd", [&] { return trig::model::winograd_conv3x3_forward(x_last, w, b, conv_block); }}};
+      for (const auto& [name, run] : runs) {
+        const double secs = best_of(run);
+        std::printf("case=conv3x3 name=%s batch=%ld in=%ld out=%ld height=%ld width=%ld seconds=%.4f gflop=%.2f "
+                    "gflops=%.1f pct_sgemm=%.0f max_rel_error=%.2e\n",
+                    name.c_str(), conv_batch, conv_in, conv_out, conv_height, conv_width, secs, gflop, gflop / secs,
+                    100.0 * gflop / secs / sgemm_rate, error(run()));
+      }
       return 0;
     }
     if (loader->parsed()) {

@@ -25,7 +25,21 @@ target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 trig_library(trig_model
   SOURCES model/layers.cpp model/dinov2.cpp model/aggregator.cpp model/pose_prior.cpp model/camera_head.cpp
           model/dpt_head.cpp model/trig_model.cpp model/weights.cpp model/export.cpp model/part_profiler.cpp
+          model/winograd.cpp
   PUBLIC_LIBS trig_io)
+
+# at::parallel_for is a header template over OpenMP: without OpenMP the Winograd kernel would run on
+# one thread. GCC's libgomp is the runtime LibTorch itself uses (the wheel ships libgomp.so.1, found
+# first through the same RUNPATH), so the kernel joins LibTorch's thread pool, not a second one.
+# Other compilers build it without OpenMP, serially.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  find_package(OpenMP COMPONENTS CXX)
+  if(OpenMP_CXX_FOUND)
+    separate_arguments(trig_openmp_flags UNIX_COMMAND "${OpenMP_CXX_FLAGS}")
+    set_source_files_properties(model/winograd.cpp PROPERTIES COMPILE_OPTIONS "${trig_openmp_flags}")
+    target_link_libraries(trig_model PRIVATE ${OpenMP_CXX_LIBRARIES})
+  endif()
+endif()
 
 trig_library(trig_data
   SOURCES data/scene.cpp data/prepared.cpp data/synth.cpp data/transforms.cpp data/sampler.cpp data/loader.cpp

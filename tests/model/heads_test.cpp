@@ -18,6 +18,7 @@
 #include "trig/io/safetensors.h"
 #include "trig/model/camera_head.h"
 #include "trig/model/dpt_head.h"
+#include "trig/model/part_profiler.h"
 
 namespace trig::model {
 namespace {
@@ -589,6 +590,50 @@ TEST(DptHead, BackwardReachesEveryParameter) {
   for (const auto& p : head->named_parameters()) {
     ASSERT_TRUE(p.value().grad().defined()) << p.key();
     EXPECT_GT(p.value().grad().abs().sum().item<double>(), 0.0) << p.key();
+  }
+}
+
+TEST(DptHead, WinogradConvolutionsMatchTheDirectPathAndItsGradients) {
+  // 64 features: the residual units and output_conv1 take the Winograd path, output_conv2's
+  // 3×3 (32 -> 32) stays direct.
+  auto options = tiny_dpt(4, HeadActivation::kInvLog);
+  options.features = 64;
+  options.out_channels = {16, 32, 64, 64};
+  at::manual_seed(9);
+  options.winograd = false;
+  DptHead direct(options);
+  options.winograd = true;
+  DptHead winograd(options);
+  {
+    torch::NoGradGuard no_grad;
+    const auto source = direct->named_parameters();
+    for (auto& p : winograd->named_parameters()) p.value().copy_(source[p.key()]);
+  }
+  const auto tokens = tiny_tokens(1, 2, 3, 5);
+
+  std::map<std::string, PartStats> ops;
+  std::vector<std::pair<at::Tensor, at::Tensor>> outputs;
+  for (DptHead* head : {&direct, &winograd}) {
+    PartProfiler profiler(/*count_flops=*/true);
+    outputs.push_back((*head)->forward(tokens, 42, 70, 5));
+    const auto& [values, conf] = outputs.back();
+    (values.pow(2).mean() + conf.mean()).backward();
+    if (head == &winograd) ops = profiler.ops();
+  }
+  int64_t winograd_calls = 0;
+  for (const auto& [name, stats] : ops)
+    if (name.find("trig::winograd_conv3x3") != std::string::npos) winograd_calls += stats.calls;
+  // layer3_rn, layer4_rn (64 -> 64; layer1/2_rn have 16 and 32 inputs), the 7 residual units' 14
+  // convolutions and output_conv1 (64 -> 32).
+  EXPECT_EQ(winograd_calls, 2 + 14 + 1);
+  const double values_diff = max_abs_diff(outputs[1].first, outputs[0].first);
+  EXPECT_LT(values_diff, 1e-4 * outputs[0].first.abs().max().item<double>()) << values_diff;
+  EXPECT_LT(max_abs_diff(outputs[1].second, outputs[0].second), 1e-4 * outputs[0].second.abs().max().item<double>());
+  const auto direct_parameters = direct->named_parameters();
+  for (const auto& p : winograd->named_parameters()) {
+    const auto& expected = direct_parameters[p.key()].grad();
+    ASSERT_TRUE(p.value().grad().defined()) << p.key();
+    EXPECT_LT(max_abs_diff(p.value().grad(), expected), 1e-3 * expected.abs().max().item<double>() + 1e-7) << p.key();
   }
 }
 

@@ -1,9 +1,11 @@
 #include "trig/model/dpt_head.h"
 #include "trig/model/layers.h"
+#include "trig/model/winograd.h"
 
 #include <ATen/ATen.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/linear.h>
+#include <torch/csrc/jit/frontend/tracer.h>
 
 #include <cmath>
 
@@ -109,7 +111,17 @@ at::Tensor add_uv_position_embedding(const at::Tensor& x, int64_t image_width, i
   return out;
 }
 
-ResidualConvUnitImpl::ResidualConvUnitImpl(int64_t features) {
+at::Tensor conv3x3(torch::nn::Conv2d conv, const at::Tensor& x, bool winograd) {
+  const auto& w = conv->weight;
+  constexpr int64_t kMinInChannels = 64, kMinOutChannels = 32;  // trig_bench conv3x3, docs/benchmarks.md
+  if (winograd && !torch::jit::tracer::isTracing() && winograd_conv3x3_applies(x, w) && w.size(1) >= kMinInChannels &&
+      w.size(0) >= kMinOutChannels) {
+    return winograd_conv3x3(x, w, conv->options.bias() ? conv->bias : at::Tensor());
+  }
+  return conv->forward(x);
+}
+
+ResidualConvUnitImpl::ResidualConvUnitImpl(int64_t features, bool winograd) : winograd_(winograd) {
   conv1 = register_module("conv1", conv(features, features, 3, 1, 1));
   conv2 = register_module("conv2", conv(features, features, 3, 1, 1));
 }
@@ -118,16 +130,16 @@ at::Tensor ResidualConvUnitImpl::forward(const at::Tensor& x) {
   // VGGT's nn.ReLU(inplace=True) overwrites x with relu(x) before the skip add, so the skip carries
   // relu(x), not x (vggt.md §7.4).
   const auto r = at::relu(x);
-  auto y = conv1->forward(r);
+  auto y = conv3x3(conv1, r, winograd_);
   y.relu_();
-  y = conv2->forward(y);
+  y = conv3x3(conv2, y, winograd_);
   return y.add_(r);
 }
 
-FeatureFusionBlockImpl::FeatureFusionBlockImpl(int64_t features, bool has_residual) {
+FeatureFusionBlockImpl::FeatureFusionBlockImpl(int64_t features, bool has_residual, bool winograd) {
   out_conv = register_module("out_conv", conv(features, features, 1, 1, 0));
-  if (has_residual) resConfUnit1 = register_module("resConfUnit1", ResidualConvUnit(features));
-  resConfUnit2 = register_module("resConfUnit2", ResidualConvUnit(features));
+  if (has_residual) resConfUnit1 = register_module("resConfUnit1", ResidualConvUnit(features, winograd));
+  resConfUnit2 = register_module("resConfUnit2", ResidualConvUnit(features, winograd));
 }
 
 at::Tensor FeatureFusionBlockImpl::forward(const at::Tensor& x, const at::Tensor& skip, at::IntArrayRef size) {
@@ -143,22 +155,29 @@ at::Tensor FeatureFusionBlockImpl::forward(const at::Tensor& x, const at::Tensor
   return out_conv->forward(out);
 }
 
-DptScratchImpl::DptScratchImpl(const std::vector<int64_t>& in_channels, int64_t features, int64_t output_dim) {
+DptScratchImpl::DptScratchImpl(const std::vector<int64_t>& in_channels, int64_t features, int64_t output_dim,
+                               bool winograd)
+    : winograd_(winograd) {
   TORCH_CHECK(in_channels.size() == 4, "DptScratch: expected 4 input channel counts, got ", in_channels.size());
   layer1_rn = register_module("layer1_rn", conv(in_channels[0], features, 3, 1, 1, /*bias=*/false));
   layer2_rn = register_module("layer2_rn", conv(in_channels[1], features, 3, 1, 1, /*bias=*/false));
   layer3_rn = register_module("layer3_rn", conv(in_channels[2], features, 3, 1, 1, /*bias=*/false));
   layer4_rn = register_module("layer4_rn", conv(in_channels[3], features, 3, 1, 1, /*bias=*/false));
-  refinenet1 = register_module("refinenet1", FeatureFusionBlock(features, true));
-  refinenet2 = register_module("refinenet2", FeatureFusionBlock(features, true));
-  refinenet3 = register_module("refinenet3", FeatureFusionBlock(features, true));
-  refinenet4 = register_module("refinenet4", FeatureFusionBlock(features, false));
+  refinenet1 = register_module("refinenet1", FeatureFusionBlock(features, true, winograd));
+  refinenet2 = register_module("refinenet2", FeatureFusionBlock(features, true, winograd));
+  refinenet3 = register_module("refinenet3", FeatureFusionBlock(features, true, winograd));
+  refinenet4 = register_module("refinenet4", FeatureFusionBlock(features, false, winograd));
   output_conv1 = register_module("output_conv1", conv(features, features / 2, 3, 1, 1));
   constexpr int64_t kHeadFeatures2 = 32;  // fixed in VGGT
+  output_conv2_3x3_ = conv(features / 2, kHeadFeatures2, 3, 1, 1);
+  output_conv2_1x1_ = conv(kHeadFeatures2, output_dim, 1, 1, 0);
   output_conv2 = register_module(
-      "output_conv2", torch::nn::Sequential(conv(features / 2, kHeadFeatures2, 3, 1, 1),
-                                            torch::nn::ReLU(torch::nn::ReLUOptions(/*inplace=*/true)),
-                                            conv(kHeadFeatures2, output_dim, 1, 1, 0)));
+      "output_conv2", torch::nn::Sequential(output_conv2_3x3_, torch::nn::ReLU(torch::nn::ReLUOptions(/*inplace=*/true)),
+                                            output_conv2_1x1_));
+}
+
+at::Tensor DptScratchImpl::output_head(const at::Tensor& x) {
+  return output_conv2_1x1_->forward(conv3x3(output_conv2_3x3_, x, winograd_).relu_());
 }
 
 DptHeadImpl::DptHeadImpl(const DptHeadOptions& o) : options_(o) {
@@ -187,7 +206,7 @@ DptHeadImpl::DptHeadImpl(const DptHeadOptions& o) : options_(o) {
   resize_layers->push_back(resize1_);
   resize_layers->push_back(torch::nn::Identity());  // keeps index 2 (no keys), as in VGGT
   resize_layers->push_back(resize3_);
-  scratch = register_module("scratch", DptScratch(oc, o.features, o.output_dim));
+  scratch = register_module("scratch", DptScratch(oc, o.features, o.output_dim, o.winograd));
 }
 
 std::pair<at::Tensor, at::Tensor> DptHeadImpl::forward(const std::vector<at::Tensor>& layer_tokens, int64_t height,
@@ -266,10 +285,10 @@ std::pair<at::Tensor, at::Tensor> DptHeadImpl::forward_frames(const std::vector<
 
   // Fusion, coarse to fine (VGGT scratch_forward); each level is dropped once fused.
   auto& sc = *scratch;
-  auto l1 = sc.layer1_rn->forward(levels[0]);
-  auto l2 = sc.layer2_rn->forward(levels[1]);
-  auto l3 = sc.layer3_rn->forward(levels[2]);
-  auto l4 = sc.layer4_rn->forward(levels[3]);
+  auto l1 = conv3x3(sc.layer1_rn, levels[0], sc.winograd());
+  auto l2 = conv3x3(sc.layer2_rn, levels[1], sc.winograd());
+  auto l3 = conv3x3(sc.layer3_rn, levels[2], sc.winograd());
+  auto l4 = conv3x3(sc.layer4_rn, levels[3], sc.winograd());
   levels.clear();
   auto out = sc.refinenet4->forward(l4, {}, l3.sizes().slice(2));
   l4.reset();
@@ -279,11 +298,11 @@ std::pair<at::Tensor, at::Tensor> DptHeadImpl::forward_frames(const std::vector<
   l2.reset();
   out = sc.refinenet1->forward(out, l1);
   l1.reset();
-  out = sc.output_conv1->forward(out);
+  out = conv3x3(sc.output_conv1, out, sc.winograd());
 
   out = interpolate_bilinear(out, hp * ps, wp * ps);
   if (options_.pos_embed) add_uv_position_embedding_(out, width, height);
-  out = sc.output_conv2->forward(out);  // [N, output_dim, H', W']
+  out = sc.output_head(out);  // [N, output_dim, H', W']
 
   // activate_head: the last channel is the confidence, the others the values; channels last.
   const int64_t od = options_.output_dim, oh = out.size(2), ow = out.size(3);

@@ -51,13 +51,22 @@ at::Tensor add_uv_position_embedding(const at::Tensor& x, int64_t image_width, i
 // head uses it on fresh conv outputs to avoid one feature-map-sized copy.
 void add_uv_position_embedding_(at::Tensor& x, int64_t image_width, int64_t image_height, double ratio = 0.1);
 
+// A 3×3, stride-1, padding-1 convolution module applied to x: by Winograd F(4×4, 3×3)
+// (trig/model/winograd.h) when `winograd` is set, x and the weight are CPU float32, the layer has
+// at least 64 input and 32 output channels (below that oneDNN's direct convolution is faster here,
+// docs/benchmarks.md) and no TorchScript trace is being recorded; otherwise by the module itself.
+at::Tensor conv3x3(torch::nn::Conv2d conv, const at::Tensor& x, bool winograd);
+
 // Residual conv unit, with the effect of VGGT's in-place ReLU (vggt.md §7.4):
 // relu(x) + conv2(relu(conv1(relu(x)))). The input is not modified. x [N, F, h, w].
 class ResidualConvUnitImpl : public torch::nn::Module {
  public:
-  explicit ResidualConvUnitImpl(int64_t features);
+  explicit ResidualConvUnitImpl(int64_t features, bool winograd = false);
   at::Tensor forward(const at::Tensor& x);
   torch::nn::Conv2d conv1{nullptr}, conv2{nullptr};  // 3×3, padding 1, bias
+
+ private:
+  bool winograd_ = false;
 };
 TORCH_MODULE(ResidualConvUnit);
 
@@ -65,7 +74,7 @@ TORCH_MODULE(ResidualConvUnit);
 // to `size`, or to floor(2h) × floor(2w) when `size` is empty. x, skip [N, F, h, w].
 class FeatureFusionBlockImpl : public torch::nn::Module {
  public:
-  FeatureFusionBlockImpl(int64_t features, bool has_residual);
+  FeatureFusionBlockImpl(int64_t features, bool has_residual, bool winograd = false);
   at::Tensor forward(const at::Tensor& x, const at::Tensor& skip = {}, at::IntArrayRef size = {});
   bool has_residual() const { return !resConfUnit1.is_empty(); }
 
@@ -78,11 +87,19 @@ TORCH_MODULE(FeatureFusionBlock);
 // The official `scratch` container (keys scratch.*).
 class DptScratchImpl : public torch::nn::Module {
  public:
-  DptScratchImpl(const std::vector<int64_t>& in_channels, int64_t features, int64_t output_dim);
+  DptScratchImpl(const std::vector<int64_t>& in_channels, int64_t features, int64_t output_dim, bool winograd = false);
+  // output_conv2 applied to x: [N, features/2, H, W] -> [N, output_dim, H, W].
+  at::Tensor output_head(const at::Tensor& x);
+  bool winograd() const { return winograd_; }
+
   torch::nn::Conv2d layer1_rn{nullptr}, layer2_rn{nullptr}, layer3_rn{nullptr}, layer4_rn{nullptr};  // 3×3, no bias
   FeatureFusionBlock refinenet1{nullptr}, refinenet2{nullptr}, refinenet3{nullptr}, refinenet4{nullptr};
   torch::nn::Conv2d output_conv1{nullptr};     // 3×3, features -> features/2
   torch::nn::Sequential output_conv2{nullptr};  // conv 3×3 -> 32, ReLU, conv 1×1 -> output_dim
+
+ private:
+  bool winograd_ = false;
+  torch::nn::Conv2d output_conv2_3x3_{nullptr}, output_conv2_1x1_{nullptr};  // typed handles into output_conv2
 };
 TORCH_MODULE(DptScratch);
 
@@ -102,6 +119,9 @@ struct DptHeadOptions {
   // them without reordering, the tokens become the first map without a copy, and the outputs are
   // already channels-last. The numbers equal the contiguous path's up to float rounding.
   bool channels_last = true;
+  // The 3×3 stride-1 convolutions by Winograd F(4×4, 3×3) where that is faster (conv3x3 above): the
+  // numbers equal the direct path's up to float rounding (relative RMS ~2e-6 per convolution).
+  bool winograd = true;
 };
 
 class DptHeadImpl : public torch::nn::Module {

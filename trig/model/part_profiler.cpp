@@ -169,6 +169,12 @@ std::unique_ptr<at::ObserverContext> call_enter(const at::RecordFunction& fn) {
     } else {
       call->per_output_pixel = n_weight;
     }
+  } else if (name == "trig::winograd_conv3x3") {
+    // (input [N, C, H, W], weight [K, C, 3, 3]), stride 1 and padding 1: counted as the direct
+    // convolution it replaces, 2·N·|weight|·H·W, so the rate compares with oneDNN's.
+    const auto x = sizes_of(in, 0), w = sizes_of(in, 1);
+    if (x.size() != 4 || w.size() != 4) return nullptr;
+    call->flops = 2.0 * static_cast<double>(x[0]) * product(w, 0, 4) * product(x, 2, 4);
   } else if (name == "aten::convolution_backward") {
     // (grad_output, input, weight, bias_sizes, stride, padding, dilation, transposed, output_padding,
     //  groups, output_mask): the forward count once per requested gradient of input and weight.

@@ -111,6 +111,7 @@ TrigModelImpl::TrigModelImpl(const ModelOptions& o) : options_(o) {
   dpt.intermediate_layer_idx = o.dpt.layers;
   dpt.frames_chunk_size = o.dpt.frames_chunk_size;
   dpt.channels_last = o.dpt.channels_last;
+  dpt.winograd = o.dpt.winograd;
   dpt.checkpoint_activations = o.checkpoint_activations;
   if (o.dpt.points) {
     auto p = dpt;

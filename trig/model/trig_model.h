@@ -79,6 +79,7 @@ struct ModelOptions {
     std::vector<int64_t> layers{4, 11, 17, 23};  // VGGT's intermediate_layer_idx
     int64_t frames_chunk_size = 8;
     bool channels_last = true;  // NHWC feature maps (DptHeadOptions::channels_last; docs/benchmarks.md)
+    bool winograd = true;       // 3×3 convolutions by Winograd F(4×4, 3×3) where faster (DptHeadOptions::winograd)
     template <class V>
     void visit(V&& v) {
       v("depth", depth);
@@ -88,6 +89,7 @@ struct ModelOptions {
       v("layers", layers);
       v("frames_chunk_size", frames_chunk_size);
       v("channels_last", channels_last);
+      v("winograd", winograd);
     }
   } dpt;
 

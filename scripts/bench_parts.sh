@@ -9,8 +9,8 @@
 #   VGGT_DIR=/path/to/vggt bash scripts/bench_parts.sh build [build-1.13]
 #
 # VGGT_DIR is a checkout of github.com/facebookresearch/vggt (the folder holding vggt/). Cases:
-#   medium forward  VGGT mode, embed 384, 8 layers, DINO depth 4, 6 views 294×518 (with DPT channels-last
-#                   on, the default, and off);
+#   medium forward  VGGT mode, embed 384, 8 layers, DINO depth 4, 6 views 294×518 (with the DPT's
+#                   Winograd convolutions on, the default, and off);
 #   tiny train step VGGT mode and TRIG mode, 6 cameras × 2 and × 4 frames at 126×224 (forward + backward
 #                   of a loss on every output, DINO frozen); the official one with its aggregator
 #                   recomputation (train mode, as shipped) and without.
@@ -35,7 +35,7 @@ pair() {
   echo "### medium forward, 6 views 294x518"
   "${bench[@]}" forward "${MEDIUM[@]}" --frames 6 --cameras 1 --height 294 --width 518 --reps 1 --parts
   "${official[@]}" --preset medium --views 6 --height 294 --width 518 --reps 1
-  "${bench[@]}" forward "${MEDIUM[@]}" --set model.dpt.channels_last=false --frames 6 --cameras 1 --height 294 --width 518 --reps 1 --parts
+  "${bench[@]}" forward "${MEDIUM[@]}" --set model.dpt.winograd=false --frames 6 --cameras 1 --height 294 --width 518 --reps 1 --parts
   for frames in 2 4; do
     echo "### tiny training step, 6 cameras x $frames frames, 126x224"
     "${bench[@]}" forward --config configs/model/tiny.yaml "${VGGT_MODE[@]}" --frames "$frames" --cameras 6 --height 126 --width 224 \

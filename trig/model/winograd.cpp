@@ -34,7 +34,7 @@ constexpr double kG[kTile][3] = {{1.0 / 4, 0, 0},
 #else
 #define TRIG_NO_ALIAS_LOOP
 #endif
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__SANITIZE_ADDRESS__) && !defined(TRIG_NO_TARGET_CLONES)
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
 #define TRIG_VECTOR_CLONES __attribute__((target_clones("avx2", "default")))
 #else
 #define TRIG_VECTOR_CLONES

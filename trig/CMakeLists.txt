@@ -40,6 +40,7 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
     target_link_libraries(trig_model PRIVATE ${OpenMP_CXX_LIBRARIES})
   endif()
 endif()
+target_link_libraries(trig_model PRIVATE ${CMAKE_DL_LIBS})  # winograd.cpp looks up OpenBLAS's thread setting
 
 trig_library(trig_data
   SOURCES data/scene.cpp data/prepared.cpp data/synth.cpp data/transforms.cpp data/sampler.cpp data/loader.cpp

@@ -5,6 +5,8 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include <dlfcn.h>
+
 #include <tuple>
 #include <vector>
 
@@ -102,6 +104,16 @@ TEST(Winograd, RejectsWhatItCannotCompute) {
     EXPECT_NE(std::string(e.what()).find("CPU float32"), std::string::npos) << e.what();
   }
   EXPECT_THROW((void)winograd_conv3x3_forward(at::randn({1, 3, 8, 8}), w, at::randn({5})), c10::Error);
+}
+
+TEST(Winograd, LeavesOpenBlasThreadSettingAsItFoundIt) {
+  // Under OpenBLAS (LibTorch 1.13 on Debian) the kernel turns OpenBLAS's own threads off while it
+  // runs; they must be back afterwards, or every later GEMM of the process would run on one thread.
+  const auto get = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
+  if (get == nullptr) GTEST_SKIP() << "OpenBLAS is not loaded (LibTorch with MKL)";
+  const int before = get();
+  (void)winograd_conv3x3_forward(at::randn({2, 16, 12, 12}), at::randn({16, 16, 3, 3}), at::randn({16}));
+  EXPECT_EQ(get(), before);
 }
 
 TEST(Winograd, ThePartProfilerCountsItAsTheDirectConvolution) {

@@ -1,9 +1,12 @@
 #include "trig/model/winograd.h"
 
 #include <ATen/ATen.h>
+#include <ATen/Config.h>
 #include <ATen/Parallel.h>
 #include <ATen/record_function.h>
 #include <torch/csrc/autograd/custom_function.h>
+
+#include <dlfcn.h>
 
 #include <algorithm>
 #include <cstring>
@@ -85,6 +88,37 @@ at::Tensor transform_weight(const at::Tensor& weight) {
   const auto u = at::matmul(gg, weight.reshape({k * c, 9}).to(at::kDouble).t());  // [36, K·C]
   return u.view({kPoints, k, c}).transpose(1, 2).to(at::kFloat).contiguous();
 }
+
+// Each thread below multiplies its own blocks with single-threaded BLAS calls. MKL runs single-
+// threaded inside an OpenMP region by itself; OpenBLAS's pthreads build (Debian's, under LibTorch
+// 1.13) does not, and serialises calls made from several threads at once, which halved the
+// kernel's speed there (trig_bench conv3x3: 0.142 s against 0.083 s with OPENBLAS_NUM_THREADS=1).
+// So, where OpenBLAS is loaded, its threads are turned off for the duration of the kernel.
+class SingleThreadedBlas {
+ public:
+  SingleThreadedBlas() {
+#if !AT_MKL_ENABLED()
+    static const auto get = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
+    static const auto set = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
+    if (get != nullptr && set != nullptr && at::get_num_threads() > 1) {
+      saved_ = get();
+      if (saved_ > 1) {
+        set(1);
+        restore_ = set;
+      }
+    }
+#endif
+  }
+  ~SingleThreadedBlas() {
+    if (restore_ != nullptr) restore_(saved_);
+  }
+  SingleThreadedBlas(const SingleThreadedBlas&) = delete;
+  SingleThreadedBlas& operator=(const SingleThreadedBlas&) = delete;
+
+ private:
+  int saved_ = 1;
+  void (*restore_)(int) = nullptr;
+};
 
 // Tiles per block: enough for the 36 products to run near the machine's matrix rate (M >= 128 rows;
 // docs/benchmarks.md), and the same number of blocks for every thread.
@@ -173,6 +207,7 @@ at::Tensor winograd_conv3x3_forward(const at::Tensor& input, const at::Tensor& w
   float* yp = y.data_ptr<float>();
 
   // Each thread takes whole blocks: transform a block's input tiles, multiply, transform back.
+  const SingleThreadedBlas single_threaded_blas;
   at::parallel_for(0, blocks, 1, [&](int64_t first, int64_t last) {
     // The products below are part of this call: the profiler must not see them as calls of their own.
     at::RecordFunctionGuard no_record(false);

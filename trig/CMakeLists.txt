@@ -29,15 +29,22 @@ trig_library(trig_model
   PUBLIC_LIBS trig_io)
 
 # at::parallel_for is a header template over OpenMP: without OpenMP the Winograd kernel would run on
-# one thread. GCC's libgomp is the runtime LibTorch itself uses (the wheel ships libgomp.so.1, found
-# first through the same RUNPATH), so the kernel joins LibTorch's thread pool, not a second one.
+# one thread. The kernel must join LibTorch's own OpenMP runtime, not start a second one, so it links
+# the libgomp that LibTorch ships where there is one (the PyPI wheel's libgomp.so.1, the official
+# zip's hashed libgomp-*.so.1), else the compiler's (Debian's LibTorch uses the system libgomp).
 # Other compilers build it without OpenMP, serially.
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   find_package(OpenMP COMPONENTS CXX)
   if(OpenMP_CXX_FOUND)
     separate_arguments(trig_openmp_flags UNIX_COMMAND "${OpenMP_CXX_FLAGS}")
     set_source_files_properties(model/winograd.cpp PROPERTIES COMPILE_OPTIONS "${trig_openmp_flags}")
-    target_link_libraries(trig_model PRIVATE ${OpenMP_CXX_LIBRARIES})
+    file(GLOB trig_torch_gomp "${TORCH_INSTALL_PREFIX}/lib/libgomp*.so*")
+    if(trig_torch_gomp)
+      list(GET trig_torch_gomp 0 trig_torch_gomp)
+      target_link_libraries(trig_model PRIVATE "${trig_torch_gomp}" Threads::Threads)
+    else()
+      target_link_libraries(trig_model PRIVATE ${OpenMP_CXX_LIBRARIES})
+    endif()
   endif()
 endif()
 target_link_libraries(trig_model PRIVATE ${CMAKE_DL_LIBS})  # winograd.cpp looks up OpenBLAS's thread setting

@@ -60,7 +60,9 @@ TRIG_VECTOR_CLONES void input_transform_1d(const float* __restrict__ d, int64_t 
   }
 }
 
-// One 1-D output transform o = Aᵀ m (+ bias) of six vectors m_i = m + i·ms into four o_i = o + i·os.
+// One 1-D output transform o = Aᵀ m + bias of six vectors m_i = m + i·ms into four o_i = o + i·os.
+// `bias` is never null (zeros where there is none): a conditional load here became a masked vector
+// load, which took 86 % of this function's time on the AMD EPYC of docs/benchmarks.md.
 TRIG_VECTOR_CLONES void output_transform_1d(const float* __restrict__ m, int64_t ms, float* __restrict__ o, int64_t os,
                                             int64_t channels, const float* __restrict__ bias) {
   const float *m0 = m, *m1 = m + ms, *m2 = m + 2 * ms, *m3 = m + 3 * ms, *m4 = m + 4 * ms, *m5 = m + 5 * ms;
@@ -68,7 +70,7 @@ TRIG_VECTOR_CLONES void output_transform_1d(const float* __restrict__ m, int64_t
   TRIG_NO_ALIAS_LOOP  // the four outputs are disjoint runs
   for (int64_t c = 0; c < channels; ++c) {
     const float p = m1[c] + m2[c], q = m1[c] - m2[c], r = m3[c] + m4[c], s = m3[c] - m4[c];
-    const float b = bias == nullptr ? 0.0f : bias[c];
+    const float b = bias[c];
     o0[c] = m0[c] + p + r + b;
     o1[c] = q + 2.0f * s + b;
     o2[c] = p + 4.0f * r + b;
@@ -203,7 +205,8 @@ at::Tensor winograd_conv3x3_forward(const at::Tensor& input, const at::Tensor& w
   const int64_t block = tiles_per_block_for(tiles, tiles_per_block);
   const int64_t blocks = (tiles + block - 1) / block;
   const float* xp = x.data_ptr<float>();
-  const float* bp = bias.defined() ? b.data_ptr<float>() : nullptr;
+  const std::vector<float> zeros(k, 0.0f);
+  const float* bp = bias.defined() ? b.data_ptr<float>() : zeros.data();
   float* yp = y.data_ptr<float>();
 
   // Each thread takes whole blocks: transform a block's input tiles, multiply, transform back.
@@ -259,7 +262,7 @@ at::Tensor winograd_conv3x3_forward(const at::Tensor& input, const at::Tensor& w
         const int64_t id = t0 + t, img = id / (tiles_h * tiles_w), ty = (id / tiles_w) % tiles_h, tx = id % tiles_w;
         const float* mt = mp + t * kPoints * k;
         for (int col = 0; col < kTile; ++col)
-          output_transform_1d(mt + col * k, kTile * k, out.data() + col * k, kTile * k, k, nullptr);
+          output_transform_1d(mt + col * k, kTile * k, out.data() + col * k, kTile * k, k, zeros.data());
         const int64_t oy = ty * kOut, ox = tx * kOut;
         if (oy + kOut <= h && ox + kOut <= w) {  // a whole tile: straight into the output
           for (int r = 0; r < kOut; ++r)

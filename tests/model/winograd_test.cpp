@@ -46,7 +46,7 @@ TEST(Winograd, MatchesTheDirectConvolutionOnAwkwardShapes) {
     const auto reference = reference_conv(x, weight, bias);
     const auto [worst, rms] = relative_errors(y, reference);
     const auto [direct_worst, direct_rms] = relative_errors(at::conv2d(x, weight, bias, 1, 1), reference);
-    // Measured: worst ≤ 8e-6, RMS ≤ 2e-6 (direct: 3e-6 / 1e-6). A wrong transform entry is O(1).
+    // Measured: worst ≤ 1.4e-5, RMS ≤ 2e-6 (direct: 3e-6 / 1e-6). A wrong transform entry is O(1).
     EXPECT_LT(worst, 3e-5) << n << "x" << c << "x" << h << "x" << w << " -> " << k << " (direct " << direct_worst << ")";
     EXPECT_LT(rms, 1e-5) << n << "x" << c << "x" << h << "x" << w << " -> " << k << " (direct " << direct_rms << ")";
   }

@@ -11,6 +11,7 @@
 // Each prints one line: key=value pairs (seconds, peak_rss_mb, gflops, ...).
 
 #include <ATen/ATen.h>
+#include <c10/core/InferenceMode.h>
 #include <spdlog/spdlog.h>
 #include <sys/resource.h>
 
@@ -124,6 +125,8 @@ int main(int argc, char** argv) {
   loader->add_flag("--full-decode", full_decode, "Decode JPEGs at full size (resize.reduced_decode = false)");
   bool backward = false;
   forward->add_flag("--backward", backward, "Time a training step instead: forward + backward of a loss on every output");
+  bool inference_mode = false;
+  forward->add_flag("--inference-mode", inference_mode, "Run the forward under c10::InferenceMode instead of no-grad");
   bool bf16 = false;
   forward->add_flag("--bf16", bf16, "Run under bf16 autocast (CUDA only)");
   bool parts = false;
@@ -165,7 +168,12 @@ int main(int argc, char** argv) {
       return 0;
     }
     c10::optional<at::NoGradGuard> no_grad;
-    if (!backward) no_grad.emplace();
+    c10::optional<c10::InferenceMode> inference;
+    if (!backward && inference_mode) {
+      inference.emplace();
+    } else if (!backward) {
+      no_grad.emplace();
+    }
     if (sgemm->parsed()) {
       std::printf("case=sgemm threads=%d gflops=%.1f\n", at::get_num_threads(), sgemm_gflops());
       return 0;

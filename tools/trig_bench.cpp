@@ -133,7 +133,8 @@ int main(int argc, char** argv) {
   forward->add_flag("--parts", parts, "Per part (dino, aggregator, camera_head, depth_head, point_head, backward): time, "
                                       "FLOPs counted from the shapes (one untimed pass first), GFLOP/s and % of sgemm");
   auto* conv3x3 = app.add_subcommand("conv3x3", "One 3×3 stride-1 convolution: oneDNN direct (NCHW and channels-last) "
-                                                "against Winograd F(4×4, 3×3); the rates count the direct FLOPs");
+                                                "against Winograd F(4×4, 3×3), and oneDNN's backward (input, weight "
+                                                "and bias gradients); the rates count the direct FLOPs");
   int64_t conv_batch = 6, conv_in = 256, conv_out = 256, conv_height = 84, conv_width = 148, conv_block = 0;
   conv3x3->add_option("--batch", conv_batch, "N");
   conv3x3->add_option("--in", conv_in, "Input channels");
@@ -197,20 +198,37 @@ int main(int argc, char** argv) {
       };
       const double sgemm_rate = sgemm_gflops();
       const auto reference = at::conv2d(x.to(at::kDouble), w.to(at::kDouble), b.to(at::kDouble), 1, 1);
-      const auto error = [&](const at::Tensor& y) {
-        return ((y.to(at::kDouble) - reference).abs().max() / reference.abs().max()).item<double>();
+      // The backward of a loss whose gradient is g: the input's, weight's and bias's gradients.
+      const auto g = at::randn({conv_batch, conv_out, conv_height, conv_width}).contiguous(at::MemoryFormat::ChannelsLast);
+      const std::vector<int64_t> bias_sizes{conv_out};
+      const auto direct_backward = [&](const at::Tensor& gx, const at::Tensor& xx, const at::Tensor& ww) {
+        return at::convolution_backward(gx, xx, ww, bias_sizes, {1, 1}, {1, 1}, {1, 1}, false, {0, 0}, 1,
+                                        {true, true, true});
+      };
+      const auto reference_grad = std::get<0>(direct_backward(g.to(at::kDouble), x.to(at::kDouble), w.to(at::kDouble)));
+      const auto error = [](const at::Tensor& y, const at::Tensor& ref) {
+        return ((y.to(at::kDouble) - ref).abs().max() / ref.abs().max()).item<double>();
       };
       std::printf("case=conv3x3 name=sgemm gflops=%.1f threads=%d\n", sgemm_rate, at::get_num_threads());
-      const std::vector<std::pair<std::string, std::function<at::Tensor()>>> runs{
-          {"direct_nchw", [&] { return at::conv2d(x, w, b, 1, 1); }},
-          {"direct_channels_last", [&] { return at::conv2d(x_last, w_last, b, 1, 1); }},
-          {"winograd", [&] { return trig::model::winograd_conv3x3_forward(x_last, w, b, conv_block); }}};
-      for (const auto& [name, run] : runs) {
-        const double secs = best_of(run);
+      struct Run {
+        std::string name;
+        std::function<at::Tensor()> run;  // returns the output (forward) or the input's gradient (backward)
+        const at::Tensor* reference;
+        double passes;                    // in units of the forward's FLOPs
+      };
+      const std::vector<Run> runs{
+          {"direct_nchw", [&] { return at::conv2d(x, w, b, 1, 1); }, &reference, 1},
+          {"direct_channels_last", [&] { return at::conv2d(x_last, w_last, b, 1, 1); }, &reference, 1},
+          {"winograd", [&] { return trig::model::winograd_conv3x3_forward(x_last, w, b, conv_block); }, &reference, 1},
+          {"backward_direct_channels_last", [&] { return std::get<0>(direct_backward(g, x_last, w_last)); },
+           &reference_grad, 2}};
+      for (const auto& r : runs) {
+        const double secs = best_of(r.run);
+        const double flop = gflop * r.passes;
         std::printf("case=conv3x3 name=%s batch=%ld in=%ld out=%ld height=%ld width=%ld seconds=%.4f gflop=%.2f "
                     "gflops=%.1f pct_sgemm=%.0f max_rel_error=%.2e\n",
-                    name.c_str(), conv_batch, conv_in, conv_out, conv_height, conv_width, secs, gflop, gflop / secs,
-                    100.0 * gflop / secs / sgemm_rate, error(run()));
+                    r.name.c_str(), conv_batch, conv_in, conv_out, conv_height, conv_width, secs, flop, flop / secs,
+                    100.0 * flop / secs / sgemm_rate, error(r.run(), *r.reference));
       }
       return 0;
     }

@@ -69,19 +69,26 @@ TEST(Winograd, BlockSizeAndInputLayoutDoNotChangeTheResult) {
 
 TEST(Winograd, GradientsAreThoseOfTheDirectConvolution) {
   at::manual_seed(2);
-  const auto x0 = at::randn({2, 12, 9, 10}), w0 = at::randn({8, 12, 3, 3}) * 0.2, b0 = at::randn({8});
-  const auto probe = at::randn({2, 8, 9, 10});
-  auto grads = [&](bool winograd) {
-    auto x = x0.clone().requires_grad_(true), w = w0.clone().requires_grad_(true), b = b0.clone().requires_grad_(true);
-    const auto y = winograd ? winograd_conv3x3(x, w, b) : at::conv2d(x, w, b, 1, 1);
-    (y * probe).sum().backward();
-    return std::vector<at::Tensor>{x.grad(), w.grad(), b.grad()};
-  };
-  const auto expected = grads(false), got = grads(true);
-  for (size_t i = 0; i < 3; ++i) {
-    ASSERT_TRUE(got[i].defined()) << i;
-    EXPECT_TRUE(at::allclose(got[i], expected[i], 1e-5, 1e-5)) << "gradient " << i;
+  for (const auto& [c, k] : std::vector<std::pair<int64_t, int64_t>>{{12, 8}, {32, 64}}) {
+    const auto x0 = at::randn({2, c, 9, 10}), w0 = at::randn({k, c, 3, 3}) * 0.2, b0 = at::randn({k});
+    const auto probe = at::randn({2, k, 9, 10});
+    auto grads = [&](bool winograd) {
+      auto x = x0.clone().requires_grad_(true), w = w0.clone().requires_grad_(true), b = b0.clone().requires_grad_(true);
+      const auto y = winograd ? winograd_conv3x3(x, w, b) : at::conv2d(x, w, b, 1, 1);
+      (y * probe).sum().backward();
+      return std::vector<at::Tensor>{x.grad(), w.grad(), b.grad()};
+    };
+    const auto expected = grads(false), got = grads(true);
+    for (size_t i = 0; i < 3; ++i) {
+      ASSERT_TRUE(got[i].defined()) << i;
+      const double scale = expected[i].abs().max().item<double>();
+      EXPECT_LT((got[i] - expected[i]).abs().max().item<double>(), 3e-5 * scale) << c << " -> " << k << ", gradient " << i;
+    }
   }
+  EXPECT_TRUE(winograd_conv3x3_pays_off(64, 32));
+  EXPECT_FALSE(winograd_conv3x3_pays_off(32, 64));
+  at::manual_seed(3);
+  const auto x0 = at::randn({2, 12, 9, 10}), w0 = at::randn({8, 12, 3, 3}) * 0.2;
   // Without a bias, and with the weight frozen: only the input's gradient is formed.
   auto x = x0.clone().requires_grad_(true);
   winograd_conv3x3(x, w0, {}).sum().backward();

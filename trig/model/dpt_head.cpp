@@ -113,9 +113,8 @@ at::Tensor add_uv_position_embedding(const at::Tensor& x, int64_t image_width, i
 
 at::Tensor conv3x3(torch::nn::Conv2d conv, const at::Tensor& x, bool winograd) {
   const auto& w = conv->weight;
-  constexpr int64_t kMinInChannels = 64, kMinOutChannels = 32;  // trig_bench conv3x3, docs/benchmarks.md
-  if (winograd && !torch::jit::tracer::isTracing() && winograd_conv3x3_applies(x, w) && w.size(1) >= kMinInChannels &&
-      w.size(0) >= kMinOutChannels) {
+  if (winograd && !torch::jit::tracer::isTracing() && winograd_conv3x3_applies(x, w) &&
+      winograd_conv3x3_pays_off(w.size(1), w.size(0))) {
     return winograd_conv3x3(x, w, conv->options.bias() ? conv->bias : at::Tensor());
   }
   return conv->forward(x);

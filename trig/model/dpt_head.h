@@ -52,9 +52,9 @@ at::Tensor add_uv_position_embedding(const at::Tensor& x, int64_t image_width, i
 void add_uv_position_embedding_(at::Tensor& x, int64_t image_width, int64_t image_height, double ratio = 0.1);
 
 // A 3×3, stride-1, padding-1 convolution module applied to x: by Winograd F(4×4, 3×3)
-// (trig/model/winograd.h) when `winograd` is set, x and the weight are CPU float32, the layer has
-// at least 64 input and 32 output channels (below that oneDNN's direct convolution is faster here,
-// docs/benchmarks.md) and no TorchScript trace is being recorded; otherwise by the module itself.
+// (trig/model/winograd.h) when `winograd` is set, x and the weight are CPU float32, the channel
+// counts are those where it pays off (winograd_conv3x3_pays_off: from 64 in and 32 out) and no
+// TorchScript trace is being recorded; otherwise by the module itself.
 at::Tensor conv3x3(torch::nn::Conv2d conv, const at::Tensor& x, bool winograd);
 
 // Residual conv unit, with the effect of VGGT's in-place ReLU (vggt.md §7.4):

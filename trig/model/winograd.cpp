@@ -134,8 +134,8 @@ int64_t tiles_per_block_for(int64_t tiles, int64_t requested) {
 }
 
 // The backward of both autograd functions below: ATen's gradients of the direct convolution.
-torch::autograd::variable_list direct_backward(torch::autograd::AutogradContext* ctx, const at::Tensor& grad,
-                                               bool has_bias) {
+torch::autograd::variable_list backward_of(torch::autograd::AutogradContext* ctx, const at::Tensor& grad,
+                                           bool has_bias) {
   const auto saved = ctx->get_saved_variables();
   const auto& input = saved[0];
   const auto& weight = saved[1];
@@ -157,7 +157,7 @@ struct WinogradConv3x3WithBias : public torch::autograd::Function<WinogradConv3x
   }
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grads) {
-    return direct_backward(ctx, grads[0], /*has_bias=*/true);
+    return backward_of(ctx, grads[0], /*has_bias=*/true);
   }
 };
 
@@ -168,7 +168,7 @@ struct WinogradConv3x3WithoutBias : public torch::autograd::Function<WinogradCon
   }
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grads) {
-    return direct_backward(ctx, grads[0], /*has_bias=*/false);
+    return backward_of(ctx, grads[0], /*has_bias=*/false);
   }
 };
 
@@ -178,6 +178,10 @@ bool winograd_conv3x3_applies(const at::Tensor& input, const at::Tensor& weight)
   return input.defined() && weight.defined() && input.device().is_cpu() && weight.device().is_cpu() &&
          input.scalar_type() == at::kFloat && weight.scalar_type() == at::kFloat && input.dim() == 4 &&
          weight.dim() == 4 && weight.size(2) == 3 && weight.size(3) == 3 && input.size(1) == weight.size(1);
+}
+
+bool winograd_conv3x3_pays_off(int64_t in_channels, int64_t out_channels) {
+  return in_channels >= 64 && out_channels >= 32;
 }
 
 at::Tensor winograd_conv3x3_forward(const at::Tensor& input, const at::Tensor& weight, const at::Tensor& bias,

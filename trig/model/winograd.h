@@ -17,9 +17,16 @@ namespace trig::model {
 // Whether winograd_conv3x3 computes this convolution: CPU float32 input and weight, weight [K, C, 3, 3].
 bool winograd_conv3x3_applies(const at::Tensor& input, const at::Tensor& weight);
 
-// The convolution, differentiable in input, weight and bias: the backward is ATen's
-// convolution_backward of the same direct convolution (it needs no transformed weights).
+// Whether Winograd beats oneDNN's direct convolution at these channel counts on the CPUs measured
+// (trig_bench conv3x3, docs/benchmarks.md run 4): from 64 input and 32 output channels. Below that
+// the transforms cost more than the products they save.
+bool winograd_conv3x3_pays_off(int64_t in_channels, int64_t out_channels);
+
+// The convolution, differentiable in input, weight and bias. The backward is ATen's
+// convolution_backward of the same direct convolution. (The input's gradient is itself a 3×3
+// convolution, but routing it through Winograd made the backward slower: docs/benchmarks.md run 4.)
 at::Tensor winograd_conv3x3(const at::Tensor& input, const at::Tensor& weight, const at::Tensor& bias);
+
 
 // The forward kernel alone (no autograd), for tests and benchmarks. `tiles_per_block`: output tiles
 // transformed and multiplied together by one thread (<= 0: the default).

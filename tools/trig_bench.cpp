@@ -136,11 +136,11 @@ int main(int argc, char** argv) {
                                                 "against Winograd F(4×4, 3×3), and oneDNN's backward (input, weight "
                                                 "and bias gradients); the rates count the direct FLOPs");
   int64_t conv_batch = 6, conv_in = 256, conv_out = 256, conv_height = 84, conv_width = 148, conv_block = 0;
-  conv3x3->add_option("--batch", conv_batch, "N");
-  conv3x3->add_option("--in", conv_in, "Input channels");
-  conv3x3->add_option("--out", conv_out, "Output channels");
-  conv3x3->add_option("--height", conv_height, "Feature map height");
-  conv3x3->add_option("--width", conv_width, "Feature map width");
+  conv3x3->add_option("--batch", conv_batch, "N")->check(CLI::PositiveNumber);
+  conv3x3->add_option("--in", conv_in, "Input channels")->check(CLI::PositiveNumber);
+  conv3x3->add_option("--out", conv_out, "Output channels")->check(CLI::PositiveNumber);
+  conv3x3->add_option("--height", conv_height, "Feature map height")->check(CLI::PositiveNumber);
+  conv3x3->add_option("--width", conv_width, "Feature map width")->check(CLI::PositiveNumber);
   conv3x3->add_option("--block", conv_block, "Winograd tiles per block (0: the default)");
   conv3x3->add_option("--reps", reps, "Timed repetitions (the best is reported; one warm-up run first)");
   auto* allreduce = app.add_subcommand("allreduce", "All-reduce through the project's communicator: one rank (NCCL on CUDA) "

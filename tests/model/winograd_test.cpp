@@ -56,9 +56,14 @@ TEST(Winograd, BlockSizeAndInputLayoutDoNotChangeTheResult) {
   at::manual_seed(1);
   const auto x = at::randn({2, 24, 11, 14}), weight = at::randn({20, 24, 3, 3}) * 0.1, bias = at::randn({20});
   const auto y = winograd_conv3x3_forward(x, weight, bias);
-  // Blocks of 1 and 7 tiles (the image has 2·3·4 = 24), and the last block partial.
+  // Blocks of 1 and 7 tiles (the image has 2·3·4 = 24), and the last block partial. The block size is
+  // the products' row count, for which BLAS may pick another kernel and summation order: MKL on an
+  // AVX-512 Xeon differs by 2.5e-6 of the largest output at one tile per block. A tile misplaced
+  // between blocks is off by O(1).
+  const double scale = y.abs().max().item<double>();
   for (int64_t block : {1, 7, 24, 1000}) {
-    EXPECT_TRUE(at::allclose(winograd_conv3x3_forward(x, weight, bias, block), y, 1e-5, 1e-5)) << block;
+    const double worst = (winograd_conv3x3_forward(x, weight, bias, block) - y).abs().max().item<double>();
+    EXPECT_LT(worst, 1e-5 * scale) << "block " << block;
   }
   EXPECT_TRUE(at::equal(winograd_conv3x3_forward(x.contiguous(at::MemoryFormat::ChannelsLast), weight, bias), y));
   // A strided view (every other column of a wider map) is read through its strides.

@@ -3,8 +3,12 @@
 #include <gtest/gtest.h>
 #include <torch/version.h>
 
+#include <sys/resource.h>
+
 #include <cstdio>
+#include <cstdlib>
 #include <string>
+#include <vector>
 
 #include "trig/core/compat.h"
 #include "trig/core/error.h"
@@ -34,6 +38,55 @@ TEST(Runtime, DeviceParsing) {
     }
   }
   EXPECT_NE(runtime_summary().find("LibTorch"), std::string::npos);
+}
+
+// Minor page faults taken by one round of a step-like pattern: tensors of 3 to 96 MiB with small ones
+// between them, all filled, then all freed. The first two rounds warm the heap.
+long faults_of_a_round() {
+  auto round = [] {
+    std::vector<at::Tensor> live;
+    for (const int64_t mib : {40, 3, 96, 8, 64, 33}) {
+      live.push_back(at::empty({mib << 18}, at::kFloat).fill_(1.0f));
+      live.push_back(at::empty({100}, at::kFloat).fill_(0.0f));
+    }
+  };
+  round();
+  round();
+  rusage before{}, after{};
+  getrusage(RUSAGE_SELF, &before);
+  round();
+  getrusage(RUSAGE_SELF, &after);
+  return after.ru_minflt - before.ru_minflt;
+}
+
+// ctest runs each test in its own process, so the heap is glibc's default when this starts.
+TEST(Runtime, KeptFreedMemoryIsReusedWithoutPageFaults) {
+#if !defined(__GLIBC__)
+  GTEST_SKIP() << "the heap policy applies to glibc's malloc only";
+#else
+  constexpr long kPages = (244l << 20) / 4096;  // the round's tensors
+  // The user's own malloc tunables rule.
+  setenv("MALLOC_TOP_PAD_", "0", 1);
+  EXPECT_FALSE(keep_freed_memory());
+  unsetenv("MALLOC_TOP_PAD_");
+  if (const char* t = std::getenv("GLIBC_TUNABLES"); t != nullptr && std::string(t).find("glibc.malloc.") != std::string::npos) {
+    GTEST_SKIP() << "GLIBC_TUNABLES sets malloc tunables: the process keeps them";
+  }
+  EXPECT_NE(runtime_summary().find("freed memory returned to the OS"), std::string::npos) << runtime_summary();
+  // glibc's default: the blocks above its mmap threshold (32 MiB at most) are mapped afresh.
+  const long returned = faults_of_a_round();
+  if (returned < kPages / 8) {
+    GTEST_SKIP() << "fresh mappings fault in " << returned << " times for " << kPages
+                 << " pages here (transparent huge pages?): the two policies cannot be told apart";
+  }
+  EXPECT_GT(returned, kPages / 2);
+  init_runtime({0, "cpu", /*keep_freed_memory=*/true});
+  EXPECT_TRUE(keep_freed_memory());
+  const long kept = faults_of_a_round();
+  EXPECT_LT(kept, kPages / 100) << "freed memory returned to the OS: " << kept << " faults, " << returned
+                                << " under glibc's default";
+  EXPECT_NE(runtime_summary().find("freed memory kept in the heap"), std::string::npos) << runtime_summary();
+#endif
 }
 
 TEST(Compat, VersionMacroMatchesHeader) {

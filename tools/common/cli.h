@@ -1,6 +1,7 @@
 #pragma once
 // The one CLI layer shared by every tool: common flags (--threads, --device, --log-level,
-// --log-file), runtime set-up, and the error boundary at main (one clear line, non-zero exit).
+// --log-file, --keep-freed-memory), runtime set-up, and the error boundary at main (one clear line,
+// non-zero exit).
 
 #include <CLI/CLI.hpp>
 
@@ -16,9 +17,10 @@ struct CommonArgs {
   std::string device = "cpu";
   std::string log_level = "info";
   std::string log_file;
+  bool keep_freed_memory = false;  // --keep-freed-memory (RuntimeOptions::keep_freed_memory)
 };
 
-// Adds --threads, --device, --log-level and --log-file to `app`.
+// Adds --threads, --device, --log-level, --log-file and --keep-freed-memory to `app`.
 void add_common_options(CLI::App& app, CommonArgs& args);
 
 // Parses argv, sets up logging and the runtime, then calls `body(device)`. Every exception is caught

@@ -5,7 +5,14 @@
 #include <ATen/detail/CUDAHooksInterface.h>
 #include <torch/version.h>
 
+#include <climits>
+#include <cstdlib>
+#include <cstring>
 #include <thread>
+
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include "trig/core/error.h"
 
@@ -34,10 +41,35 @@ c10::Device parse_device(const std::string& name) {
   return device;
 }
 
+namespace {
+bool freed_memory_kept = false;
+
+bool user_tuned_malloc() {
+  const char* tunables = std::getenv("GLIBC_TUNABLES");
+  if (tunables != nullptr && std::strstr(tunables, "glibc.malloc.") != nullptr) return true;
+  for (const char* name : {"MALLOC_MMAP_MAX_", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_"}) {
+    if (std::getenv(name) != nullptr) return true;
+  }
+  return false;
+}
+}  // namespace
+
+bool keep_freed_memory() {
+#if defined(__GLIBC__)
+  if (freed_memory_kept) return true;
+  if (user_tuned_malloc()) return false;
+  freed_memory_kept = mallopt(M_MMAP_MAX, 0) == 1 && mallopt(M_TRIM_THRESHOLD, INT_MAX) == 1;
+  return freed_memory_kept;
+#else
+  return false;
+#endif
+}
+
 c10::Device init_runtime(const RuntimeOptions& options) {
   TRIG_CHECK(options.threads >= 0, "", "threads", "must be >= 0 (0 = all cores), got ", options.threads);
   const int threads = options.threads == 0 ? hardware_threads() : options.threads;
   at::set_num_threads(threads);
+  if (options.keep_freed_memory) keep_freed_memory();
   return parse_device(options.device);
 }
 
@@ -53,7 +85,8 @@ std::string runtime_summary() {
   const std::string build = torch_built_with_cuda() ? "CUDA " + torch_cuda_runtime_version() + " build" : "CPU build";
   std::string s = std::string("LibTorch ") + TORCH_VERSION + " (" + build + "), " +
                   std::to_string(at::get_num_threads()) + " intra-op thread(s), " +
-                  std::to_string(at::hasCUDA() ? at::detail::getCUDAHooks().getNumGPUs() : 0) + " visible GPU(s)";
+                  std::to_string(at::hasCUDA() ? at::detail::getCUDAHooks().getNumGPUs() : 0) + " visible GPU(s), freed memory " +
+                  (freed_memory_kept ? "kept in the heap" : "returned to the OS (the allocator's default)");
   return s;
 }
 

@@ -1,6 +1,7 @@
 #pragma once
-// Process-wide runtime set-up: intra-op threads and the compute device. LibTorch defaults to a
-// single intra-op thread on these machines (DESIGN §3), so every tool sets threads explicitly.
+// Process-wide runtime set-up: intra-op threads, the heap's policy for freed memory and the compute
+// device. LibTorch defaults to a single intra-op thread on these machines (DESIGN §3), so every tool
+// sets threads explicitly.
 
 #include <c10/core/Device.h>
 
@@ -11,6 +12,9 @@ namespace trig {
 struct RuntimeOptions {
   int threads = 0;             // intra-op threads; 0 = all hardware threads
   std::string device = "cpu";  // cpu | cuda | cuda:N
+  // Keep the memory LibTorch frees in the process's heap for the next tensor instead of handing it
+  // back to the OS (keep_freed_memory). Off by default: it trades peak memory for system time.
+  bool keep_freed_memory = false;
 };
 
 // Number of hardware threads (>= 1).
@@ -20,10 +24,22 @@ int hardware_threads();
 // LibTorch build has no CUDA or no such GPU.
 c10::Device parse_device(const std::string& name);
 
-// Applies the thread count (0 = hardware_threads()) and validates the device; returns the device.
+// glibc's malloc serves blocks above its mmap threshold (at most 32 MiB) from fresh mappings and
+// unmaps them on free, and trims the heap's free top: every large CPU tensor then costs page faults
+// and the kernel's zeroing of its pages, on every step. This turns both off (mallopt M_MMAP_MAX = 0,
+// M_TRIM_THRESHOLD = INT_MAX), so that freed memory is reused in place. Measured (docs/benchmarks.md,
+// "Heap policy"): the medium forward's process takes 7x fewer page faults and a fifth of the system
+// time, at +22 % peak RSS, but its wall time moved within the machine's drift; the `tiny` training
+// step was 5-20 % faster at +1 % peak RSS. Process-wide and irreversible. Returns whether it is in
+// effect: false where it does not apply (not glibc, or the user set glibc's own malloc tunables in
+// GLIBC_TUNABLES or MALLOC_*_ variables, which are left to rule).
+bool keep_freed_memory();
+
+// Applies the thread count (0 = hardware_threads()) and the heap policy, and validates the device;
+// returns the device.
 c10::Device init_runtime(const RuntimeOptions& options);
 
-// One line: LibTorch version, threads, CUDA availability, BLAS.
+// One line: LibTorch version, threads, CUDA availability, whether freed memory is kept.
 std::string runtime_summary();
 
 // Whether this LibTorch was built with CUDA (true for a CUDA build even where no GPU is visible), and

@@ -69,10 +69,12 @@ TEST(Runtime, KeptFreedMemoryIsReusedWithoutPageFaults) {
   setenv("MALLOC_TOP_PAD_", "0", 1);
   EXPECT_FALSE(keep_freed_memory());
   unsetenv("MALLOC_TOP_PAD_");
-  if (const char* t = std::getenv("GLIBC_TUNABLES"); t != nullptr && std::string(t).find("glibc.malloc.") != std::string::npos) {
+  const char* tunables = std::getenv("GLIBC_TUNABLES");
+  if (tunables != nullptr && std::string(tunables).find("glibc.malloc.") != std::string::npos) {
     GTEST_SKIP() << "GLIBC_TUNABLES sets malloc tunables: the process keeps them";
   }
-  EXPECT_NE(runtime_summary().find("freed memory returned to the OS"), std::string::npos) << runtime_summary();
+  EXPECT_NE(runtime_summary().find("freed memory left to the allocator's own policy"), std::string::npos)
+      << runtime_summary();
   // glibc's default: the blocks above its mmap threshold (32 MiB at most) are mapped afresh.
   const long returned = faults_of_a_round();
   if (returned < kPages / 8) {

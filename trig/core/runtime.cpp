@@ -85,8 +85,8 @@ std::string runtime_summary() {
   const std::string build = torch_built_with_cuda() ? "CUDA " + torch_cuda_runtime_version() + " build" : "CPU build";
   std::string s = std::string("LibTorch ") + TORCH_VERSION + " (" + build + "), " +
                   std::to_string(at::get_num_threads()) + " intra-op thread(s), " +
-                  std::to_string(at::hasCUDA() ? at::detail::getCUDAHooks().getNumGPUs() : 0) + " visible GPU(s), freed memory " +
-                  (freed_memory_kept ? "kept in the heap" : "returned to the OS (the allocator's default)");
+                  std::to_string(at::hasCUDA() ? at::detail::getCUDAHooks().getNumGPUs() : 0) + " visible GPU(s), " +
+                  (freed_memory_kept ? "freed memory kept in the heap" : "freed memory left to the allocator's own policy");
   return s;
 }
 

@@ -24,22 +24,23 @@ int hardware_threads();
 // LibTorch build has no CUDA or no such GPU.
 c10::Device parse_device(const std::string& name);
 
-// glibc's malloc serves blocks above its mmap threshold (at most 32 MiB) from fresh mappings and
-// unmaps them on free, and trims the heap's free top: every large CPU tensor then costs page faults
-// and the kernel's zeroing of its pages, on every step. This turns both off (mallopt M_MMAP_MAX = 0,
-// M_TRIM_THRESHOLD = INT_MAX), so that freed memory is reused in place. Measured (docs/benchmarks.md,
-// "Heap policy"): the medium forward's process takes 7x fewer page faults and a fifth of the system
-// time, at +22 % peak RSS, but its wall time moved within the machine's drift; the `tiny` training
-// step was 5-20 % faster at +1 % peak RSS. Process-wide and irreversible. Returns whether it is in
-// effect: false where it does not apply (not glibc, or the user set glibc's own malloc tunables in
-// GLIBC_TUNABLES or MALLOC_*_ variables, which are left to rule).
+// glibc's malloc serves blocks above its mmap threshold (128 KiB, rising to at most 32 MiB) from
+// fresh mappings and unmaps them on free, and trims the heap's free top: every large CPU tensor then
+// costs page faults and the kernel's zeroing of its pages, on every step. This turns both off
+// (mallopt M_MMAP_MAX = 0, M_TRIM_THRESHOLD = INT_MAX), so that freed memory is reused in place.
+// Measured (docs/benchmarks.md, "Heap policy"): the medium forward's process takes 7x fewer page
+// faults and a fifth of the system time, at +22 % peak RSS, but its wall time moved within the
+// machine's drift; the `tiny` training step was 5-20 % faster at +1 % peak RSS. Process-wide and
+// irreversible. Returns whether it is in effect: false where it does not apply (not glibc, or the
+// user set glibc's own malloc tunables in GLIBC_TUNABLES or MALLOC_*_ variables, which are left to
+// rule).
 bool keep_freed_memory();
 
 // Applies the thread count (0 = hardware_threads()) and the heap policy, and validates the device;
 // returns the device.
 c10::Device init_runtime(const RuntimeOptions& options);
 
-// One line: LibTorch version, threads, CUDA availability, whether freed memory is kept.
+// One line: LibTorch version, threads, visible GPUs, whether keep_freed_memory is in effect.
 std::string runtime_summary();
 
 // Whether this LibTorch was built with CUDA (true for a CUDA build even where no GPU is visible), and

@@ -99,29 +99,40 @@ execute_process(COMMAND ${FUZZER} ${options} ${corpora}
                 OUTPUT_FILE ${OUT}/fuzz.log
                 ERROR_FILE ${OUT}/fuzz.log)
 
-file(STRINGS ${OUT}/fuzz.log log)
+# The log is read as one string: file(STRINGS) would make a list of it, and a line with an unbalanced
+# '[' (libFuzzer prints address ranges as "[0x..., 0x...)") merges the rest of the log into one
+# element, so the tail below once showed the log's start and not the report at its end.
+file(READ ${OUT}/fuzz.log log)
 set(executions "?")
+if(log MATCHES "stat::number_of_executed_units: *([0-9]+)")
+  set(executions ${CMAKE_MATCH_1})
+endif()
+string(REGEX MATCHALL "cov: [0-9]+ ft: [0-9]+" coverage_lines "${log}")
 set(coverage "")
-foreach(line IN LISTS log)
-  if(line MATCHES "^stat::number_of_executed_units: *([0-9]+)")
-    set(executions ${CMAKE_MATCH_1})
-  elseif(line MATCHES "(cov: [0-9]+ ft: [0-9]+)")
-    set(coverage "${CMAKE_MATCH_1}")
-  endif()
-endforeach()
+list(POP_BACK coverage_lines coverage)
 file(GLOB findings ${OUT}/findings/*)
 list(LENGTH findings finding_count)
 message(STATUS "fuzz_${CFG_NAME}: ${executions} executions, ${coverage}, ${finding_count} finding(s)")
 
 if(NOT rc STREQUAL "0" OR finding_count GREATER 0)
-  list(LENGTH log lines)
+  # The end of the log holds the report (sanitizer trace, invariant message).
+  string(LENGTH "${log}" log_chars)
   set(first 0)
-  if(lines GREATER 80)
-    math(EXPR first "${lines} - 80")
+  if(log_chars GREATER 8000)
+    math(EXPR first "${log_chars} - 8000")
   endif()
-  list(SUBLIST log ${first} -1 tail)
-  list(JOIN tail "\n" tail)
-  list(JOIN findings "\n  " found)
+  string(SUBSTRING "${log}" ${first} -1 tail)
+  # Each finding of up to 4 KiB is printed as hex, so that one found on a CI machine (random seed) can
+  # be rebuilt anywhere: echo <hex> | xxd -r -p > input, then run the target on it.
+  set(found "")
+  foreach(f IN LISTS findings)
+    file(SIZE ${f} bytes)
+    string(APPEND found "\n  ${f} (${bytes} bytes)")
+    if(bytes LESS_EQUAL 4096)
+      file(READ ${f} hex HEX)
+      string(APPEND found "\n    hex: ${hex}")
+    endif()
+  endforeach()
   message(FATAL_ERROR "fuzz_${CFG_NAME} failed (exit ${rc}); the end of ${OUT}/fuzz.log:\n${tail}\n"
-                      "findings (reproduce with: ${FUZZER} <file>):\n  ${found}")
+                      "findings (reproduce with: ${FUZZER} <file>):${found}")
 endif()

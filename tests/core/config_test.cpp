@@ -66,6 +66,7 @@ std::string error_of(const std::function<void()>& fn) {
   return "<no error>";
 }
 
+
 }  // namespace
 
 TEST(Config, DefaultsWhenEmpty) {
@@ -272,6 +273,49 @@ TEST(Config, NonScalarKeysAreAnError) {
       EXPECT_NE(std::string(e.what()).find("keys must be plain names"), std::string::npos) << e.what();
       EXPECT_NE(std::string(e.what()).find("keys.yaml"), std::string::npos) << e.what();
     }
+  }
+}
+
+// yaml-cpp writes every key as an implicit key, which YAML limits to 1024 characters: a longer one made
+// to_yaml() (saved in every checkpoint) unreadable. Keys are names of at most 256 bytes, no control
+// characters, wherever the map is (maps in lists are copied whole by merge, so they are checked apart).
+TEST(Config, KeysAreShortNamesAndAlwaysReadBack) {
+  const auto expect_error = [](const std::string& text, const std::string& what) {
+    try {
+      Config::from_string(text, "keys.yaml");
+      ADD_FAILURE() << "accepted: " << text.substr(0, 80);
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("keys.yaml"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+  };
+  const std::string long_key(257, 'k');
+  expect_error(long_key + ": 1\n", "a key of 257 bytes");
+  expect_error("data:\n  datasets:\n    - {type: kitti, " + long_key + ": 1}\n", "data.datasets[0]");
+  expect_error("model:\n  \"de\\x01pth\": 1\n", "control character (byte 0x01 at offset 2)");
+  expect_error("model:\n  \"a\\tb\": 1\n", "control character (byte 0x09 at offset 1)");
+  // Invalid UTF-8 would be written back as U+FFFD, 3 bytes a byte: the key would change and grow.
+  expect_error("model:\n  k\xffk: 1\n", "not valid UTF-8 (byte 0xff at offset 1)");
+  expect_error("model:\n  k\xe2\x82: 1\n", "not valid UTF-8");
+  expect_error("model:\n  k\xc0\xafk: 1\n", "overlong form");  // '/'
+  expect_error("model:\n  k\xef\xbf\xbe: 1\n", "noncharacter");  // U+FFFE
+
+  // The longest key, made of characters the emitter escapes or quotes, writes and reads back.
+  std::string key;
+  while (key.size() + 2 <= 256) key += "\xc2\x85";  // U+0085 (NEL), escaped as \N
+  const Config config = Config::from_string("model:\n  \"" + key + "\": [1, 2]\n  \"#: '\\\"\": x\n", "keys.yaml");
+  const std::string text = config.to_yaml();
+  EXPECT_GT(text.size(), 256u);
+  const Config again = Config::from_string(text, "<to_yaml>");
+  EXPECT_EQ(again.to_yaml(), text);
+  EXPECT_TRUE(again.has("model." + key));
+
+  try {
+    Config c;
+    c.set(long_key + "=1");
+    ADD_FAILURE() << "--set accepted a 257-byte key";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("at most 256 bytes"), std::string::npos) << e.what();
   }
 }
 }  // namespace trig

@@ -19,6 +19,58 @@ constexpr int kMaxBaseDepth = 32;
 // so fan-out alone could make the reads exponential in the depth.
 constexpr int kMaxConfigFiles = 256;
 
+// A config's keys are names: valid UTF-8 of at most kMaxKeyBytes bytes, no control characters. YAML
+// limits an implicit key to 1024 characters (YAML 1.2 §7.4) and yaml-cpp's emitter writes every key
+// implicitly, so a longer key made to_yaml() — the text saved in every checkpoint — unreadable (found
+// by fuzz_config_yaml). The emitter escapes C1 controls as up to 6 bytes (so 256 bytes emit as at most
+// 770) and writes U+FFFD, 3 bytes, for each byte of invalid UTF-8, so an invalid key would read back
+// longer than it was.
+constexpr size_t kMaxKeyBytes = 256;
+
+// Why `key` is not a key name, or "" when it is one. Beyond invalid UTF-8, the noncharacters yaml-cpp's
+// emitter replaces (U+FDD0–U+FDEF, U+xxFFFE/F) are refused too.
+std::string key_name_problem(const std::string& key) {
+  if (key.size() > kMaxKeyBytes) {
+    return detail::cat("a key of ", key.size(), " bytes ('", key.substr(0, 40), "...'); keys are names of at most ",
+                       kMaxKeyBytes, " bytes");
+  }
+  const auto at = [&](size_t i, const char* what) {
+    char hex[8];
+    std::snprintf(hex, sizeof hex, "0x%02x", static_cast<unsigned char>(key[i]));
+    return detail::cat("the key '", key, "' ", what, " (byte ", hex, " at offset ", i, "); keys are names");
+  };
+  for (size_t i = 0; i < key.size();) {
+    const auto lead = static_cast<unsigned char>(key[i]);
+    if (lead < 0x80) {
+      if (lead < 0x20 || lead == 0x7f) return at(i, "contains a control character");
+      ++i;
+      continue;
+    }
+    const size_t len = lead >= 0xf0 ? 4 : lead >= 0xe0 ? 3 : lead >= 0xc0 ? 2 : 0;
+    if (len == 0 || lead > 0xf4) return at(i, "is not valid UTF-8");
+    if (i + len > key.size()) return at(i, "is not valid UTF-8 (truncated sequence)");
+    uint32_t cp = lead & (0x7f >> len);
+    for (size_t j = 1; j < len; ++j) {
+      const auto c = static_cast<unsigned char>(key[i + j]);
+      if ((c & 0xc0) != 0x80) return at(i + j, "is not valid UTF-8");
+      cp = cp << 6 | (c & 0x3f);
+    }
+    constexpr uint32_t kMinCodePoint[] = {0, 0, 0x80, 0x800, 0x10000};
+    if (cp < kMinCodePoint[len]) return at(i, "is not valid UTF-8 (overlong form)");
+    if (cp > 0x10ffff || (cp >= 0xd800 && cp <= 0xdfff)) return at(i, "is not valid UTF-8 (no such code point)");
+    if ((cp >= 0xfdd0 && cp <= 0xfdef) || (cp & 0xfffe) == 0xfffe) {
+      return at(i, "holds a noncharacter, which yaml-cpp writes as U+FFFD");
+    }
+    i += len;
+  }
+  return {};
+}
+
+void check_key_name(const std::string& key, const std::string& file, const std::string& where) {
+  const std::string problem = key_name_problem(key);
+  TRIG_CHECK(problem.empty(), file, where, problem);
+}
+
 // Anchors and aliases make a document a graph whose paths can outnumber its nodes exponentially (and
 // yaml-cpp lets an alias close a cycle); merging walks paths. A document is refused when its nodes,
 // counted along paths, exceed kMaxYamlPaths or nest deeper than kMaxYamlDepth (docs/reliability.md).
@@ -28,17 +80,36 @@ constexpr int kMaxYamlDepth = 64;
 
 void check_yaml_size(const YAML::Node& root, const std::string& name) {
   int64_t visited = 0;
+  // The keys and list indices down to the node being walked, joined only for an error message.
+  std::vector<std::string> trail;
+  const auto path = [&] {
+    std::string p;
+    for (const auto& t : trail) p += (p.empty() || t[0] == '[' ? "" : ".") + t;
+    return p;
+  };
   std::function<void(const YAML::Node&, int)> walk = [&](const YAML::Node& n, int depth) {
     TRIG_CHECK(++visited <= kMaxYamlPaths, name, "", "more than ", kMaxYamlPaths,
                " nodes counted along paths (anchors and aliases expand)");
     TRIG_CHECK(depth <= kMaxYamlDepth, name, "", "nested deeper than ", kMaxYamlDepth, " levels");
     if (n.IsMap()) {
       for (const auto& kv : n) {
+        // Keys of maps inside lists are checked here too: Config::merge copies lists whole.
+        if (kv.first.IsScalar()) {
+          const std::string problem = key_name_problem(kv.first.Scalar());
+          TRIG_CHECK(problem.empty(), name, path(), problem);
+        }
         walk(kv.first, depth + 1);
+        trail.push_back(kv.first.IsScalar() ? kv.first.Scalar() : "?");
         walk(kv.second, depth + 1);
+        trail.pop_back();
       }
     } else if (n.IsSequence()) {
-      for (const auto& c : n) walk(c, depth + 1);
+      int64_t i = 0;
+      for (const auto& c : n) {
+        trail.push_back("[" + std::to_string(i++) + "]");
+        walk(c, depth + 1);
+        trail.pop_back();
+      }
     }
   };
   walk(root, 0);
@@ -346,6 +417,7 @@ void Config::set(const std::string& assignment) {
   const auto parts = split_dotted(key);
   for (const auto& p : parts) {
     TRIG_CHECK(!p.empty(), "--set", key, "empty component in the dotted key");
+    check_key_name(p, "--set", key);
   }
   YAML::Node value;
   try {

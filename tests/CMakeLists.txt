@@ -4,7 +4,7 @@ target_link_libraries(trig_test_support PUBLIC trig_core GTest::gtest)
 target_compile_definitions(trig_test_support PRIVATE TRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 trig_add_test_binary(trig_core_tests
-  SOURCES core/error_test.cpp core/config_test.cpp core/runtime_test.cpp
+  SOURCES core/error_test.cpp core/config_test.cpp core/runtime_test.cpp core/utf8_test.cpp
   LIBS trig_core)
 if(TARGET trig_info)
   add_dependencies(trig_core_tests trig_info)

@@ -295,8 +295,9 @@ TEST(Config, KeysAreShortNamesAndAlwaysReadBack) {
   expect_error("model:\n  \"de\\x01pth\": 1\n", "control character (byte 0x01 at offset 2)");
   expect_error("model:\n  \"a\\tb\": 1\n", "control character (byte 0x09 at offset 1)");
   // Invalid UTF-8 would be written back as U+FFFD, 3 bytes a byte: the key would change and grow.
-  expect_error("model:\n  k\xffk: 1\n", "not valid UTF-8 (byte 0xff at offset 1)");
-  expect_error("model:\n  k\xe2\x82: 1\n", "not valid UTF-8");
+  expect_error("model:\n  k\xffk: 1\n", "not valid UTF-8: a byte that cannot start a sequence (byte 0xff at offset 1)");
+  expect_error("model:\n  k\xe2\x82: 1\n", "not valid UTF-8: a truncated sequence");
+  expect_error("model:\n  k\xed\xa0\x80: 1\n", "not valid UTF-8: a surrogate");  // U+D800
   expect_error("model:\n  k\xc0\xafk: 1\n", "overlong form");  // '/'
   expect_error("model:\n  k\xef\xbf\xbe: 1\n", "noncharacter");  // U+FFFE
 

@@ -1407,6 +1407,10 @@ TEST(DataOpenScene, BadPicklesAreErrorsNamingFileAndField) {
   expect_error(open, f.string(), "global 'os.system' is not allowed");
   write_bytes(f, replace_all(p2, "c_codecs\nencode\n", "cbuiltins\neval\n"));
   expect_error(open, f.string(), "global 'builtins.eval' is not allowed");
+  // Array bytes pickled as text for _codecs.encode(..., 'latin1'): U+00F8 (the 0xF8 of 1.5's float64)
+  // made U+0138, which latin-1 cannot encode; it was once cut to the byte 0x38.
+  write_bytes(f, replace_all(p2, "\xc3\xb8?", "\xc4\xb8?"));
+  expect_error(open, f.string(), "a character beyond latin-1");
   // Truncated.
   write_bytes(f, p2.substr(0, p2.size() / 2));
   expect_error(open, f.string(), "truncated");

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <limits>
 #include <string>
 
 #include "tests/support/shared_data.h"
@@ -35,6 +36,18 @@ TEST(FileLimits, JsonNestingIsBounded) {
   expect_error([&] { (void)parse_json(nested(1000000), "bomb.json"); }, "bomb.json", "nested deeper");
   expect_error([&] { (void)parse_json("{\"a\": [1, 2", "cut.json"); }, "cut.json", "not valid JSON");
   EXPECT_EQ(parse_json(R"({"a": {"b": [1, 2]}})", "f.json")["a"]["b"][1], 2);
+}
+
+TEST(FileLimits, JsonIntegersAreWholeAndWithinInt64) {
+  const auto v = parse_json(R"({"ok": -9223372036854775808, "max": 9223372036854775807, "over": 9223372036854775808,
+                               "float": 8.0, "big": 1e20, "text": "8"})",
+                            "s.json");
+  EXPECT_EQ(json_integer(v["ok"], "s.json", "ok"), std::numeric_limits<int64_t>::min());
+  EXPECT_EQ(json_integer(v["max"], "s.json", "max"), std::numeric_limits<int64_t>::max());
+  expect_error([&] { (void)json_integer(v["over"], "s.json", "over"); }, "s.json", "over: integer 9223372036854775808 is out of range");
+  expect_error([&] { (void)json_integer(v["float"], "s.json", "float"); }, "s.json", "float: expected an integer, got a float");
+  expect_error([&] { (void)json_integer(v["big"], "s.json", "big"); }, "s.json", "expected an integer, got a float");
+  expect_error([&] { (void)json_integer(v["text"], "s.json", "text"); }, "s.json", "expected an integer, got a string");
 }
 
 TEST(FileLimits, DeclaredImageSizesAreBounded) {

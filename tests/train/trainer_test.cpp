@@ -241,6 +241,7 @@ TEST(Trainer, CorruptCheckpointFilesAreNamed) {
   fs::remove(folder / "optimizer.safetensors");
   expect_named("optimizer.safetensors", "");
   io::save_safetensors(folder / "optimizer.safetensors", c.optimizer[0]);
+  const std::string state = io::read_file(folder / "trainer_state.json");
   // A state file whose step disagrees with the folder name.
   io::write_file_atomic(folder / "trainer_state.json", std::string(io::read_file(folder / "trainer_state.json")).replace(
                                                            io::read_file(folder / "trainer_state.json").find("\"step\": 7"), 9, "\"step\": 8"));
@@ -253,6 +254,16 @@ TEST(Trainer, CorruptCheckpointFilesAreNamed) {
     EXPECT_NE(std::string(e.what()).find("trainer_state.json"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("step"), std::string::npos) << e.what();
   }
+  // Integers written as floats: get<int64_t>() truncated 8.5 and took 1e20 out of range (UB, found by
+  // fuzz_trainer_state_json); 2^63 is past int64.
+  for (const char* total : {"10.0", "1e20", "9223372036854775808"}) {
+    std::string bad = state;
+    bad.replace(bad.find("\"total_steps\": 10"), 17, std::string("\"total_steps\": ") + total);
+    io::write_file_atomic(folder / "trainer_state.json", bad);
+    expect_named("trainer_state.json", std::string(total)[0] == '9' ? "is out of range" : "expected an integer, got a float");
+  }
+  io::write_file_atomic(folder / "trainer_state.json", state);
+  EXPECT_EQ(read_checkpoint(folder).state.total_steps, 10);
   io::write_file_atomic(folder / "trainer_state.json", "{\"format_version\": 1, \"st");
   EXPECT_THROW(read_checkpoint(folder), trig::Error);
   fs::remove(folder / "trainer_state.json");

@@ -8,6 +8,8 @@
 #include <functional>
 #include <limits>
 
+#include "trig/core/utf8.h"
+
 namespace fs = std::filesystem;
 
 namespace trig {
@@ -34,34 +36,21 @@ std::string key_name_problem(const std::string& key) {
     return detail::cat("a key of ", key.size(), " bytes ('", key.substr(0, 40), "...'); keys are names of at most ",
                        kMaxKeyBytes, " bytes");
   }
-  const auto at = [&](size_t i, const char* what) {
+  const auto at = [&](size_t i, const std::string& what) {
     char hex[8];
     std::snprintf(hex, sizeof hex, "0x%02x", static_cast<unsigned char>(key[i]));
     return detail::cat("the key '", key, "' ", what, " (byte ", hex, " at offset ", i, "); keys are names");
   };
   for (size_t i = 0; i < key.size();) {
-    const auto lead = static_cast<unsigned char>(key[i]);
-    if (lead < 0x80) {
-      if (lead < 0x20 || lead == 0x7f) return at(i, "contains a control character");
-      ++i;
-      continue;
-    }
-    const size_t len = lead >= 0xf0 ? 4 : lead >= 0xe0 ? 3 : lead >= 0xc0 ? 2 : 0;
-    if (len == 0 || lead > 0xf4) return at(i, "is not valid UTF-8");
-    if (i + len > key.size()) return at(i, "is not valid UTF-8 (truncated sequence)");
-    uint32_t cp = lead & (0x7f >> len);
-    for (size_t j = 1; j < len; ++j) {
-      const auto c = static_cast<unsigned char>(key[i + j]);
-      if ((c & 0xc0) != 0x80) return at(i + j, "is not valid UTF-8");
-      cp = cp << 6 | (c & 0x3f);
-    }
-    constexpr uint32_t kMinCodePoint[] = {0, 0, 0x80, 0x800, 0x10000};
-    if (cp < kMinCodePoint[len]) return at(i, "is not valid UTF-8 (overlong form)");
-    if (cp > 0x10ffff || (cp >= 0xd800 && cp <= 0xdfff)) return at(i, "is not valid UTF-8 (no such code point)");
-    if ((cp >= 0xfdd0 && cp <= 0xfdef) || (cp & 0xfffe) == 0xfffe) {
+    const utf8::Step step = utf8::decode(key, i);
+    if (step.error) return at(step.error_at, std::string("is not valid UTF-8: ") + step.error);
+    const uint32_t cp = step.code_point;
+    if (cp < 0x20 || cp == 0x7F) return at(i, "contains a control character");
+    if (utf8::is_surrogate(cp)) return at(i, "is not valid UTF-8: a surrogate");
+    if ((cp >= 0xFDD0 && cp <= 0xFDEF) || (cp & 0xFFFE) == 0xFFFE) {
       return at(i, "holds a noncharacter, which yaml-cpp writes as U+FFFD");
     }
-    i += len;
+    i += step.length;
   }
   return {};
 }

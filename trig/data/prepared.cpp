@@ -17,7 +17,6 @@
 #include "trig/io/json.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
-#include "trig/data/json_kind.h"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -28,7 +27,7 @@ namespace {
 constexpr const char* kFormat = "trig-scene";
 constexpr int kVersion = 1;
 
-const char* kind_of(const json& j) { return json_kind(j); }
+const char* kind_of(const json& j) { return io::json_kind(j); }
 
 struct Ctx {
   std::string file;
@@ -44,9 +43,7 @@ struct Ctx {
     return v.get<std::string>();
   }
   int64_t integer(const json& obj, const char* key, const std::string& where) const {
-    const auto& v = require(obj, key, where);
-    TRIG_CHECK(v.is_number_integer(), file, join(where, key), "expected an integer, got ", kind_of(v));
-    return v.get<int64_t>();
+    return io::json_integer(require(obj, key, where), file, join(where, key));
   }
   template <int R, int C>
   Eigen::Matrix<double, R, C> matrix(const json& v, const std::string& field) const {

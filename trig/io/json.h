@@ -4,6 +4,7 @@
 // bound (docs/reliability.md).
 #include <nlohmann/json.hpp>
 
+#include <cstdint>
 #include <string>
 #include <string_view>
 
@@ -18,5 +19,13 @@ nlohmann::json parse_json(std::string_view text, const std::string& file);
 // The same check for a parser callback of one's own (nlohmann's `depth` argument): a trig::Error
 // naming `file` when a list or object opens at depth kMaxJsonDepth or deeper.
 void check_json_depth(int depth, nlohmann::json::parse_event_t event, const std::string& file);
+
+// The kind of a JSON value in words ("a list", "an object", ...), for error messages.
+const char* json_kind(const nlohmann::json& j);
+
+// `v` as an integer: a JSON integer within int64. A float (even 8.0 or 1e20, which get<int64_t>()
+// would truncate or take out of range), an unsigned above 2^63 - 1 or any other kind is a trig::Error
+// naming `file` and `field`.
+int64_t json_integer(const nlohmann::json& v, const std::string& file, const std::string& field);
 
 }  // namespace trig::io

@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "trig/core/error.h"
+#include "trig/core/utf8.h"
 
 namespace trig::io {
 
@@ -462,36 +463,11 @@ class Unpickler {
 };
 
 std::string Unpickler::utf8(std::string s, std::size_t at) const {
-  // Structural UTF-8 check (surrogates allowed, as Python's 'surrogatepass' does for pickles).
-  const auto* b = reinterpret_cast<const unsigned char*>(s.data());
-  const std::size_t n = s.size();
-  for (std::size_t i = 0; i < n;) {
-    const unsigned c = b[i];
-    std::size_t len = 0;
-    std::uint32_t cp = 0;
-    if (c < 0x80) {
-      ++i;
-      continue;
-    } else if ((c & 0xE0) == 0xC0) {
-      len = 2;
-      cp = c & 0x1F;
-    } else if ((c & 0xF0) == 0xE0) {
-      len = 3;
-      cp = c & 0x0F;
-    } else if ((c & 0xF8) == 0xF0) {
-      len = 4;
-      cp = c & 0x07;
-    } else {
-      fail(at, "invalid UTF-8 in string (byte 0x", std::hex, c, " at position ", std::dec, i, ")");
-    }
-    if (i + len > n) fail(at, "invalid UTF-8 in string (truncated sequence at position ", i, ")");
-    for (std::size_t j = 1; j < len; ++j) {
-      if ((b[i + j] & 0xC0) != 0x80) fail(at, "invalid UTF-8 in string (bad continuation at position ", i + j, ")");
-      cp = (cp << 6) | (b[i + j] & 0x3F);
-    }
-    const std::uint32_t min_cp = len == 2 ? 0x80 : len == 3 ? 0x800 : 0x10000;
-    if (cp < min_cp || cp > 0x10FFFF) fail(at, "invalid UTF-8 in string (overlong or out-of-range code point)");
-    i += len;
+  // Surrogates are allowed, as Python's 'surrogatepass' does for pickles.
+  for (std::size_t i = 0; i < s.size();) {
+    const ::trig::utf8::Step step = ::trig::utf8::decode(s, i);
+    if (step.error) fail(at, "invalid UTF-8 in string: ", step.error, " at position ", step.error_at);
+    i += step.length;
   }
   return s;
 }

@@ -6,7 +6,9 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <limits>
 #include <regex>
+#include <type_traits>
 
 #include "trig/core/error.h"
 #include "trig/io/json.h"
@@ -36,10 +38,18 @@ bool is_temp(const std::string& name) { return name.rfind("step_", 0) == 0 && na
 template <class T>
 T json_get(const nlohmann::json& j, const char* key, const std::string& file) {
   TRIG_CHECK(j.contains(key), file, key, "missing");
-  try {
-    return j.at(key).get<T>();
-  } catch (const nlohmann::json::exception& e) {
-    TRIG_FAIL(file, key, "wrong type: ", e.what());
+  if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
+    // get<int64_t>() would truncate a float, or take 1e20 out of range (found by fuzz_trainer_state_json).
+    const int64_t v = io::json_integer(j.at(key), file, key);
+    TRIG_CHECK(v >= std::numeric_limits<T>::min() && v <= std::numeric_limits<T>::max(), file, key, "integer ", v,
+               " is out of range");
+    return static_cast<T>(v);
+  } else {
+    try {
+      return j.at(key).get<T>();
+    } catch (const nlohmann::json::exception& e) {
+      TRIG_FAIL(file, key, "wrong type: ", e.what());
+    }
   }
 }
 

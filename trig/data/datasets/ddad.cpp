@@ -27,7 +27,6 @@
 #include "trig/io/file.h"
 #include "trig/io/image.h"
 #include "trig/io/resample.h"
-#include "trig/data/json_kind.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/text.h"
 
@@ -137,7 +136,7 @@ namespace ddad {
 namespace {
 
 
-const char* kind_of(const json& j) { return json_kind(j); }
+const char* kind_of(const json& j) { return io::json_kind(j); }
 
 std::string join(const std::string& where, const std::string& key) { return where.empty() ? key : where + "." + key; }
 
@@ -187,7 +186,7 @@ struct Json {
     TRIG_CHECK(obj.is_object(), file, where, "expected an object, got ", kind_of(obj));
     const auto it = obj.find(key);
     if (it == obj.end()) return 0;
-    if (it->is_number_integer()) return it->get<int64_t>();
+    if (it->is_number_integer()) return io::json_integer(*it, file, join(where, key));
     if (it->is_string()) {
       const std::string s = it->get<std::string>();
       size_t used = 0;

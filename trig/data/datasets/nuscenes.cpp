@@ -21,7 +21,6 @@
 #include "trig/io/json.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
-#include "trig/data/json_kind.h"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -35,7 +34,7 @@ namespace {
 using reader_support::ExtraOptions;
 using reader_support::SceneSelection;
 
-const char* kind_of(const json& j) { return json_kind(j); }
+const char* kind_of(const json& j) { return io::json_kind(j); }
 
 // One record (JSON object) of a table, with typed getters whose errors name file, index and key.
 class Record {
@@ -54,9 +53,7 @@ class Record {
     return v.get<std::string>();
   }
   int64_t integer(const char* key) const {
-    const auto& v = require(key);
-    TRIG_CHECK(v.is_number_integer(), file_, field(key), "expected an integer, got ", kind_of(v));
-    return v.get<int64_t>();
+    return io::json_integer(require(key), file_, field(key));
   }
   bool boolean(const char* key) const {
     const auto& v = require(key);

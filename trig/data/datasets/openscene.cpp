@@ -15,6 +15,7 @@
 
 #include "trig/core/error.h"
 #include "trig/core/stage_timer.h"
+#include "trig/core/utf8.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
@@ -54,17 +55,14 @@ PickleValue latin1_encode(const PickleValue&, const PickleValue& args, const Pic
   std::string out;
   out.reserve(s.size());
   for (size_t i = 0; i < s.size();) {
-    const auto c = static_cast<unsigned char>(s[i]);
-    uint32_t cp = 0;
-    if (c < 0x80) {
-      cp = c;
-      i += 1;
-    } else if ((c & 0xE0) == 0xC0 && i + 1 < s.size()) {
-      cp = ((c & 0x1Fu) << 6) | (static_cast<unsigned char>(s[i + 1]) & 0x3Fu);
-      i += 2;
-    } else {
-      TRIG_FAIL("", "", "_codecs.encode: a character beyond latin-1 (byte ", static_cast<int>(c), " at ", i, ")");
+    // Python raises UnicodeEncodeError for a code point above U+00FF; so does this.
+    const utf8::Step step = utf8::decode(s, i);
+    if (step.error || step.code_point > 0xFF) {
+      TRIG_FAIL("", "", "_codecs.encode: a character beyond latin-1 (byte ", static_cast<int>(static_cast<unsigned char>(s[i])),
+                " at ", i, ")");
     }
+    const uint32_t cp = step.code_point;
+    i += step.length;
     out.push_back(static_cast<char>(cp));
   }
   return PickleValue::bytes(std::move(out));

@@ -6,6 +6,9 @@
 #include <iostream>
 
 #include <set>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "tests/support/process.h"
 #include "tests/support/shared_data.h"
@@ -51,6 +54,28 @@ ModelOptions tiny_options() {
   auto o = read_options<ModelOptions>(cfg, "model");
   o.img_size = 56;  // a 4×4 pos_embed grid keeps the test fast
   return o;
+}
+
+// Every option a division depends on is checked before it is divided by (a head count of 0 was a
+// division by zero, found by fuzz_config_yaml), and 2·embed_dim is formed without int64 overflow.
+TEST(ModelOptions, BadValuesAreErrorsNamingTheKey) {
+  const std::string tiny = (test::source_dir() / "configs/model/tiny.yaml").string();
+  EXPECT_NO_THROW(read_options<ModelOptions>(Config::load(tiny), "model"));
+  for (const auto& [set, key] : std::vector<std::pair<std::string, std::string>>{
+           {"model.camera_head.num_heads=0", "camera_head.num_heads"},
+           {"model.camera_head.num_heads=-3", "camera_head.num_heads"},
+           {"model.backbone.num_heads=0", "backbone.num_heads"},
+           {"model.backbone.depth=0", "backbone.depth"},
+           {"model.num_heads=0", "num_heads"},
+           {"model.patch_size=0", "img_size"},
+           {"model.embed_dim=9223372036854775807", "num_heads"}}) {
+    try {
+      (void)read_options<ModelOptions>(Config::load(tiny, {set}), "model");
+      ADD_FAILURE() << "accepted " << set;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << set << ": " << e.what();
+    }
+  }
 }
 
 // A smooth rig moving forward: cam_from_ref [1,S,4,4] for T frames × C cameras, time-major.

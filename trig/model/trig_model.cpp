@@ -19,10 +19,14 @@ void ModelOptions::check() const {
   TRIG_CHECK(embed_dim % num_heads == 0 && (embed_dim / num_heads) % 4 == 0, "", "num_heads",
              "2-D RoPE needs a head dim divisible by 4, got ", embed_dim / num_heads);
   TRIG_CHECK(depth > 0, "", "depth", "must be > 0, got ", depth);
-  TRIG_CHECK(backbone.depth > 0 && embed_dim % backbone.num_heads == 0, "", "backbone.num_heads",
-             "embed_dim must be divisible by it");
-  TRIG_CHECK(embed_dim * 2 % camera_head.num_heads == 0, "", "camera_head.num_heads", "2·embed_dim (", 2 * embed_dim,
-             ") must be divisible by it");
+  TRIG_CHECK(backbone.depth > 0, "", "backbone.depth", "must be > 0, got ", backbone.depth);
+  TRIG_CHECK(backbone.num_heads > 0 && embed_dim % backbone.num_heads == 0, "", "backbone.num_heads",
+             "embed_dim must be divisible by it, got ", backbone.num_heads);
+  // Unsigned: 2·embed_dim may not fit int64 (embed_dim > 0 is checked above).
+  const uint64_t camera_dim = static_cast<uint64_t>(embed_dim) * 2;
+  TRIG_CHECK(camera_head.num_heads > 0 && camera_dim % static_cast<uint64_t>(camera_head.num_heads) == 0, "",
+             "camera_head.num_heads", "2·embed_dim (", camera_dim, ") must be divisible by it, got ",
+             camera_head.num_heads);
   TRIG_CHECK(camera_head.iterations >= 1, "", "camera_head.iterations", "must be >= 1");
   check_choice(schedule, {"trig", "vggt", "no_rig", "frame_only", "global_only", "rig3"}, "schedule");
   if (schedule == "trig" || schedule == "rig3" || schedule == "global_only") {

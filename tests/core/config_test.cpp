@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <fstream>
 
 #include "tests/support/shared_data.h"
@@ -318,5 +319,19 @@ TEST(Config, KeysAreShortNamesAndAlwaysReadBack) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("at most 256 bytes"), std::string::npos) << e.what();
   }
+}
+// Every config shipped in configs/ loads (bases included) under the key rules above, and what
+// trig_train saves of it into a checkpoint reads back to the same text.
+TEST(Config, EveryShippedConfigLoadsAndReadsBack) {
+  int count = 0;
+  for (const auto& entry : std::filesystem::recursive_directory_iterator(test::source_dir() / "configs")) {
+    if (entry.path().extension() != ".yaml") continue;
+    SCOPED_TRACE(entry.path().string());
+    const Config config = Config::load(entry.path().string());
+    const std::string text = config.to_yaml();
+    EXPECT_EQ(Config::from_string(text, "<to_yaml>").to_yaml(), text);
+    ++count;
+  }
+  EXPECT_GE(count, 25) << "configs/ not found or emptied";
 }
 }  // namespace trig

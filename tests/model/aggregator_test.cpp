@@ -61,19 +61,22 @@ ModelOptions tiny_options() {
 TEST(ModelOptions, BadValuesAreErrorsNamingTheKey) {
   const std::string tiny = (test::source_dir() / "configs/model/tiny.yaml").string();
   EXPECT_NO_THROW(read_options<ModelOptions>(Config::load(tiny), "model"));
-  for (const auto& [set, key] : std::vector<std::pair<std::string, std::string>>{
-           {"model.camera_head.num_heads=0", "camera_head.num_heads"},
-           {"model.camera_head.num_heads=-3", "camera_head.num_heads"},
-           {"model.backbone.num_heads=0", "backbone.num_heads"},
-           {"model.backbone.depth=0", "backbone.depth"},
-           {"model.num_heads=0", "num_heads"},
-           {"model.patch_size=0", "img_size"},
-           {"model.embed_dim=9223372036854775807", "num_heads"}}) {
+  using Overrides = std::vector<std::string>;
+  for (const auto& [sets, key] : std::vector<std::pair<Overrides, std::string>>{
+           {{"model.camera_head.num_heads=0"}, "camera_head.num_heads"},
+           {{"model.camera_head.num_heads=-3"}, "camera_head.num_heads"},
+           {{"model.backbone.num_heads=0"}, "backbone.num_heads"},
+           {{"model.backbone.depth=0"}, "backbone.depth"},
+           {{"model.num_heads=0"}, "num_heads"},
+           {{"model.patch_size=0"}, "img_size"},
+           // 2^62 passes every check before; 2·embed_dim = 2^63 wrapped to -2^63 in int64.
+           {{"model.embed_dim=4611686018427387904", "model.camera_head.num_heads=3"},
+            "2·embed_dim (9223372036854775808) must be divisible by it, got 3"}}) {
     try {
-      (void)read_options<ModelOptions>(Config::load(tiny, {set}), "model");
-      ADD_FAILURE() << "accepted " << set;
+      (void)read_options<ModelOptions>(Config::load(tiny, sets), "model");
+      ADD_FAILURE() << "accepted " << sets.front();
     } catch (const Error& e) {
-      EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << set << ": " << e.what();
+      EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << sets.front() << ": " << e.what();
     }
   }
 }

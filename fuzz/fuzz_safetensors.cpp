@@ -1,5 +1,5 @@
 // safetensors files: io::SafetensorsFile::open and its tensors, as model::read_weights, trig_info and
-// the checkpoint reader load them, and eval::read_prediction (trig_eval's prediction files) on the
+// the checkpoint reader load them, and infer::read_prediction (trig_eval's prediction files) on the
 // same bytes. Each tensor's offsets are checked against the data region computed here from the
 // length field, and its bytes are read: the tensors view the memory map, where AddressSanitizer
 // cannot see an overread.
@@ -40,6 +40,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     TRIG_FUZZ_ASSERT(all.size() == file.keys().size(), all.size(), " tensors loaded, ", file.keys().size(), " keys");
     (void)file.metadata();
   });
-  fuzz::run([&] { eval::read_prediction(path); });
+  fuzz::run([&] { infer::read_prediction(path); });
   return 0;
 }

@@ -21,6 +21,8 @@
 #   4. a one-rank NCCL all-reduce through the project's communicator (trig_bench allreduce)
 #   5. CUDA TorchScript export, reload and comparison (trig_export --check), then torch.jit.load in Python
 #   6. trig_large forward time at 6x2 and 6x21 views, SDPA vs the chunked kernel
+#   7. the chunked stream (trig_infer --stream, bf16) of trig_large over a 6-camera drive of 64
+#      timestamps at 518x294: timestamps/s, p50 / p95 latency per timestamp, peak allocated memory
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -30,7 +32,7 @@ BUNDLE="${2:-gpu_bundle}"
 bundle() {
   local build="${BUILD_DIR:-$ROOT/build}"
   local golden="${TRIG_SHARED_DIR:-$ROOT/../shared}/golden/vggt_small"
-  local tools=(trig_info trig_infer trig_train trig_export trig_bench trig_synth)
+  local tools=(trig_info trig_infer trig_train trig_export trig_bench trig_synth trig_convert)
   for t in "${tools[@]}"; do
     [ -x "$build/tools/$t" ] || { echo "gpu_check: $build/tools/$t is missing: build first" >&2; exit 1; }
   done
@@ -173,6 +175,22 @@ print('outputs', [tuple(t.shape) for t in out], 'finite', all(bool(torch.isfinit
         --set "model.attention=$kernel" --frames "$t" --cameras 6 "${size[@]}" --reps "$reps"
     done
   done
+  # 7. The chunked stream over a drive (docs/streaming.md); random weights: speed and memory only.
+  local scfg="$ROOT/configs/model/trig_large.yaml" ssize=(--height 294 --width 518) sframes=64 sbf16=(--bf16)
+  if [ "$dev" != cuda ]; then scfg="$ROOT/configs/model/tiny.yaml"; ssize=(--height 98 --width 168); sframes=12; sbf16=(); fi
+  "$bin/trig_synth" --output "$work/drive" --scenes 1 --frames "$sframes" --cameras 6 --width "${ssize[3]}" --height "${ssize[1]}" \
+    --seed 5 > "$work/drive.log" 2>&1 || { say "trig_synth (drive) failed: $(tail -n 3 "$work/drive.log")"; failures=$((failures + 1)); }
+  "$bin/trig_convert" --init --config "$scfg" --output "$work/stream_weights.safetensors" > "$work/init.log" 2>&1 ||
+    { say "trig_convert --init failed: $(tail -n 3 "$work/init.log")"; failures=$((failures + 1)); }
+  step "7a. stream $(basename "$scfg" .yaml), 6x$sframes timestamps, L 8 O 2 ${sbf16[*]}" 500 "$bin/trig_infer" --device "$dev" \
+    --config "$scfg" --checkpoint "$work/stream_weights.safetensors" --scene "$work/drive/synth-s0-0000" --output "$work/stream" \
+    "${ssize[@]}" --stream --segment 8 --overlap 2 --no-maps "${sbf16[@]}"
+  step "7b. stream statistics" 60 "$py" -c "
+import json
+s = json.load(open('$work/stream/synth-s0-0000/stream_stats.json'))
+print('timestamps/s %.2f, latency p50 %.3f s p95 %.3f s, peak allocated %s MB, peak RSS %.0f MB, %d segments' % (
+    s['timestamps_per_s'], s['latency_s']['p50'], s['latency_s']['p95'], s.get('device_peak_allocated_mb', 'n/a'),
+    s['peak_rss_mb'], s['segments']))"
   say ""
   say "failed steps: $failures"
   rm -rf "$work"

@@ -24,19 +24,26 @@ trig_add_test_binary(trig_model_tests
   LIBS trig_model)
 target_compile_definitions(trig_model_tests PRIVATE TRIG_PYTHON="${TRIG_PYTHON}")
 if(TARGET trig_convert)
-  add_dependencies(trig_model_tests trig_convert trig_infer)
+  add_dependencies(trig_model_tests trig_convert trig_infer_tool)
   target_compile_definitions(trig_model_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_convert>")
 endif()
 trig_add_test_binary(trig_data_tests
   SOURCES data/prepared_test.cpp data/synth_test.cpp data/transforms_test.cpp data/loader_test.cpp
           data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp data/infer_test.cpp data/prepare_tool_test.cpp
   LIBS trig_data)
+trig_add_test_binary(trig_infer_tests
+  SOURCES infer/predict_test.cpp infer/stream_test.cpp infer/stream_cli_test.cpp
+  LIBS trig_infer)
+if(TARGET trig_infer_tool AND TARGET trig_eval_tool)
+  add_dependencies(trig_infer_tests trig_infer_tool trig_eval_tool)
+  target_compile_definitions(trig_infer_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_infer_tool>")
+endif()
 trig_add_test_binary(trig_eval_tests
-  SOURCES eval/metrics_test.cpp eval/protocol_test.cpp eval/predict_test.cpp eval/cli_test.cpp
+  SOURCES eval/metrics_test.cpp eval/protocol_test.cpp eval/cli_test.cpp eval/drive_test.cpp
   LIBS trig_eval)
-if(TARGET trig_infer)
-  add_dependencies(trig_data_tests trig_infer trig_prepare)
-  target_compile_definitions(trig_data_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_infer>")
+if(TARGET trig_infer_tool)
+  add_dependencies(trig_data_tests trig_infer_tool trig_prepare)
+  target_compile_definitions(trig_data_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_infer_tool>")
 endif()
 if(TARGET trig_eval_tool)
   add_dependencies(trig_eval_tests trig_eval_tool)

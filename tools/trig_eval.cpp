@@ -3,12 +3,15 @@
 //   trig_eval --config configs/model/tiny.yaml --checkpoint weights.safetensors --benchmark kitti,nuscenes
 //             --data-root /data/prepared [--output eval_out]
 //   trig_eval --predictions preds/ --data-root /data/prepared/nuscenes [--output eval_out]
+//   trig_eval --drive drive_out --benchmark synthetic_drive --data-root data/drive [--output eval_out]
 //
 // --benchmark NAME is configs/eval/NAME.yaml (or a YAML file path) with an `eval:` section; its root
 // is resolved under --data-root. --predictions DIR holds <scene>/clip_<k>.safetensors (DESIGN §7's
 // format); the ground truth comes from the prepared scenes under --data-root (an optional --config
 // gives the `eval:` section). Outputs under --output: results.json, results.csv, scenes.csv,
-// clips.csv, results.md and PNG plots.
+// clips.csv, results.md and PNG plots. --drive DIR scores `trig_infer --stream` outputs (DIR/<scene>/ or one
+// scene's folder) as whole drives (trig/eval/drive.h): results.json, drives.csv, drive.md,
+// frames_<scene>.csv and topdown_<scene>.png.
 
 #include <ATen/ATen.h>
 
@@ -24,7 +27,8 @@
 #include "trig/core/error.h"
 #include "trig/core/log.h"
 #include "trig/data/loader.h"
-#include "trig/eval/predict.h"
+#include "trig/infer/predict.h"
+#include "trig/eval/drive.h"
 #include "trig/eval/protocol.h"
 #include "trig/eval/report.h"
 #include "trig/model/trig_model.h"
@@ -77,13 +81,57 @@ int main(int argc, char** argv) {
   app.add_option("--align", align, "Override eval.align: none | sim3")->check(CLI::IsMember({"none", "sim3"}));
   app.add_option("--save-predictions", save_predictions, "--checkpoint: also write the predictions to DIR");
   app.add_option("--max-clips", max_clips, "Evaluate at most N clips per benchmark (0 = all; smoke tests)");
+  std::string drive;
+  app.add_option("--drive", drive, "Score trig_infer --stream outputs as whole drives: DIR/<scene>/stream_stats.json");
   app.add_option("--method", method, "Row label in the tables (default: the model name, or the predictions folder)");
   return tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
     const bool from_predictions = !predictions.empty();
-    TRIG_CHECK(from_predictions != !checkpoint.empty(), "", "--checkpoint",
-               "give exactly one of --checkpoint (with --config and --benchmark) or --predictions");
     std::optional<Config> config;
     if (!config_path.empty()) config = Config::load(config_path, overrides);
+    if (!drive.empty()) {
+      TRIG_CHECK(predictions.empty() && checkpoint.empty(), "", "--drive", "--drive scores saved streams: give it without "
+                 "--checkpoint and --predictions");
+      // The eval: and drive: sections: of --benchmark's file, then of --config.
+      Config cfg = !benchmarks.empty() ? Config::load(benchmark_file(benchmarks).string(), overrides)
+                                       : (config ? *config : Config::from_string("{}", "defaults"));
+      eval::EvalOptions options;
+      if (cfg.has("eval")) options = read_options<eval::EvalOptions>(cfg, "eval");
+      eval::DriveEvalOptions drive_options;
+      if (cfg.has("drive")) drive_options = read_options<eval::DriveEvalOptions>(cfg, "drive");
+      drive_options.check();
+      const auto scenes = eval::open_benchmark_scenes(options, data_root);
+      std::map<std::string, data::ScenePtr> by_name;
+      for (const auto& s : scenes) by_name[s->info().scene] = s;
+      TRIG_CHECK(fs::is_directory(drive), drive, "--drive", "not a folder");
+      std::vector<fs::path> dirs;
+      if (fs::exists(fs::path(drive) / "stream_stats.json")) {
+        dirs.push_back(drive);
+      } else {
+        for (const auto& d : fs::directory_iterator(drive))
+          if (d.is_directory() && fs::exists(d.path() / "stream_stats.json")) dirs.push_back(d.path());
+      }
+      std::sort(dirs.begin(), dirs.end());
+      TRIG_CHECK(!dirs.empty(), drive, "--drive", "no stream output (a folder with stream_stats.json) here or one level below");
+      std::vector<eval::DriveResult> results;
+      for (const auto& d : dirs) {
+        const auto name = d.lexically_normal().filename().string().empty() ? d.lexically_normal().parent_path().filename().string()
+                                                                           : d.lexically_normal().filename().string();
+        const auto sc = by_name.find(name);
+        TRIG_CHECK(sc != by_name.end(), d.string(), "scene", "no ground-truth scene '", name, "' under ", data_root);
+        spdlog::info("{}: scoring the drive in {}", name, d.string());
+        auto r = eval::evaluate_drive(*sc->second, d, drive_options);
+        spdlog::info("{} ({} mode, {} timestamps): ATE {:.3f} m (SE3 {:.3f}, Sim3 {:.3f}), RPE {:.2f} % {:.2f} deg/100m, "
+                     "Abs Rel {:.3f}, d<1.25 {:.1f} %, Acc {:.2f} m, Comp {:.2f} m",
+                     name, r.mode, r.frames, r.ate.unaligned, r.ate.se3, r.ate.sim3, r.rpe.translation_pct,
+                     r.rpe.rotation_deg_per_100m, r.abs_rel, 100 * r.delta, r.acc, r.comp);
+        results.push_back(std::move(r));
+      }
+      const auto files = eval::write_drive_reports(output, results, method.empty() ? fs::path(drive).lexically_normal().filename().string() : method);
+      spdlog::info("wrote {} report files to {}", files.size(), output);
+      return 0;
+    }
+    TRIG_CHECK(from_predictions != !checkpoint.empty(), "", "--checkpoint",
+               "give exactly one of --checkpoint (with --config and --benchmark), --predictions or --drive");
     std::vector<eval::BenchmarkResult> results;
     eval::EvalOptions report_options;
     eval::ReportOptions report;
@@ -126,7 +174,7 @@ int main(int argc, char** argv) {
         const auto& it = items[i];
         const auto sc = by_name.find(it.scene);
         TRIG_CHECK(sc != by_name.end(), it.file.string(), "scene", "no ground-truth scene '", it.scene, "' under ", data_root);
-        const auto pred = eval::read_prediction(it.file);
+        const auto pred = infer::read_prediction(it.file);
         const auto& scene = *sc->second;
         data::ClipRef ref;
         ref.frames.assign(pred.frame_index.data_ptr<int64_t>(), pred.frame_index.data_ptr<int64_t>() + pred.frame_index.numel());
@@ -199,13 +247,13 @@ int main(int argc, char** argv) {
         for (size_t k = 0; k < refs.size(); ++k) {
           const auto clip = loader.next();
           TRIG_CHECK(clip.has_value(), "", "loader", "ended early");
-          const auto pred = eval::predict_clip(net, *clip, options.use_prior, options.points, device);
+          const auto pred = infer::predict_clip(net, *clip, options.use_prior, options.points, device);
           if (!warned && (!options.use_prior || model_options.prior.type == "none") && options.align == "none") {
             spdlog::warn("no camera prior: predictions are in normalised units; consider --align sim3");
             warned = true;
           }
           if (!save_predictions.empty())
-            eval::write_prediction(fs::path(save_predictions) / clip->scene / ("clip_" + std::to_string(clip_in_scene[k]) + ".safetensors"), pred);
+            infer::write_prediction(fs::path(save_predictions) / clip->scene / ("clip_" + std::to_string(clip_in_scene[k]) + ".safetensors"), pred);
           auto r = eval::evaluate_clip(*clip, pred, options, clip->scene);
           r.clip = clip_in_scene[k];
           views += r.images;

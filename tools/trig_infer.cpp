@@ -4,12 +4,17 @@
 //  --scene:   on a prepared scene (non-overlapping clips of --frames frames, all cameras), writing per
 //             clip the predictions safetensors of DESIGN §7, depth PNGs (16-bit metres x 256 and
 //             colourised), confidence PNGs, a coloured PLY point cloud, poses (TUM + JSON) and optionally
-//             a COLMAP text model.
+//             a COLMAP text model;
+//  --scene --stream: the whole drive in overlapping segments placed in one world frame, written as it
+//             goes (per-view maps, per-camera TUM trajectories, poses.jsonl, a fused drive.ply,
+//             stream_stats.json; docs/streaming.md).
 //
 //   trig_infer --config configs/model/vggt_small_golden.yaml --weights weights.safetensors \
 //              --tensors inputs.safetensors --output outputs.safetensors
 //   trig_infer --config configs/model/tiny.yaml --checkpoint tiny.safetensors --scene demo_out/synthetic/synth-s0-0000 \
 //              --output demo_out/inference --frames 4 --colmap
+//   trig_infer --config configs/train/synthetic_tiny.yaml --checkpoint runs/tiny/checkpoints/step_00000150 \
+//              --scene drive/synth-s0-0000 --output drive_out --stream --segment 4 --overlap 1 [--no-prior]
 //
 // Input tensors: images (B,S,3,H,W) in [0,1]; optional prior cam_from_ref (B,S,4,4, metres, view 0 =
 // identity) with intrinsics (B,S,3,3). Outputs: pose_enc_iter{k}, pose_enc, depth, depth_conf,
@@ -27,10 +32,13 @@
 #include "trig/core/compat.h"
 #include "trig/core/log.h"
 #include "trig/core/config.h"
+#include "trig/core/runtime.h"
 #include "trig/data/prepared.h"
 #include "trig/data/rig_folder.h"
 #include "trig/data/sampler.h"
-#include "trig/eval/predict.h"
+#include "trig/infer/drive_writer.h"
+#include "trig/infer/predict.h"
+#include "trig/infer/stream.h"
 #include "trig/geometry/camera.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/colormap.h"
@@ -53,11 +61,7 @@ struct SceneArgs {
   std::string points = "head";  // head | depth (trig/eval/predict.h)
 };
 
-std::string frame_file(int64_t frame, const std::string& suffix) {
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "%06ld%s", static_cast<long>(frame), suffix.c_str());
-  return buf;
-}
+using trig::infer::frame_file;
 
 int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, const SceneArgs& a,
               c10::Device device) {
@@ -95,7 +99,7 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
     const auto clip = trig::data::load_clip(*scene, clips[k], resize);
     const int64_t t = clip.frames(), c = clip.cameras(), h = a.height, w = a.width;
     // Metric when the prior is given; cameras re-expressed in the predicted view 0 (trig/eval/predict.h).
-    const auto pred = trig::eval::predict_clip(model, clip, use_prior, a.points, device);
+    const auto pred = trig::infer::predict_clip(model, clip, use_prior, a.points, device);
     const auto& depth = pred.depth;
     const auto& points = pred.points;
     const auto& depth_conf = pred.depth_conf;
@@ -112,20 +116,9 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
                                 {"points_conf", points_conf}},
                                {{"scene", info.scene}, {"metric", use_prior ? "true" : "false"}, {"points", a.points}});
     // Per view: depth (16-bit and colourised) and confidence.
-    for (int64_t ti = 0; ti < t; ++ti) {
-      for (int64_t ci = 0; ci < c; ++ci) {
-        const auto& cam = clip.camera_names[ci];
-        const int64_t frame = clips[k].frames[ti];
-        const auto dir = out / "depth" / cam;
-        fs::create_directories(dir);
-        trig::io::write_depth_png(dir / frame_file(frame, ".png"), depth[ti][ci]);
-        trig::io::write_image(dir / frame_file(frame, "_color.png"), trig::io::colorize_depth(depth[ti][ci]));
-        const auto conf_dir = out / "confidence" / cam;
-        fs::create_directories(conf_dir);
-        const auto conf = depth_conf[ti][ci];
-        trig::io::write_image(conf_dir / frame_file(frame, ".png"), (conf - 1) / (conf - 1).max().clamp_min(1e-6));
-      }
-    }
+    for (int64_t ti = 0; ti < t; ++ti)
+      for (int64_t ci = 0; ci < c; ++ci)
+        trig::infer::write_view_maps(out, clip.camera_names[ci], clips[k].frames[ti], depth[ti][ci], depth_conf[ti][ci]);
     // Point cloud in the clip's reference camera frame: confidence-filtered, coloured by the images.
     auto flat_points = points.reshape({-1, 3});
     auto flat_conf = points_conf.reshape({-1});
@@ -178,6 +171,56 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
   return 0;
 }
 
+struct StreamArgs {
+  trig::infer::StreamOptions stream;
+  trig::infer::DriveWriterOptions writer;
+  std::string points = "head";
+  bool bf16 = false;
+};
+
+// --stream: the chunked stream over a whole drive (trig/infer/stream.h), written as it goes.
+int run_drive(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, StreamArgs a,
+              c10::Device device) {
+  namespace fs = std::filesystem;
+  std::shared_ptr<trig::data::PreparedScene> scene;
+  if (!fs::exists(fs::path(scene_dir) / "scene.json") && fs::exists(fs::path(scene_dir) / "rig.yaml")) {
+    auto rig = trig::data::open_rig_folder(scene_dir);
+    TRIG_CHECK(rig.has_poses || !a.stream.use_prior, (fs::path(scene_dir) / "rig.yaml").string(), "--no-prior",
+               "the rig folder gives no ego poses (no frames: in rig.yaml), which the prior mode places the "
+               "segments with; add them or stream with --no-prior");
+    scene = rig.scene;
+  } else {
+    scene = trig::data::PreparedScene::open(scene_dir);
+  }
+  trig::infer::ModelPredictor predictor(model, a.points, device, a.bf16);
+  a.writer.device = device;
+  trig::reset_device_peak_allocated(device);
+  if (a.stream.use_prior && !predictor.has_prior()) {
+    spdlog::warn("the model has no prior encoder (model.prior.type: none): streaming in aligned mode");
+    a.stream.use_prior = false;
+  }
+  const auto plan = trig::infer::plan_segments(static_cast<int64_t>(scene->info().frames.size()), a.stream);
+  const fs::path out = fs::path(output) / scene->info().scene;
+  spdlog::info("{}: {} timestamps in {} segment(s) of {} (overlap {}), {} mode{}", scene->info().scene,
+               plan.back().end - plan.front().begin, plan.size(), a.stream.segment, a.stream.overlap_or_default(),
+               a.stream.use_prior ? "prior" : "aligned",
+               a.stream.use_prior ? " (metres, placed by the ego poses)" : " (segments chained by Sim(3) on their overlaps)");
+  trig::infer::DriveWriter writer(out, a.writer);
+  trig::tools::Progress progress(scene->info().scene, static_cast<int64_t>(plan.size()));
+  const int64_t views_per_segment = a.stream.segment * static_cast<int64_t>(scene->info().cameras.size());
+  const auto summary = trig::infer::run_stream(*scene, predictor, a.stream, {&writer},
+                                               [&](int64_t done, int64_t) { progress.update(done, done * views_per_segment); });
+  double rot = 0, trans = 0;
+  for (const auto& s : summary.seams) rot += s.rotation_deg, trans += s.translation;
+  const double n = std::max<double>(1, summary.seams.size());
+  spdlog::info("{} timestamps in {:.1f} s ({:.2f} timestamps/s), peak RSS {:.0f} MB, {} points in drive.ply; "
+               "mean seam disagreement {:.3f} deg, {:.3f} {}",
+               summary.frames_emitted, summary.seconds, summary.frames_emitted / std::max(summary.seconds, 1e-9),
+               summary.peak_rss_mb, writer.points_written(), rot / n, trans / n, summary.info.metric ? "m" : "units");
+  spdlog::info("wrote the drive to {}", out.string());
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -208,8 +251,21 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"head", "depth"}));
   app.add_flag("--colmap", scene_args.colmap, "--scene: also write a COLMAP text model per clip");
   app.add_option("--frames", frames, "T: timestamps per clip (--tensors: S = T·C time-major, default S; --scene: default 4)");
-  app.add_flag("--bf16", bf16, "--tensors on CUDA: run the forward under bf16 autocast (outputs are written as float32)");
+  app.add_flag("--bf16", bf16, "--tensors / --stream on CUDA: run the forward under bf16 autocast (outputs are written as float32)");
   app.add_option("--all-layers", all_layers, "Also write every aggregator layer (aggregator_layer{i})");
+  bool stream = false, no_maps = false;
+  StreamArgs stream_args;
+  int64_t segment = 0, overlap = -1;
+  auto* voxel_opt = app.get_option("--voxel");
+  app.add_flag("--stream", stream, "--scene: stream the whole drive in overlapping segments into one world frame (docs/streaming.md)");
+  app.add_option("--segment", segment, "--stream: L, timestamps per segment (default: the config's data.clip.frames, else 4)");
+  app.add_option("--overlap", overlap, "--stream: O, timestamps shared by consecutive segments (default max(1, L/4))");
+  app.add_option("--start", stream_args.stream.start, "--stream: first scene frame");
+  app.add_option("--max-frames", stream_args.stream.max_frames, "--stream: timestamps to stream (0 = to the end)");
+  app.add_option("--export-clips", stream_args.writer.export_clips,
+                 "--stream: also write clip_<k>.safetensors of T timestamps each (trig_eval --predictions)");
+  app.add_option("--voxel-memory", stream_args.writer.voxel_memory, "--stream: timestamps a drive.ply voxel is remembered");
+  app.add_flag("--no-maps", no_maps, "--stream: no per-view depth and confidence PNGs");
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
     const auto config = trig::Config::load(config_path, overrides);
     const auto options = trig::read_options<trig::model::ModelOptions>(config, "model");
@@ -217,6 +273,32 @@ int main(int argc, char** argv) {
     trig::model::load_state_dict(*model, trig::model::read_weights(weights), weights);
     model->eval();
     model->to(device);
+    TRIG_CHECK(!stream || !scene_dir.empty(), "", "--stream", "--stream needs --scene DIR");
+    for (const char* opt : {"--segment", "--overlap", "--start", "--max-frames", "--export-clips", "--voxel-memory", "--no-maps"})
+      TRIG_CHECK(stream || app.count(opt) == 0, "", "--stream", opt, " is an option of --stream; add --stream");
+    if (stream) {
+      // The segment length and input size default to the config's clip when it has a data: section.
+      stream_args.stream.segment = 4;
+      if (app.count("--segment") > 0) {
+        stream_args.stream.segment = segment;  // checked by plan_segments, which names --segment
+      } else if (config.has("data.clip.frames")) {
+        stream_args.stream.segment = config.at("data.clip.frames").as<int64_t>();
+      }
+      stream_args.stream.overlap = overlap;
+      stream_args.stream.use_prior = !no_prior;
+      stream_args.stream.resize.height = scene_args.height;
+      stream_args.stream.resize.width = scene_args.width;
+      if (app.count("--height") == 0 && config.has("data.resize.height"))
+        stream_args.stream.resize.height = config.at("data.resize.height").as<int64_t>();
+      if (app.count("--width") == 0 && config.has("data.resize.width"))
+        stream_args.stream.resize.width = config.at("data.resize.width").as<int64_t>();
+      stream_args.points = scene_args.points;
+      stream_args.writer.conf_quantile = scene_args.conf_quantile;
+      stream_args.writer.voxel = voxel_opt->count() > 0 ? scene_args.voxel : 0.2;
+      stream_args.writer.maps = !no_maps;
+      stream_args.bf16 = bf16;
+      return run_drive(model, scene_dir, output, stream_args, device);
+    }
     if (!scene_dir.empty()) {
       scene_args.frames = frames > 0 ? frames : 4;
       scene_args.use_prior = !no_prior;

@@ -1,4 +1,4 @@
-# One static library per folder; dependency direction core <- geometry <- io <- model <- data <- train/eval.
+# One static library per folder; dependency direction core <- geometry <- io <- model <- data <- infer <- eval <- train.
 function(trig_library name)
   cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_LIBS;PRIVATE_LIBS" ${ARGN})
   add_library(${name} STATIC ${ARG_SOURCES})
@@ -18,7 +18,7 @@ trig_library(trig_geometry
   PUBLIC_LIBS trig_core Eigen3::Eigen)
 
 trig_library(trig_io
-  SOURCES io/file.cpp io/json.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/resample.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp
+  SOURCES io/file.cpp io/json.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/resample.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp io/stream_files.cpp
   PUBLIC_LIBS trig_geometry nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 
@@ -55,10 +55,15 @@ trig_library(trig_data
           data/datasets/waymo.cpp data/datasets/ddad.cpp
   PUBLIC_LIBS trig_model PRIVATE_LIBS ZLIB::ZLIB PkgConfig::LIBZIP)
 
+# The prediction paths (one clip; the chunked stream over a drive) and their writers (DESIGN §4.1, §6).
+trig_library(trig_infer
+  SOURCES infer/prediction.cpp infer/predict.cpp infer/stream.cpp infer/drive_writer.cpp
+  PUBLIC_LIBS trig_data)
+
 find_package(nanoflann REQUIRED)
 trig_library(trig_eval
-  SOURCES eval/metrics.cpp eval/predict.cpp eval/protocol.cpp eval/report.cpp
-  PUBLIC_LIBS trig_data nanoflann::nanoflann)
+  SOURCES eval/metrics.cpp eval/protocol.cpp eval/report.cpp eval/drive.cpp
+  PUBLIC_LIBS trig_infer nanoflann::nanoflann)
 
 # Scalar logs (CSV, TensorBoard events, loss plot): no LibTorch headers, so it compiles fast.
 trig_library(trig_train_log

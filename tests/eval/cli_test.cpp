@@ -42,7 +42,7 @@ TEST(EvalTool, GroundTruthPredictionsScorePerfectlyAndReportsAreWritten) {
   p.points = geometry::points_in_ref_from_depth(clip.depth.to(at::kDouble), clip.intrinsics,
                                                 geometry::invert_rigid(data::cam_from_ref(clip)))
                  .to(at::kFloat);
-  write_prediction(dir / "pred" / scene->info().scene / "clip_0.safetensors", p);
+  infer::write_prediction(dir / "pred" / scene->info().scene / "clip_0.safetensors", p);
   const std::string cmd = std::string(TRIG_TOOLS_DIR) + "/trig_eval --predictions " + (dir / "pred").string() +
                           " --data-root " + (dir / "data").string() + " --output " + (dir / "out").string() +
                           " --log-level warn > " + (dir / "log.txt").string() + " 2>&1";

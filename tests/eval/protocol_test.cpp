@@ -211,25 +211,25 @@ TEST(PredictionFile, RoundTripAndBadInputs) {
   const auto clip = synthetic_clip();
   const auto p = ground_truth_prediction(clip);
   const auto good = dir / "scene-a/clip_0.safetensors";
-  write_prediction(good, p);
-  const auto back = read_prediction(good);
+  infer::write_prediction(good, p);
+  const auto back = infer::read_prediction(good);
   EXPECT_TRUE(at::allclose(back.points, p.points));
   EXPECT_EQ(back.frame_index.size(0), 3);
 
   const auto missing = dir / "missing.safetensors";
   io::save_safetensors(missing, {{"frame_index", p.frame_index}, {"depth", p.depth}, {"cam_from_ref", p.cam_from_ref}});
-  test::expect_error([&] { read_prediction(missing); }, missing.string(), "points");
+  test::expect_error([&] { infer::read_prediction(missing); }, missing.string(), "points");
 
   const auto wrong = dir / "wrong.safetensors";
   io::save_safetensors(wrong, {{"frame_index", p.frame_index}, {"depth", p.depth}, {"points", p.points.select(4, 0)},
                                {"cam_from_ref", p.cam_from_ref}});
-  test::expect_error([&] { read_prediction(wrong); }, wrong.string(), "points");
+  test::expect_error([&] { infer::read_prediction(wrong); }, wrong.string(), "points");
 
   const auto junk = dir / "junk.safetensors";
   test::write_bytes(junk, "this is not a safetensors file at all");
-  EXPECT_THROW(read_prediction(junk), trig::Error);
+  EXPECT_THROW(infer::read_prediction(junk), trig::Error);
   try {
-    read_prediction(junk);
+    infer::read_prediction(junk);
   } catch (const trig::Error& e) {
     EXPECT_NE(std::string(e.what()).find("junk.safetensors"), std::string::npos) << e.what();
   }
@@ -293,4 +293,12 @@ TEST(Benchmark, PreparedScenesSplitAndClips) {
 }
 
 }  // namespace
+TEST(Protocol, PointsOptionIsChecked) {
+  EvalOptions o;
+  o.points = "depth";
+  EXPECT_NO_THROW(o.check());
+  o.points = "both";
+  EXPECT_THROW(o.check(), trig::Error);
+}
+
 }  // namespace trig::eval

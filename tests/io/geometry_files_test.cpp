@@ -4,6 +4,7 @@
 #include "trig/geometry/transform.h"
 #include "trig/io/colormap.h"
 #include "trig/io/geometry_files.h"
+#include "trig/io/stream_files.h"
 
 namespace trig::io {
 namespace {
@@ -89,6 +90,44 @@ TEST(GeometryFiles, ColorizedDepthMarksInvalidPixelsBlack) {
   ASSERT_EQ(rgb.sizes(), (at::IntArrayRef{3, 5, 8}));
   EXPECT_EQ(rgb.select(1, 2).select(1, 3).sum().item<int64_t>(), 0);
   EXPECT_FALSE(at::equal(rgb.select(2, 0), rgb.select(2, 7)));  // near and far differ
+}
+
+TEST(StreamFiles, EveryAppendLeavesAReadableFile) {
+  ScratchDir dir;
+  // A PLY grown in batches reads back after each one, while it is still open, and equals write_ply's.
+  PlyAppender ply(dir / "cloud.ply");
+  EXPECT_EQ(read_ply(dir / "cloud.ply").points.size(0), 0);
+  const auto points = at::randn({25, 3});
+  const auto colors = at::randint(0, 256, {25, 3}).to(at::kByte);
+  ply.append(points.narrow(0, 0, 10), colors.narrow(0, 0, 10));
+  EXPECT_TRUE(at::equal(read_ply(dir / "cloud.ply").points, points.narrow(0, 0, 10)));
+  ply.append(points.narrow(0, 10, 0), colors.narrow(0, 10, 0));  // an empty batch changes nothing
+  ply.append(points.narrow(0, 10, 15), colors.narrow(0, 10, 15));
+  auto back = read_ply(dir / "cloud.ply");
+  EXPECT_TRUE(at::equal(back.points, points));
+  EXPECT_TRUE(at::equal(back.colors, colors));
+  EXPECT_EQ(ply.vertices(), 25);
+  write_ply(dir / "whole.ply", points, colors);
+  EXPECT_TRUE(at::equal(read_ply(dir / "whole.ply").points, back.points));
+  EXPECT_THROW(ply.append(at::zeros({3, 2})), trig::Error);
+  // A TUM trajectory appended line by line reads back after each line.
+  AppendFile tum(dir / "t.tum", tum_header());
+  std::vector<TimedPose> poses;
+  for (int i = 0; i < 3; ++i) {
+    Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+    m.topLeftCorner<3, 3>() = Eigen::AngleAxisd(0.3 * i, Eigen::Vector3d(0, 0.6, 0.8)).toRotationMatrix();
+    m(0, 3) = 1000.123456789 + i;
+    poses.push_back({0.5 * i, m});
+    tum.append(tum_line(poses.back()));
+    const auto read = read_tum_trajectory(dir / "t.tum");
+    ASSERT_EQ(read.size(), static_cast<size_t>(i + 1));
+    EXPECT_LT((read.back().world_from_cam - m).cwiseAbs().maxCoeff(), 1e-12);
+  }
+  write_tum_trajectory(dir / "whole.tum", poses);
+  EXPECT_EQ(test::read_bytes(dir / "whole.tum"), test::read_bytes(dir / "t.tum"));
+  // A folder that cannot be made is an error naming the file.
+  test::write_bytes(dir / "file", "x");
+  test::expect_error([&] { AppendFile(dir / "file" / "sub" / "a.txt"); }, (dir / "file" / "sub" / "a.txt").string(), "folder");
 }
 
 }  // namespace trig::io

@@ -5,7 +5,13 @@
 #include <ATen/detail/CUDAHooksInterface.h>
 #include <torch/version.h>
 
+#include "trig/core/compat.h"
+#if TRIG_TORCH_VERSION_AT_LEAST(2, 9)
+#include <c10/core/CachingDeviceAllocator.h>
+#endif
+
 #include <climits>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <thread>
@@ -88,6 +94,36 @@ std::string runtime_summary() {
                   std::to_string(at::hasCUDA() ? at::detail::getCUDAHooks().getNumGPUs() : 0) + " visible GPU(s), " +
                   (freed_memory_kept ? "freed memory kept in the heap" : "freed memory left to the allocator's own policy");
   return s;
+}
+
+double resident_peak_mb() {
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (f == nullptr) return 0;
+  char line[256];
+  double kb = 0;
+  while (std::fgets(line, sizeof(line), f) != nullptr)
+    if (std::sscanf(line, "VmHWM: %lf kB", &kb) == 1) break;
+  std::fclose(f);
+  return kb / 1024.0;
+}
+
+double device_peak_allocated_mb(c10::Device device) {
+#if TRIG_TORCH_VERSION_AT_LEAST(2, 9)
+  if (device.is_cpu()) return -1;
+  const auto stats = c10::getDeviceAllocator(device.type())->getDeviceStats(device.has_index() ? device.index() : 0);
+  return static_cast<double>(stats.allocated_bytes[0].peak) / (1024.0 * 1024.0);  // [0]: the aggregate pool
+#else
+  (void)device;
+  return -1;
+#endif
+}
+
+void reset_device_peak_allocated(c10::Device device) {
+#if TRIG_TORCH_VERSION_AT_LEAST(2, 9)
+  if (!device.is_cpu()) c10::getDeviceAllocator(device.type())->resetPeakStats(device.has_index() ? device.index() : 0);
+#else
+  (void)device;
+#endif
 }
 
 }  // namespace trig

@@ -48,4 +48,11 @@ std::string runtime_summary();
 bool torch_built_with_cuda();
 std::string torch_cuda_runtime_version();
 
+// The resident-memory high-water mark of this process (VmHWM), MB; 0 where unreadable.
+double resident_peak_mb();
+// The peak of the caching allocator's allocated bytes on an accelerator (torch.cuda.max_memory_allocated),
+// MB, and its reset; -1 / no-op on the CPU and on LibTorch < 2.9 (no device-generic allocator stats).
+double device_peak_allocated_mb(c10::Device device);
+void reset_device_peak_allocated(c10::Device device);
+
 }  // namespace trig

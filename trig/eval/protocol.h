@@ -34,6 +34,7 @@
 #include "trig/data/sampler.h"
 #include "trig/data/scene.h"
 #include "trig/data/transforms.h"
+#include "trig/infer/prediction.h"
 
 namespace trig::eval {
 
@@ -84,19 +85,8 @@ std::vector<std::string> metric_names(const EvalOptions& options);
 // Whether a larger value is better (for table arrows).
 bool higher_is_better(const std::string& metric);
 
-// One clip's predictions (DESIGN §7's on-disk format).
-struct ClipPrediction {
-  at::Tensor frame_index;   // [T] int64, indices into the scene's frames
-  at::Tensor depth;         // [T,C,H,W] metres, camera z
-  at::Tensor points;        // [T,C,H,W,3] metres, clip reference camera frame
-  at::Tensor cam_from_ref;  // [T,C,4,4]
-  at::Tensor depth_conf, points_conf;  // optional [T,C,H,W]
-};
-
-// Reads <file> (trig::Error naming the file for a file that is not safetensors, a missing tensor or a
-// wrong shape; non-finite values are not checked here — evaluate_clip reports them as a NaN clip).
-ClipPrediction read_prediction(const std::filesystem::path& file);
-void write_prediction(const std::filesystem::path& file, const ClipPrediction& prediction);
+// What infer/ predicts for a clip (DESIGN §7's on-disk format, trig/infer/prediction.h).
+using infer::ClipPrediction;
 
 // Non-overlapping clips of a scene: starts clip_frames·frame_stride apart, the last clip shorter when
 // the scene does not divide evenly.

@@ -116,16 +116,22 @@ PointCloud read_ply(const std::filesystem::path& path) {
   return pc;
 }
 
-void write_tum_trajectory(const std::filesystem::path& path, const std::vector<TimedPose>& poses) {
+std::string tum_header() { return "# timestamp tx ty tz qx qy qz qw (world_from_cam)\n"; }
+
+std::string tum_line(const TimedPose& p) {
   std::ostringstream os;
-  os << "# timestamp tx ty tz qx qy qz qw (world_from_cam)\n" << std::setprecision(17);
-  for (const auto& p : poses) {
-    const Eigen::Quaterniond q(Eigen::Matrix3d(p.world_from_cam.topLeftCorner<3, 3>()));
-    const Eigen::Vector3d t = p.world_from_cam.topRightCorner<3, 1>();
-    os << p.timestamp_s << " " << t.x() << " " << t.y() << " " << t.z() << " " << q.x() << " " << q.y() << " " << q.z()
-       << " " << q.w() << "\n";
-  }
-  write_file_atomic(path, os.str());
+  os << std::setprecision(17);
+  const Eigen::Quaterniond q(Eigen::Matrix3d(p.world_from_cam.topLeftCorner<3, 3>()));
+  const Eigen::Vector3d t = p.world_from_cam.topRightCorner<3, 1>();
+  os << p.timestamp_s << " " << t.x() << " " << t.y() << " " << t.z() << " " << q.x() << " " << q.y() << " " << q.z()
+     << " " << q.w() << "\n";
+  return os.str();
+}
+
+void write_tum_trajectory(const std::filesystem::path& path, const std::vector<TimedPose>& poses) {
+  std::string out = tum_header();
+  for (const auto& p : poses) out += tum_line(p);
+  write_file_atomic(path, out);
 }
 
 std::vector<TimedPose> read_tum_trajectory(const std::filesystem::path& path) {

@@ -29,6 +29,9 @@ struct TimedPose {
   Eigen::Matrix4d world_from_cam = Eigen::Matrix4d::Identity();
 };
 void write_tum_trajectory(const std::filesystem::path& path, const std::vector<TimedPose>& poses);
+// The file's comment line and one pose line (17 significant digits), for writers that append.
+std::string tum_header();
+std::string tum_line(const TimedPose& pose);
 std::vector<TimedPose> read_tum_trajectory(const std::filesystem::path& path);
 
 struct ColmapCamera {

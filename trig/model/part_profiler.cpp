@@ -7,6 +7,8 @@
 #endif
 #include "trig/model/part_profiler.h"
 
+#include "trig/core/runtime.h"
+
 #include <ATen/core/ivalue.h>
 #include <c10/util/Exception.h>
 
@@ -29,18 +31,6 @@ struct OpenPart {
   Clock::time_point resumed;
   double peak_rss_mb = 0;  // resident peak seen so far inside the part (nested parts fold in on exit)
 };
-
-// The resident high-water mark of the process (VmHWM), MB; 0 when unreadable.
-double resident_peak_mb() {
-  std::FILE* f = std::fopen("/proc/self/status", "r");
-  if (f == nullptr) return 0;
-  char line[256];
-  double kb = 0;
-  while (std::fgets(line, sizeof(line), f) != nullptr)
-    if (std::sscanf(line, "VmHWM: %lf kB", &kb) == 1) break;
-  std::fclose(f);
-  return kb / 1024.0;
-}
 
 // Resets VmHWM to the current resident size; false where the kernel does not allow it.
 bool reset_resident_peak() {
@@ -79,7 +69,7 @@ std::unique_ptr<at::ObserverContext> part_enter(const at::RecordFunction& fn) {
   if (!s.open.empty()) {
     auto& outer = s.open.back();
     s.stats[outer.path].seconds += std::chrono::duration<double>(now - outer.resumed).count();
-    if (rss) outer.peak_rss_mb = std::max(outer.peak_rss_mb, resident_peak_mb());
+    if (rss) outer.peak_rss_mb = std::max(outer.peak_rss_mb, trig::resident_peak_mb());
     path = outer.path + "/" + path;
   }
   ++s.stats[path].calls;
@@ -98,7 +88,7 @@ void part_exit(const at::RecordFunction& fn, at::ObserverContext*) {
   part.seconds += std::chrono::duration<double>(now - s.open.back().resumed).count();
   double peak = 0;
   if (g_track_rss.load()) {
-    peak = std::max(s.open.back().peak_rss_mb, resident_peak_mb());
+    peak = std::max(s.open.back().peak_rss_mb, trig::resident_peak_mb());
     part.peak_rss_mb = std::max(part.peak_rss_mb, peak);
   }
   s.open.pop_back();
@@ -272,7 +262,7 @@ std::map<std::string, PartStats> PartProfiler::parts() const {
 }
 
 bool PartProfiler::tracks_peak_rss() {
-  static const bool ok = reset_resident_peak() && resident_peak_mb() > 0;
+  static const bool ok = reset_resident_peak() && trig::resident_peak_mb() > 0;
   return ok;
 }
 

@@ -1,4 +1,4 @@
-#include "trig/eval/predict.h"
+#include "trig/infer/predict.h"
 
 #include <optional>
 
@@ -7,7 +7,7 @@
 #include "trig/geometry/pose_encoding.h"
 #include "trig/geometry/transform.h"
 
-namespace trig::eval {
+namespace trig::infer {
 
 at::Tensor cam_from_view0(const at::Tensor& cam_from_x) {
   TRIG_CHECK(cam_from_x.dim() >= 3 && cam_from_x.size(-1) == 4 && cam_from_x.size(-2) == 4, "", "cam_from_x",
@@ -63,4 +63,4 @@ ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, bool 
   return prediction_from_outputs(out, T, H, W, at::tensor(clip.frame_indices, at::kLong), points);
 }
 
-}  // namespace trig::eval
+}  // namespace trig::infer

@@ -6,12 +6,12 @@
 #include <ATen/ATen.h>
 
 #include "trig/core/error.h"
-#include "trig/eval/predict.h"
+#include "trig/infer/predict.h"
 #include "trig/geometry/camera.h"
 #include "trig/geometry/pose_encoding.h"
 #include "trig/geometry/transform.h"
 
-namespace trig::eval {
+namespace trig::infer {
 namespace {
 
 at::Tensor rotation(double x, double y, double z, double deg) {
@@ -97,13 +97,5 @@ TEST(Predict, DepthPointsUndoTheGaugeAndMatchTheGroundTruth) {
   EXPECT_THROW(prediction_from_outputs(out, 0, g.H, g.W, frames, "depth"), trig::Error);
 }
 
-TEST(Predict, PointsOptionIsChecked) {
-  EvalOptions o;
-  o.points = "depth";
-  EXPECT_NO_THROW(o.check());
-  o.points = "both";
-  EXPECT_THROW(o.check(), trig::Error);
-}
-
 }  // namespace
-}  // namespace trig::eval
+}  // namespace trig::infer

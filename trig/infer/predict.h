@@ -19,10 +19,10 @@
 #include <string>
 
 #include "trig/data/scene.h"
-#include "trig/eval/protocol.h"
+#include "trig/infer/prediction.h"
 #include "trig/model/trig_model.h"
 
-namespace trig::eval {
+namespace trig::infer {
 
 // cam_from_x [...,S,4,4] (any common frame x) -> cam_from_ref [...,S,4,4] with view 0 the identity.
 at::Tensor cam_from_view0(const at::Tensor& cam_from_x);
@@ -37,4 +37,4 @@ ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t f
 ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, bool use_prior, const std::string& points,
                             c10::Device device);
 
-}  // namespace trig::eval
+}  // namespace trig::infer

@@ -1,0 +1,205 @@
+// trig_infer --stream end to end with the tiny model (random weights: these tests check equality with
+// the clip path, the files and their parse-backs, and the errors — not accuracy), and trig_eval
+// scoring the stream both as a drive and through its exported clips.
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <nlohmann/json.hpp>
+
+#include "tests/support/shared_data.h"
+#include "trig/core/config.h"
+#include "trig/data/prepared.h"
+#include "trig/data/synth.h"
+#include "trig/io/geometry_files.h"
+#include "trig/io/image.h"
+#include "trig/io/safetensors.h"
+#include "trig/model/trig_model.h"
+#include "trig/model/weights.h"
+
+#ifdef TRIG_TOOLS_DIR
+namespace trig::infer {
+namespace {
+namespace fs = std::filesystem;
+
+int run(const std::string& tool, const std::string& args, const fs::path& log) {
+  const std::string cmd = std::string(TRIG_TOOLS_DIR) + "/" + tool + " " + args + " --threads 2 --log-level warn > " +
+                          log.string() + " 2>&1";
+  return std::system(cmd.c_str());
+}
+
+struct TinyDrive {
+  test::ScratchDir dir;
+  fs::path scene;
+  std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
+  std::string base;
+  explicit TinyDrive(int64_t frames) {
+    data::SynthOptions so;
+    so.scenes = 1;
+    so.frames = frames;
+    so.cameras = 2;
+    so.width = 112;
+    so.height = 56;
+    scene = data::write_synthetic_scenes(dir / "drive", so, 1).at(0);
+    model::TrigModel tiny(read_options<model::ModelOptions>(Config::load(config), "model"));
+    model::save_weights(dir / "tiny.safetensors", *tiny);
+    base = "--config " + config + " --checkpoint " + (dir / "tiny.safetensors").string() + " --scene " + scene.string() +
+           " --height 56 --width 112";
+  }
+  std::string log(const fs::path& file) const { return test::read_bytes(file); }
+};
+
+}  // namespace
+
+TEST(StreamCli, OneSegmentCoveringTheDriveEqualsTheClipPath) {
+  TinyDrive d(4);
+  const auto clip_out = d.dir / "clip", stream_out = d.dir / "stream";
+  ASSERT_EQ(run("trig_infer", d.base + " --frames 4 --output " + clip_out.string(), d.dir / "a.txt"), 0) << d.log(d.dir / "a.txt");
+  ASSERT_EQ(run("trig_infer", d.base + " --stream --segment 4 --export-clips 4 --output " + stream_out.string(), d.dir / "b.txt"), 0)
+      << d.log(d.dir / "b.txt");
+  const auto name = d.scene.filename();
+  const auto a = io::SafetensorsFile::open(clip_out / name / "clip_0.safetensors");
+  const auto b = io::SafetensorsFile::open(stream_out / name / "clip_0.safetensors");
+  for (const char* key : {"frame_index", "depth", "points", "cam_from_ref", "depth_conf", "points_conf"})
+    EXPECT_TRUE(at::equal(a.tensor(key), b.tensor(key))) << key;
+  for (const char* cam : {"CAM_00", "CAM_01"})
+    for (int f = 0; f < 4; ++f) {
+      const auto file = fs::path("depth") / cam / ("00000" + std::to_string(f) + ".png");
+      EXPECT_EQ(test::read_bytes(clip_out / name / file), test::read_bytes(stream_out / name / file)) << file;
+      const auto conf = fs::path("confidence") / cam / ("00000" + std::to_string(f) + ".png");
+      EXPECT_EQ(test::read_bytes(clip_out / name / conf), test::read_bytes(stream_out / name / conf)) << conf;
+    }
+  // The clip path writes camera 0's trajectory in the clip's reference frame, which is the drive frame.
+  // (Inverted there with Eigen, here with ATen: equal to rounding.)
+  const auto ta = io::read_tum_trajectory(clip_out / name / "clip_0_CAM_00.tum");
+  const auto tb = io::read_tum_trajectory(stream_out / name / "trajectory_CAM_00.tum");
+  ASSERT_EQ(ta.size(), 4u);
+  ASSERT_EQ(tb.size(), 4u);
+  for (size_t i = 0; i < 4; ++i) {
+    EXPECT_EQ(ta[i].timestamp_s, tb[i].timestamp_s);
+    EXPECT_LT((ta[i].world_from_cam - tb[i].world_from_cam).cwiseAbs().maxCoeff(), 1e-12) << i;
+  }
+  const auto stats = nlohmann::json::parse(test::read_bytes(stream_out / name / "stream_stats.json"));
+  EXPECT_EQ(stats["mode"], "prior");
+  EXPECT_EQ(stats["segments"], 1);
+  EXPECT_EQ(stats["frames_emitted"], 4);
+  EXPECT_EQ(stats["complete"], true);
+  EXPECT_GT(stats["peak_rss_mb"].get<double>(), 0);
+}
+
+TEST(StreamCli, WritesTheDriveAndTrigEvalScoresIt) {
+  TinyDrive d(9);
+  const auto out = d.dir / "stream";
+  for (const std::string mode : {"", " --no-prior"}) {
+    ASSERT_EQ(run("trig_infer", d.base + " --stream --segment 4 --overlap 1 --export-clips 3 --output " + out.string() + mode,
+                  d.dir / "s.txt"),
+              0)
+        << d.log(d.dir / "s.txt");
+    const auto so = out / d.scene.filename();
+    const auto stats = nlohmann::json::parse(test::read_bytes(so / "stream_stats.json"));
+    EXPECT_EQ(stats["mode"], mode.empty() ? "prior" : "aligned");
+    EXPECT_EQ(stats["metric"], mode.empty());
+    EXPECT_EQ(stats["segments"], 3);
+    EXPECT_EQ(stats["seams"].size(), 2u);
+    EXPECT_EQ(io::read_tum_trajectory(so / "trajectory_CAM_01.tum").size(), 9u);
+    EXPECT_GT(io::read_ply(so / "drive.ply").points.size(0), 0);
+    EXPECT_EQ(io::read_depth_png(so / "depth/CAM_01/000008.png").sizes(), (at::IntArrayRef{56, 112}));
+    size_t lines = 0;
+    for (size_t p = 0; (p = test::read_bytes(so / "poses.jsonl").find('\n', p)) != std::string::npos; ++p) ++lines;
+    EXPECT_EQ(lines, 18u);
+    for (int k = 0; k < 3; ++k) EXPECT_TRUE(fs::exists(so / ("clip_" + std::to_string(k) + ".safetensors")));
+    // As a drive, and as clips.
+    const auto ev = d.dir / "eval";
+    ASSERT_EQ(run("trig_eval", "--drive " + out.string() + " --data-root " + (d.dir / "drive").string() + " --output " + ev.string(),
+                  d.dir / "e.txt"),
+              0)
+        << d.log(d.dir / "e.txt");
+    const auto r = nlohmann::json::parse(test::read_bytes(ev / "results.json"));
+    ASSERT_EQ(r["drives"].size(), 1u);
+    EXPECT_EQ(r["drives"][0]["frames"], 9);
+    EXPECT_EQ(r["drives"][0]["mode"], mode.empty() ? "prior" : "aligned");
+    EXPECT_TRUE(r["drives"][0]["ate"]["unaligned"].is_number());
+    EXPECT_TRUE(r["drives"][0]["abs_rel"].is_number());
+    EXPECT_TRUE(fs::exists(ev / ("topdown_" + d.scene.filename().string() + ".png")));
+    ASSERT_EQ(run("trig_eval", "--predictions " + out.string() + " --data-root " + (d.dir / "drive").string() + " --align sim3 --output " +
+                      (d.dir / "eval_clips").string(),
+                  d.dir / "p.txt"),
+              0)
+        << d.log(d.dir / "p.txt");
+  }
+}
+
+TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
+  TinyDrive d(5);
+  const auto out = " --output " + (d.dir / "out").string();
+  auto fails_naming = [&](const std::string& args, const std::string& word) {
+    const auto log = d.dir / "err.txt";
+    EXPECT_NE(run("trig_infer", args + out, log), 0) << args;
+    EXPECT_NE(d.log(log).find(word), std::string::npos) << args << "\n" << d.log(log);
+  };
+  fails_naming(d.base + " --stream --segment 1", "--segment");
+  fails_naming(d.base + " --stream --segment 4 --overlap 4", "--overlap");
+  fails_naming(d.base + " --stream --segment 6", "fewer than one segment of 6");
+  fails_naming(d.base + " --stream --segment 4 --start 3", "--segment");
+  // A rig folder without ego poses in prior mode; with --no-prior it streams.
+  const auto rig = d.dir / "rig";
+  fs::copy(d.scene, rig, fs::copy_options::recursive);
+  const auto info = data::read_scene_json(rig / "scene.json");
+  fs::remove(rig / "scene.json");
+  std::string yaml = "dataset: mine\nscene: rig\ncameras:\n";
+  for (const auto& c : info.cameras) {
+    auto m = [](const auto& x) {
+      std::string s = "[";
+      for (int i = 0; i < x.rows(); ++i) {
+        s += i ? ", [" : "[";
+        for (int j = 0; j < x.cols(); ++j) s += (j ? ", " : "") + std::to_string(x(i, j));
+        s += "]";
+      }
+      return s + "]";
+    };
+    yaml += "  - {name: " + c.name + ", K: " + m(c.K) + ", ego_from_cam: " + m(c.ego_from_cam) + "}\n";
+  }
+  test::write_bytes(rig / "rig.yaml", yaml);
+  const std::string rig_base = "--config " + d.config + " --checkpoint " + (d.dir / "tiny.safetensors").string() + " --scene " +
+                               rig.string() + " --height 56 --width 112 --stream --segment 3 --overlap 1";
+  fails_naming(rig_base, "--no-prior");
+  EXPECT_EQ(run("trig_infer", rig_base + " --no-prior" + out, d.dir / "ok.txt"), 0) << d.log(d.dir / "ok.txt");
+  fails_naming(d.base + " --segment 4", "--stream");  // a stream option without --stream
+}
+
+// The figure itself belongs in docs/benchmarks.md (scripts/bench_stream.sh); this guards the property:
+// nothing of the drive is held beyond the current segment and the writers' bounded state.
+TEST(SlowStream, PeakMemoryIsFlatInTheDriveLength) {
+  test::ScratchDir dir;
+  data::SynthOptions so;
+  so.scenes = 1;
+  so.frames = 400;
+  so.cameras = 6;
+  so.width = 168;
+  so.height = 98;
+  so.seed = 11;
+  const auto scene = data::write_synthetic_scenes(dir / "drive", so, 2).at(0);
+  const std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
+  model::TrigModel tiny(read_options<model::ModelOptions>(Config::load(config), "model"));
+  model::save_weights(dir / "tiny.safetensors", *tiny);
+  std::map<int, double> rss;
+  for (int n : {100, 400}) {
+    const auto out = dir / ("out_" + std::to_string(n));
+    ASSERT_EQ(run("trig_infer", "--config " + config + " --checkpoint " + (dir / "tiny.safetensors").string() + " --scene " +
+                                    scene.string() + " --height 98 --width 168 --stream --segment 4 --overlap 1 --no-maps --max-frames " +
+                                    std::to_string(n) + " --output " + out.string(),
+                  dir / "log.txt"),
+              0)
+        << test::read_bytes(dir / "log.txt");
+    const auto stats = nlohmann::json::parse(test::read_bytes(out / scene.filename() / "stream_stats.json"));
+    EXPECT_EQ(stats["frames_emitted"], n);
+    rss[n] = stats["peak_rss_mb"].get<double>();
+  }
+  std::printf("peak RSS: N=100 %.1f MB, N=400 %.1f MB\n", rss[100], rss[400]);
+  EXPECT_LT(rss[400], rss[100] * 1.05) << "N=100: " << rss[100] << " MB, N=400: " << rss[400] << " MB";
+}
+
+}  // namespace trig::infer
+#endif

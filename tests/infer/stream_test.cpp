@@ -1,0 +1,292 @@
+// The chunked stream with an oracle predictor (ground-truth cameras and depth in place of the model):
+// the placement in the drive frame must reproduce the ground truth exactly, with the prior by the
+// odometry and without it by the robust Sim(3) chain — also when every segment comes in its own
+// random similarity frame with 5 % gross outliers on its overlap.
+
+#include <gtest/gtest.h>
+
+#include <random>
+#include <set>
+
+#include "tests/support/shared_data.h"
+#include "trig/data/prepared.h"
+#include "trig/data/sampler.h"
+#include "trig/data/synth.h"
+#include "trig/geometry/camera.h"
+#include "trig/geometry/transform.h"
+#include "trig/infer/drive_writer.h"
+#include "trig/infer/stream.h"
+#include "trig/io/geometry_files.h"
+
+namespace trig::infer {
+namespace {
+
+// GT cam_from_ref and depth, points back-projected from them, all in float64; `transform(k, ...)`
+// may move segment k's output into another frame.
+class OraclePredictor : public SegmentPredictor {
+ public:
+  std::function<void(int64_t, ClipPrediction&)> transform;
+  ClipPrediction predict(const data::Clip& clip, bool) override {
+    const int64_t t = clip.frames(), c = clip.cameras(), h = clip.images.size(3), w = clip.images.size(4);
+    ClipPrediction p;
+    p.frame_index = at::tensor(clip.frame_indices, at::kLong);
+    p.cam_from_ref = data::cam_from_ref(clip);
+    p.depth = clip.depth.to(at::kDouble);
+    p.points = geometry::points_in_ref_from_depth(p.depth.reshape({t * c, h, w}), clip.intrinsics.reshape({t * c, 3, 3}),
+                                                  geometry::invert_rigid(p.cam_from_ref).reshape({t * c, 4, 4}))
+                   .reshape({t, c, h, w, 3});
+    p.depth_conf = at::ones({t, c, h, w});
+    p.points_conf = at::ones({t, c, h, w});
+    if (transform) transform(calls_, p);
+    ++calls_;
+    return p;
+  }
+  bool metric(bool use_prior) const override { return use_prior; }
+  bool has_prior() const override { return true; }
+
+ private:
+  int64_t calls_ = 0;
+};
+
+class CaptureSink : public StreamSink {
+ public:
+  void begin(const DriveInfo& i) override { info = i; }
+  void frame(const EmittedFrame& f) override { frames.push_back(f); }
+  void seam(const SeamStats& s) override { seams.push_back(s); }
+  void end(const StreamSummary& s) override { summary = s; }
+  DriveInfo info;
+  std::vector<EmittedFrame> frames;
+  std::vector<SeamStats> seams;
+  StreamSummary summary;
+};
+
+struct Drive {
+  test::ScratchDir dir;
+  std::shared_ptr<data::PreparedScene> scene;
+  StreamOptions options;
+  Drive(int64_t frames = 10) {
+    data::SynthOptions so;
+    so.scenes = 1;
+    so.frames = frames;
+    so.cameras = 2;
+    so.width = 112;
+    so.height = 56;
+    so.seed = 3;
+    const auto dirs = data::write_synthetic_scenes(dir / "drive", so, 1);
+    scene = data::PreparedScene::open(dirs.at(0));
+    options.segment = 4;
+    options.overlap = 1;
+    options.resize.width = 112;
+    options.resize.height = 56;
+  }
+  // drive_from_cam of the ground truth: camera 0 at the first streamed timestamp is the drive frame.
+  Eigen::Matrix4d gt_drive_from_cam(int64_t frame, int64_t camera) const {
+    const auto& i = scene->info();
+    const Eigen::Matrix4d w0 = i.frames[options.start].world_from_ego * i.cameras[0].ego_from_cam;
+    return geometry::invert_rigid(w0) * i.frames[frame].world_from_ego * i.cameras[camera].ego_from_cam;
+  }
+  // Every view's GT points in the drive frame, straight from the scene (not through any segment).
+  at::Tensor gt_points(int64_t frame) const {
+    data::ClipRef ref;
+    ref.frames = {frame};
+    ref.cameras = {0, 1};
+    const auto clip = data::load_clip(*scene, ref, options.resize);
+    std::vector<at::Tensor> out;
+    for (int64_t c = 0; c < 2; ++c)
+      out.push_back(geometry::points_in_ref_from_depth(clip.depth[0][c].to(at::kDouble), clip.intrinsics[0][c],
+                                                       geometry::to_tensor(gt_drive_from_cam(frame, c))));
+    return at::stack(out);
+  }
+};
+
+double max_abs(const Eigen::Matrix4d& a, const Eigen::Matrix4d& b) { return (a - b).cwiseAbs().maxCoeff(); }
+
+}  // namespace
+
+TEST(Stream, SegmentPlanEmitsEveryTimestampOnce) {
+  StreamOptions o;
+  o.segment = 4;
+  o.overlap = 1;
+  auto plan = plan_segments(10, o);
+  ASSERT_EQ(plan.size(), 3u);
+  EXPECT_EQ(plan[1].begin, 3);
+  EXPECT_EQ(plan[2].end, 10);
+  // The last segment ends at the drive's end and overlaps its predecessor by more.
+  o.overlap = 2;
+  plan = plan_segments(9, o);
+  ASSERT_EQ(plan.size(), 4u);
+  EXPECT_EQ(plan[3].begin, 5);
+  EXPECT_EQ(plan[3].emit_begin, 8);
+  std::vector<int64_t> emitted;
+  for (const auto& s : plan)
+    for (int64_t f = s.emit_begin; f < s.end; ++f) emitted.push_back(f);
+  EXPECT_EQ(emitted, (std::vector<int64_t>{0, 1, 2, 3, 4, 5, 6, 7, 8}));
+  // --start and --max-frames; L = N is one segment; the default overlap is max(1, L/4).
+  o.start = 2;
+  o.max_frames = 4;
+  plan = plan_segments(9, o);
+  ASSERT_EQ(plan.size(), 1u);
+  EXPECT_EQ(plan[0].begin, 2);
+  EXPECT_EQ(plan[0].end, 6);
+  o = StreamOptions{};
+  o.segment = 8;
+  EXPECT_EQ(o.overlap_or_default(), 2);
+  o.segment = 3;
+  EXPECT_EQ(o.overlap_or_default(), 1);
+  // Bad input names the option.
+  o = StreamOptions{};
+  o.segment = 1;
+  test::expect_error([&] { plan_segments(10, o); }, "", "--segment");
+  o.segment = 4;
+  o.overlap = 4;
+  test::expect_error([&] { plan_segments(10, o); }, "", "--overlap");
+  o.overlap = 0;
+  test::expect_error([&] { plan_segments(10, o); }, "", "--overlap");
+  o.overlap = 1;
+  test::expect_error([&] { plan_segments(3, o); }, "", "fewer than one segment of 4");
+  o.start = 10;
+  test::expect_error([&] { plan_segments(10, o); }, "", "--start");
+  o.start = -1;
+  test::expect_error([&] { plan_segments(10, o); }, "", "--start");
+}
+
+TEST(Stream, PriorModeWithAnOraclePlacesEveryViewAtItsGroundTruth) {
+  Drive d;
+  d.options.start = 1;  // the drive frame is camera 0 at the first *streamed* timestamp
+  d.options.max_frames = 9;
+  OraclePredictor oracle;
+  CaptureSink capture;
+  DriveWriterOptions wo;
+  wo.maps = false;
+  wo.conf_quantile = 0;
+  wo.voxel = 0;
+  const auto out = d.dir / "out";
+  DriveWriter writer(out, wo);
+  const auto summary = run_stream(*d.scene, oracle, d.options, {&capture, &writer});
+  EXPECT_EQ(summary.info.mode, "prior");
+  EXPECT_TRUE(summary.info.metric);
+  ASSERT_EQ(capture.frames.size(), 9u);
+  ASSERT_EQ(summary.seams.size(), 2u);
+  for (size_t i = 0; i < capture.frames.size(); ++i) EXPECT_EQ(capture.frames[i].frame, static_cast<int64_t>(i + 1));
+  // Poses: as emitted and as written to the TUM files, to 1e-9.
+  for (int64_t c = 0; c < 2; ++c) {
+    const auto tum = io::read_tum_trajectory(out / ("trajectory_CAM_0" + std::to_string(c) + ".tum"));
+    ASSERT_EQ(tum.size(), 9u);
+    for (size_t i = 0; i < tum.size(); ++i) {
+      const auto& f = capture.frames[i];
+      const Eigen::Matrix4d gt = d.gt_drive_from_cam(f.frame, c);
+      EXPECT_LT(max_abs(geometry::to_matrix4d(f.world_from_cam[c]), gt), 1e-9) << "frame " << f.frame << " camera " << c;
+      EXPECT_LT(max_abs(tum[i].world_from_cam, gt), 1e-9) << "frame " << f.frame << " camera " << c;
+      EXPECT_NEAR(tum[i].timestamp_s, d.scene->info().frames[f.frame].timestamp_us * 1e-6, 1e-9);
+    }
+  }
+  // Seams: the oracle's segments agree exactly.
+  EXPECT_EQ(summary.seams[0].frames, 1);
+  EXPECT_EQ(summary.seams[1].frames, 2);  // the last segment, [6, 10), ends at the drive's end
+  for (const auto& s : summary.seams) {
+    EXPECT_LT(s.rotation_deg, 1e-6);
+    EXPECT_LT(s.translation, 1e-9);
+    EXPECT_LT(s.depth_rel, 1e-12);
+  }
+  // The fused cloud (no filtering) is the GT points of every view, in emission order.
+  std::vector<at::Tensor> gt;
+  for (const auto& f : capture.frames) gt.push_back(d.gt_points(f.frame).reshape({-1, 3}));
+  const auto cloud = io::read_ply(out / "drive.ply");
+  const auto expected = at::cat(gt);
+  ASSERT_EQ(cloud.points.size(0), expected.size(0));
+  EXPECT_LT((cloud.points.to(at::kDouble) - expected).abs().max().item<double>(), 1e-4);  // float32 at ~100 m
+  EXPECT_EQ(writer.points_written(), expected.size(0));
+}
+
+TEST(Stream, AlignedModeRecoversARandomSim3PerSegmentDespiteOutliers) {
+  Drive d(12);
+  d.options.use_prior = false;
+  d.options.overlap = 2;
+  const auto plan = plan_segments(12, d.options);
+  ASSERT_EQ(plan.size(), 5u);
+  // Segment k's output in a random similarity frame T_k, with 5 % of its overlap points thrown 5–50 m.
+  std::vector<geometry::Sim3> frames;
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1, 1);
+  OraclePredictor oracle;
+  int64_t outliers = 0;
+  oracle.transform = [&](int64_t k, ClipPrediction& p) {
+    geometry::Sim3 s;
+    s.scale = std::exp(0.7 * u(rng));
+    const auto axis = at::tensor({u(rng), u(rng), u(rng)}, at::kDouble);
+    s.rotation = geometry::rotation_from_axis_angle(axis / axis.norm(), at::tensor(3.0 * u(rng), at::kDouble)).reshape({3, 3});
+    s.translation = at::tensor({20 * u(rng), 20 * u(rng), 20 * u(rng)}, at::kDouble);
+    frames.push_back(s);
+    p.points = s.apply(p.points);
+    p.depth = p.depth * s.scale;
+    const auto ref_from_cam = geometry::invert_rigid(p.cam_from_ref);
+    const auto r = at::matmul(s.rotation, geometry::rotation_of(ref_from_cam));
+    const auto c = at::matmul(geometry::translation_of(ref_from_cam), s.rotation.t()) * s.scale + s.translation;
+    p.cam_from_ref = geometry::invert_rigid(geometry::make_transform(r, c));
+    if (k == 0) return;
+    const int64_t shared = plan[k - 1].end - plan[k].begin;
+    auto overlap = p.points.narrow(0, 0, shared).reshape({-1, 3});  // a view: writes go to p.points
+    std::bernoulli_distribution pick(0.05);
+    std::uniform_real_distribution<double> far(5, 50);
+    for (int64_t i = 0; i < overlap.size(0); ++i) {
+      if (!pick(rng)) continue;
+      ++outliers;
+      const auto dir = at::tensor({u(rng), u(rng), u(rng)}, at::kDouble);
+      overlap[i] += dir / dir.norm() * far(rng) * s.scale;
+    }
+  };
+  CaptureSink capture;
+  const auto summary = run_stream(*d.scene, oracle, d.options, {&capture});
+  EXPECT_EQ(summary.info.mode, "aligned");
+  EXPECT_FALSE(summary.info.metric);
+  EXPECT_GT(outliers, 1000);
+  ASSERT_EQ(capture.frames.size(), 12u);
+  ASSERT_EQ(frames.size(), 5u);
+  // The output frame is segment 0's: T_0 applied to the GT drive frame.
+  const auto& t0 = frames[0];
+  const Eigen::Matrix4d r0 = geometry::to_matrix4d(geometry::make_transform(t0.rotation, at::zeros({3}, at::kDouble)));
+  double worst_rot = 0, worst_pos = 0, worst_pts = 0;
+  for (const auto& f : capture.frames) {
+    for (int64_t c = 0; c < 2; ++c) {
+      const Eigen::Matrix4d gt = d.gt_drive_from_cam(f.frame, c);
+      const Eigen::Matrix4d got = geometry::to_matrix4d(f.world_from_cam[c]);
+      worst_rot = std::max(worst_rot, (got.topLeftCorner<3, 3>() - r0.topLeftCorner<3, 3>() * gt.topLeftCorner<3, 3>()).cwiseAbs().maxCoeff());
+      const auto expected_centre = t0.apply(geometry::to_tensor(gt).narrow(0, 0, 3).select(1, 3).unsqueeze(0))[0];
+      const Eigen::Vector3d e(expected_centre[0].item<double>(), expected_centre[1].item<double>(), expected_centre[2].item<double>());
+      worst_pos = std::max(worst_pos, (got.topRightCorner<3, 1>() - e).norm() / (1 + e.norm()));
+    }
+    const auto expected_points = t0.apply(d.gt_points(f.frame));
+    worst_pts = std::max(worst_pts, (f.points.to(at::kDouble) - expected_points).abs().max().item<double>() / t0.scale);
+    EXPECT_NEAR(f.scale, t0.scale / frames[f.segment].scale, 1e-9);
+  }
+  EXPECT_LT(worst_rot, 1e-6);
+  EXPECT_LT(worst_pos, 1e-6);
+  EXPECT_LT(worst_pts, 1e-6);
+  // Every seam rejected its outliers and agrees.
+  ASSERT_EQ(summary.seams.size(), 4u);
+  for (const auto& s : summary.seams) {
+    EXPECT_GT(s.align_inliers, 0);
+    EXPECT_LT(s.align_inliers, 2 * s.frames * 56 * 112);
+    EXPECT_LT(s.translation, 1e-6);
+    EXPECT_LT(s.depth_rel, 1e-6);
+  }
+}
+
+TEST(Stream, RobustSim3IgnoresGrossOutliersAndNamesADegenerateOverlap) {
+  const auto src = at::rand({500, 3}, at::kDouble) * 10;
+  geometry::Sim3 t;
+  t.scale = 2.5;
+  t.rotation = geometry::rotation_from_axis_angle(at::tensor({0.0, 0.6, 0.8}, at::kDouble), at::tensor(1.1, at::kDouble)).reshape({3, 3});
+  t.translation = at::tensor({1.0, -2.0, 3.0}, at::kDouble);
+  auto dst = t.apply(src);
+  dst.narrow(0, 0, 40) += 30;  // 8 % outliers
+  const auto fit = robust_sim3(src, dst, at::ones({500}, at::kDouble), 8);
+  EXPECT_NEAR(fit.transform.scale, 2.5, 1e-9);
+  EXPECT_LT((fit.transform.translation - t.translation).abs().max().item<double>(), 1e-8);
+  EXPECT_EQ(fit.inliers, 460);
+  // A plain (non-robust) Umeyama fit is pulled away by the same outliers.
+  EXPECT_GT(std::abs(geometry::umeyama_alignment(src, dst).scale - 2.5), 1e-3);
+  test::expect_error([&] { robust_sim3(src.narrow(0, 0, 2), dst.narrow(0, 0, 2), {}, 4); }, "", "fewer than 3");
+}
+
+}  // namespace trig::infer

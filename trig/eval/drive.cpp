@@ -1,0 +1,399 @@
+#include "trig/eval/drive.h"
+
+#include <Eigen/Geometry>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "trig/core/error.h"
+#include "trig/data/sampler.h"
+#include "trig/eval/metrics.h"
+#include "trig/geometry/camera.h"
+#include "trig/geometry/transform.h"
+#include "trig/geometry/umeyama.h"
+#include "trig/infer/drive_writer.h"
+#include "trig/io/file.h"
+#include "trig/io/geometry_files.h"
+#include "trig/io/image.h"
+#include "trig/io/json.h"
+#include "trig/io/plot.h"
+
+namespace trig::eval {
+namespace fs = std::filesystem;
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+double rmse(const at::Tensor& a, const at::Tensor& b) { return (a - b).square().sum(-1).mean().sqrt().item<double>(); }
+
+// KITTI devkit's rotationError: the angle of R, from its trace, clamped.
+double rotation_angle_rad(const Eigen::Matrix3d& r) {
+  return std::acos(std::max(std::min(0.5 * (r.trace() - 1.0), 1.0), -1.0));
+}
+
+Eigen::Matrix4d matrix_from_json(const nlohmann::json& j, const std::string& file, const std::string& field) {
+  TRIG_CHECK(j.is_array() && j.size() == 4, file, field, "expected a 4x4 matrix, got ", io::json_kind(j));
+  Eigen::Matrix4d m;
+  for (int i = 0; i < 4; ++i) {
+    TRIG_CHECK(j[i].is_array() && j[i].size() == 4, file, field, "expected a 4x4 matrix");
+    for (int k = 0; k < 4; ++k) {
+      TRIG_CHECK(j[i][k].is_number(), file, field, "expected numbers, got ", io::json_kind(j[i][k]));
+      m(i, k) = j[i][k].get<double>();
+      TRIG_CHECK(std::isfinite(m(i, k)), file, field, "non-finite entry");
+    }
+  }
+  return m;
+}
+
+at::Tensor centres(const std::vector<Eigen::Matrix4d>& world_from_cam) {
+  auto out = at::empty({static_cast<int64_t>(world_from_cam.size()), 3}, at::kDouble);
+  for (size_t i = 0; i < world_from_cam.size(); ++i)
+    for (int k = 0; k < 3; ++k) out[i][k] = world_from_cam[i](k, 3);
+  return out;
+}
+
+}  // namespace
+
+void DriveEvalOptions::check() const {
+  TRIG_CHECK(!rpe_lengths.empty(), "", "rpe_lengths", "must not be empty");
+  for (double l : rpe_lengths) TRIG_CHECK(l > 0 && std::isfinite(l), "", "rpe_lengths", "must be > 0 metres, got ", l);
+  TRIG_CHECK(rpe_step >= 1, "", "rpe_step", "must be >= 1, got ", rpe_step);
+  TRIG_CHECK(block_frames >= 1, "", "block_frames", "must be >= 1, got ", block_frames);
+  TRIG_CHECK(voxel >= 0, "", "voxel", "must be >= 0, got ", voxel);
+  TRIG_CHECK(crop_margin >= 0, "", "crop_margin", "must be >= 0, got ", crop_margin);
+  TRIG_CHECK(min_depth >= 0 && max_depth > min_depth, "", "max_depth", "need 0 <= min_depth < max_depth, got ", min_depth,
+             " and ", max_depth);
+}
+
+AteResult absolute_trajectory_error(const at::Tensor& pred_centres, const at::Tensor& gt_centres) {
+  TRIG_CHECK(pred_centres.dim() == 2 && pred_centres.size(1) == 3 && pred_centres.sizes() == gt_centres.sizes(), "", "ate",
+             "expected predicted and GT centres [N,3] of one shape, got ", pred_centres.sizes(), " and ", gt_centres.sizes());
+  const auto p = pred_centres.to(at::kDouble), g = gt_centres.to(at::kDouble);
+  AteResult r;
+  r.poses = p.size(0);
+  if (r.poses == 0) return {kNaN, kNaN, kNaN, kNaN, 0};
+  r.unaligned = rmse(p, g);
+  r.se3 = r.sim3 = r.sim3_scale = kNaN;
+  try {
+    r.se3 = rmse(geometry::umeyama_alignment(p, g, {}, false).apply(p), g);
+    const auto s = geometry::umeyama_alignment(p, g, {}, true);
+    r.sim3 = rmse(s.apply(p), g);
+    r.sim3_scale = s.scale;
+  } catch (const c10::Error&) {
+    // fewer than 3 poses or all at one point: the aligned forms stay NaN
+  }
+  return r;
+}
+
+RpeResult relative_pose_error(const std::vector<Eigen::Matrix4d>& pred, const std::vector<Eigen::Matrix4d>& gt,
+                              const std::vector<double>& lengths, int64_t step) {
+  TRIG_CHECK(pred.size() == gt.size(), "", "rpe", "expected as many predicted as GT poses, got ", pred.size(), " and ",
+             gt.size());
+  TRIG_CHECK(step >= 1, "", "rpe_step", "must be >= 1");
+  const size_t n = gt.size();
+  std::vector<double> dist(n, 0.0);  // GT path length from the first pose
+  for (size_t i = 1; i < n; ++i) dist[i] = dist[i - 1] + (gt[i].topRightCorner<3, 1>() - gt[i - 1].topRightCorner<3, 1>()).norm();
+  RpeResult out;
+  double t_sum = 0, r_sum = 0;
+  for (double len : lengths) {
+    double tl = 0, rl = 0;
+    int64_t count = 0;
+    for (size_t i = 0; i < n; i += static_cast<size_t>(step)) {
+      size_t j = i;
+      while (j < n && dist[j] <= dist[i] + len) ++j;
+      if (j >= n) break;  // the later first frames do not reach ℓ either
+      const Eigen::Matrix4d dg = geometry::invert_rigid(gt[i]) * gt[j];
+      const Eigen::Matrix4d dp = geometry::invert_rigid(pred[i]) * pred[j];
+      const Eigen::Matrix4d e = geometry::invert_rigid(dp) * dg;
+      tl += e.topRightCorner<3, 1>().norm() / len;
+      rl += rotation_angle_rad(e.topLeftCorner<3, 3>()) / len;
+      ++count;
+    }
+    if (count > 0) out.per_length[len] = {100.0 * tl / count, 100.0 * rl / count * 180.0 / M_PI};
+    t_sum += tl;
+    r_sum += rl;
+    out.pairs += count;
+  }
+  out.translation_pct = out.pairs ? 100.0 * t_sum / out.pairs : kNaN;
+  out.rotation_deg_per_100m = out.pairs ? 100.0 * r_sum / out.pairs * 180.0 / M_PI : kNaN;
+  return out;
+}
+
+DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir, const DriveEvalOptions& options) {
+  options.check();
+  const auto& info = scene.info();
+  DriveResult r;
+  r.scene = info.scene;
+  // stream_stats.json: the mode, the units and the drive frame.
+  const auto stats_file = (stream_dir / "stream_stats.json").string();
+  const auto stats = io::parse_json(io::read_file(stats_file), stats_file);
+  TRIG_CHECK(stats.is_object() && stats.value("format", "") == "trig-stream", stats_file, "format",
+             "not a trig_infer --stream statistics file");
+  for (const char* key : {"mode", "metric", "world_from_drive", "cameras"})
+    TRIG_CHECK(stats.contains(key), stats_file, key, "missing");
+  TRIG_CHECK(stats["mode"].is_string() && stats["metric"].is_boolean() && stats["cameras"].is_array(), stats_file, "mode",
+             "wrong types for mode / metric / cameras");
+  r.mode = stats["mode"].get<std::string>();
+  r.metric = stats["metric"].get<bool>();
+  const Eigen::Matrix4d world_from_drive = matrix_from_json(stats["world_from_drive"], stats_file, "world_from_drive");
+  const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(world_from_drive);
+  for (const char* key : {"timestamps_per_s", "peak_rss_mb", "seconds"})
+    if (stats.contains(key) && stats[key].is_number()) r.stream[key] = stats[key].get<double>();
+  if (stats.contains("seam_mean") && stats["seam_mean"].is_object())
+    for (const auto& [k, v] : stats["seam_mean"].items())
+      if (v.is_number()) r.stream["seam_" + k] = v.get<double>();
+  std::map<std::string, int64_t> camera_index;
+  for (size_t c = 0; c < info.cameras.size(); ++c) camera_index[info.cameras[c].name] = static_cast<int64_t>(c);
+  std::vector<int64_t> cams;
+  for (const auto& c : stats["cameras"]) {
+    TRIG_CHECK(c.is_string() && camera_index.count(c.get<std::string>()), stats_file, "cameras", "camera ", c.dump(),
+               " is not in scene ", info.scene);
+    cams.push_back(camera_index.at(c.get<std::string>()));
+  }
+  TRIG_CHECK(!cams.empty(), stats_file, "cameras", "empty");
+
+  // poses.jsonl: world_from_cam per (frame, camera) in the drive frame.
+  const auto poses_file = (stream_dir / "poses.jsonl").string();
+  std::istringstream lines(io::read_file(poses_file));
+  std::map<int64_t, std::map<int64_t, Eigen::Matrix4d>> pred;  // frame -> camera -> world_from_cam
+  size_t lineno = 0;
+  for (std::string line; std::getline(lines, line);) {
+    ++lineno;
+    if (line.empty()) continue;
+    const std::string where = "line " + std::to_string(lineno);
+    nlohmann::json j;
+    try {
+      j = io::parse_json(line, poses_file);
+    } catch (const Error& e) {
+      throw Error(poses_file, where, e.reason());
+    }
+    TRIG_CHECK(j.is_object() && j.contains("frame") && j.contains("camera") && j.contains("world_from_cam"), poses_file,
+               where, "expected {frame, camera, world_from_cam, ...}");
+    const int64_t f = io::json_integer(j["frame"], poses_file, where + ": frame");
+    TRIG_CHECK(f >= 0 && f < static_cast<int64_t>(info.frames.size()), poses_file, where, "frame ", f, " is not in scene ",
+               info.scene);
+    TRIG_CHECK(j["camera"].is_string() && camera_index.count(j["camera"].get<std::string>()), poses_file, where,
+               "unknown camera");
+    pred[f][camera_index.at(j["camera"].get<std::string>())] = matrix_from_json(j["world_from_cam"], poses_file, where);
+  }
+  TRIG_CHECK(!pred.empty(), poses_file, "poses", "no pose (an empty stream)");
+
+  // Trajectory: every view for the ATE, camera 0 for the RPE.
+  std::vector<Eigen::Matrix4d> p_all, g_all, p_cam0, g_cam0;
+  std::vector<int64_t> frames;
+  for (const auto& [f, by_cam] : pred) {
+    TRIG_CHECK(by_cam.size() == cams.size(), poses_file, "frame " + std::to_string(f), "has ", by_cam.size(), " of ",
+               cams.size(), " cameras");
+    frames.push_back(f);
+    for (const auto& [c, w] : by_cam) {
+      const Eigen::Matrix4d gt = drive_from_world * info.frames[f].world_from_ego * info.cameras[c].ego_from_cam;
+      p_all.push_back(w);
+      g_all.push_back(gt);
+      if (c == cams[0]) {
+        p_cam0.push_back(w);
+        g_cam0.push_back(gt);
+      }
+    }
+  }
+  r.frames = static_cast<int64_t>(frames.size());
+  r.views = static_cast<int64_t>(p_all.size());
+  r.ate = absolute_trajectory_error(centres(p_all), centres(g_all));
+  // A stream that is not metric is scored after its Sim(3): the poses' translations and all lengths scaled.
+  Eigen::Matrix4d align = Eigen::Matrix4d::Identity();
+  double scale = 1.0;
+  if (!r.metric && std::isfinite(r.ate.sim3_scale)) {
+    const auto s = geometry::umeyama_alignment(centres(p_all), centres(g_all), {}, true);
+    scale = s.scale;
+    align = geometry::to_matrix4d(geometry::make_transform(s.rotation, s.translation));
+  }
+  auto aligned = [&](const Eigen::Matrix4d& w) {
+    Eigen::Matrix4d m = w;
+    m.topRightCorner<3, 1>() *= scale;
+    return Eigen::Matrix4d(align * m);
+  };
+  std::vector<Eigen::Matrix4d> p_rpe;
+  for (const auto& w : p_cam0) p_rpe.push_back(aligned(w));
+  r.rpe = relative_pose_error(p_rpe, g_cam0, options.rpe_lengths, options.rpe_step);
+  r.pred_track = centres(p_rpe);
+  r.gt_track = centres(g_cam0);
+
+  // The fused cloud, in GT units and the drive frame.
+  const auto cloud_file = stream_dir / "drive.ply";
+  auto cloud = io::read_ply(cloud_file).points.to(at::kDouble);
+  if (scale != 1.0 || !align.isIdentity()) cloud = geometry::transform_points(geometry::to_tensor(align), cloud * scale);
+
+  // Per timestamp: depth maps; per block: Acc/Comp.
+  const bool have_maps = fs::is_directory(stream_dir / "depth");
+  double abs_rel = 0, delta = 0, acc = 0, comp = 0;
+  int64_t depth_frames = 0;
+  std::vector<at::Tensor> block_gt;
+  auto close_block = [&] {
+    if (block_gt.empty()) return;
+    auto gt = at::cat(block_gt);
+    block_gt.clear();
+    if (gt.size(0) == 0) return;
+    if (options.voxel > 0) gt = gt.index_select(0, geometry::voxel_downsample_indices(gt, options.voxel));
+    const auto lo = std::get<0>(gt.min(0)) - options.crop_margin, hi = std::get<0>(gt.max(0)) + options.crop_margin;
+    const auto inside = ((cloud >= lo) & (cloud <= hi)).all(-1);
+    const auto crop = cloud.index({inside});
+    const auto ac = accuracy_completeness(crop, gt, static_cast<int>(options.threads));
+    if (std::isfinite(ac.accuracy) && std::isfinite(ac.completeness)) {
+      acc += ac.accuracy;
+      comp += ac.completeness;
+      ++r.blocks;
+    }
+  };
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const int64_t f = frames[i];
+    std::vector<at::Tensor> pd, gd;
+    for (size_t ci = 0; ci < cams.size(); ++ci) {
+      const int64_t c = cams[ci];
+      at::Tensor depth_pred;
+      int64_t h = 0, w = 0;
+      if (have_maps) {
+        const auto file = stream_dir / "depth" / info.cameras[c].name / infer::frame_file(f, ".png");
+        depth_pred = io::read_depth_png(file).to(at::kDouble) * scale;
+        h = depth_pred.size(0);
+        w = depth_pred.size(1);
+      }
+      if (h == 0) continue;
+      data::ResizeOptions resize;
+      resize.height = h;
+      resize.width = w;
+      data::ClipRef ref;
+      ref.frames = {f};
+      ref.cameras = {c};
+      const auto gt = data::load_clip(scene, ref, resize);
+      const auto gt_depth = gt.depth[0][0].to(at::kDouble);
+      const auto valid = (gt_depth >= options.min_depth) & (gt_depth <= options.max_depth);
+      pd.push_back(depth_pred.masked_select(valid & (depth_pred > 0)));
+      gd.push_back(gt_depth.masked_select(valid & (depth_pred > 0)));
+      // GT points of the view in the drive frame.
+      const Eigen::Matrix4d drive_from_cam = drive_from_world * info.frames[f].world_from_ego * info.cameras[c].ego_from_cam;
+      const auto pts = geometry::points_in_ref_from_depth(gt_depth, gt.intrinsics[0][0], geometry::to_tensor(drive_from_cam));
+      block_gt.push_back(pts.index({valid}).reshape({-1, 3}));
+    }
+    if (!pd.empty()) {
+      const auto m = depth_metrics(at::cat(pd), at::cat(gd));
+      if (m.count > 0) {
+        r.per_frame.push_back({f, m.abs_rel, m.delta, m.count});
+        abs_rel += m.abs_rel;
+        delta += m.delta;
+        ++depth_frames;
+      }
+    }
+    if (static_cast<int64_t>(i + 1) % options.block_frames == 0) close_block();
+  }
+  close_block();
+  r.abs_rel = depth_frames ? abs_rel / depth_frames : kNaN;
+  r.delta = depth_frames ? delta / depth_frames : kNaN;
+  r.acc = r.blocks ? acc / r.blocks : kNaN;
+  r.comp = r.blocks ? comp / r.blocks : kNaN;
+  // A sample of the cloud for the picture.
+  const int64_t keep = 200000;
+  r.cloud = cloud.size(0) > keep ? cloud.index_select(0, at::linspace(0, cloud.size(0) - 1, keep).to(at::kLong)) : cloud;
+  return r;
+}
+
+void plot_topdown(const fs::path& file, const DriveResult& r) {
+  io::PlotCanvas canvas;
+  canvas.image = cv::Mat(800, 800, CV_8UC3, cv::Scalar(255, 255, 255));
+  auto all = at::cat({r.gt_track, r.pred_track});
+  if (r.cloud.defined() && r.cloud.size(0) > 0) all = at::cat({all, r.cloud});
+  const auto finite = all.isfinite().all(-1);
+  all = all.index({finite});
+  TRIG_CHECK(all.size(0) > 0, file.string(), "topdown", "nothing to draw");
+  // x right, z forward: a map seen from above with forward up.
+  const double x0 = all.select(1, 0).min().item<double>(), x1 = all.select(1, 0).max().item<double>();
+  const double z0 = all.select(1, 2).min().item<double>(), z1 = all.select(1, 2).max().item<double>();
+  const double half = 0.5 * std::max({x1 - x0, z1 - z0, 1.0}) * 1.05, cx = 0.5 * (x0 + x1), cz = 0.5 * (z0 + z1);
+  canvas.x0 = cx - half;
+  canvas.x1 = cx + half;
+  canvas.y0 = cz - half;
+  canvas.y1 = cz + half;
+  canvas.axes("top-down: " + r.scene + " (" + r.mode + ")", "x (m)", "z (m)", 4, 4);
+  if (r.cloud.defined()) {
+    const auto c = r.cloud.contiguous();
+    const double* p = c.data_ptr<double>();
+    for (int64_t i = 0; i < c.size(0); ++i)
+      if (std::isfinite(p[3 * i]) && std::isfinite(p[3 * i + 2]))
+        cv::circle(canvas.image, {canvas.px(p[3 * i]), canvas.py(p[3 * i + 2])}, 0, cv::Scalar(170, 170, 170), -1);
+  }
+  auto track = [&](const at::Tensor& t, const cv::Scalar& colour) {
+    const auto c = t.contiguous();
+    const double* p = c.data_ptr<double>();
+    for (int64_t i = 1; i < c.size(0); ++i)
+      cv::line(canvas.image, {canvas.px(p[3 * (i - 1)]), canvas.py(p[3 * (i - 1) + 2])},
+               {canvas.px(p[3 * i]), canvas.py(p[3 * i + 2])}, colour, 2, cv::LINE_AA);
+  };
+  track(r.gt_track, cv::Scalar(40, 160, 40));
+  track(r.pred_track, cv::Scalar(40, 40, 220));
+  cv::putText(canvas.image, "ground truth", {canvas.left + 10, canvas.top + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
+              cv::Scalar(40, 160, 40), 1, cv::LINE_AA);
+  cv::putText(canvas.image, "predicted", {canvas.left + 10, canvas.top + 40}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
+              cv::Scalar(40, 40, 220), 1, cv::LINE_AA);
+  io::write_png(file, canvas.image);
+}
+
+std::vector<fs::path> write_drive_reports(const fs::path& out, const std::vector<DriveResult>& results,
+                                          const std::string& method) {
+  fs::create_directories(out);
+  std::vector<fs::path> files;
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  nlohmann::json all = nlohmann::json::array();
+  std::string csv = "scene,mode,metric,frames,ate,ate_se3,ate_sim3,sim3_scale,rpe_t_pct,rpe_r_deg_100m,abs_rel,delta_1.25,acc,comp\n";
+  std::string md = "# Drive evaluation: " + method + "\n\n"
+                   "| scene | mode | frames | ATE (m) | ATE SE(3) | ATE Sim(3) | RPE t (%) | RPE r (°/100 m) | Abs Rel | δ<1.25 | Acc (m) | Comp (m) |\n"
+                   "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const auto& r : results) {
+    nlohmann::json per_length = nlohmann::json::object();
+    for (const auto& [l, v] : r.rpe.per_length)
+      per_length[io::format_fixed(l, 0)] = {{"translation_pct", v.first}, {"rotation_deg_per_100m", v.second}};
+    nlohmann::json stream = nlohmann::json::object();
+    for (const auto& [k, v] : r.stream) stream[k] = num(v);
+    all.push_back({{"scene", r.scene},
+                   {"mode", r.mode},
+                   {"metric", r.metric},
+                   {"frames", r.frames},
+                   {"views", r.views},
+                   {"ate", {{"unaligned", num(r.ate.unaligned)}, {"se3", num(r.ate.se3)}, {"sim3", num(r.ate.sim3)}, {"sim3_scale", num(r.ate.sim3_scale)}}},
+                   {"rpe", {{"translation_pct", num(r.rpe.translation_pct)}, {"rotation_deg_per_100m", num(r.rpe.rotation_deg_per_100m)}, {"pairs", r.rpe.pairs}, {"per_length", per_length}}},
+                   {"abs_rel", num(r.abs_rel)},
+                   {"delta_1.25", num(r.delta)},
+                   {"acc", num(r.acc)},
+                   {"comp", num(r.comp)},
+                   {"blocks", r.blocks},
+                   {"stream", stream}});
+    auto f = [](double v, int d) { return io::format_fixed(v, d); };
+    csv += r.scene + "," + r.mode + "," + (r.metric ? "true" : "false") + "," + std::to_string(r.frames) + "," + f(r.ate.unaligned, 4) +
+           "," + f(r.ate.se3, 4) + "," + f(r.ate.sim3, 4) + "," + f(r.ate.sim3_scale, 4) + "," + f(r.rpe.translation_pct, 3) + "," +
+           f(r.rpe.rotation_deg_per_100m, 3) + "," + f(r.abs_rel, 4) + "," + f(r.delta, 4) + "," + f(r.acc, 3) + "," + f(r.comp, 3) + "\n";
+    md += "| " + r.scene + " | " + r.mode + " | " + std::to_string(r.frames) + " | " + f(r.ate.unaligned, 3) + " | " + f(r.ate.se3, 3) +
+          " | " + f(r.ate.sim3, 3) + " | " + f(r.rpe.translation_pct, 2) + " | " + f(r.rpe.rotation_deg_per_100m, 2) + " | " +
+          f(r.abs_rel, 3) + " | " + f(100 * r.delta, 1) + " % | " + f(r.acc, 2) + " | " + f(r.comp, 2) + " |\n";
+    std::string frames_csv = "frame,abs_rel,delta_1.25,pixels\n";
+    for (const auto& pf : r.per_frame)
+      frames_csv += std::to_string(pf.frame) + "," + f(pf.abs_rel, 5) + "," + f(pf.delta, 5) + "," + std::to_string(pf.pixels) + "\n";
+    const auto ff = out / ("frames_" + r.scene + ".csv");
+    io::write_file_atomic(ff, frames_csv);
+    files.push_back(ff);
+    const auto png = out / ("topdown_" + r.scene + ".png");
+    plot_topdown(png, r);
+    files.push_back(png);
+  }
+  md += "\nATE over every view's camera centre; RPE (KITTI) on the first camera; Abs Rel / δ per timestamp; "
+        "Acc/Comp of drive.ply per block of timestamps. A stream that is not metric is scored after its Sim(3).\n";
+  for (const auto& [name, text] : std::vector<std::pair<std::string, std::string>>{
+           {"results.json", nlohmann::json{{"method", method}, {"drives", all}}.dump(1) + "\n"}, {"drives.csv", csv}, {"drive.md", md}}) {
+    io::write_file_atomic(out / name, text);
+    files.push_back(out / name);
+  }
+  return files;
+}
+
+}  // namespace trig::eval

@@ -1,0 +1,318 @@
+#include "trig/infer/stream.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+
+#include "trig/core/compat.h"
+#include "trig/core/error.h"
+#include "trig/core/runtime.h"
+#include "trig/data/sampler.h"
+#include "trig/geometry/transform.h"
+#include "trig/infer/predict.h"
+
+namespace trig::infer {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// Single-timestamp clips read on demand and dropped once no later segment needs them, so the drive is
+// never held beyond the current segment.
+class FrameCache {
+ public:
+  FrameCache(const data::Scene& scene, std::vector<int64_t> cameras, data::ResizeOptions resize)
+      : scene_(scene), cameras_(std::move(cameras)), resize_(resize) {}
+
+  // The clip of frames [begin, end); frames before `begin` are forgotten.
+  data::Clip segment(int64_t begin, int64_t end) {
+    for (auto it = cache_.begin(); it != cache_.end();) it = it->first < begin ? cache_.erase(it) : std::next(it);
+    std::vector<at::Tensor> images, intrinsics, world, depth;
+    data::Clip out;
+    for (int64_t f = begin; f < end; ++f) {
+      auto it = cache_.find(f);
+      if (it == cache_.end()) {
+        data::ClipRef ref;
+        ref.frames = {f};
+        ref.cameras = cameras_;
+        it = cache_.emplace(f, data::load_clip(scene_, ref, resize_)).first;
+      }
+      const auto& c = it->second;
+      images.push_back(c.images);
+      intrinsics.push_back(c.intrinsics);
+      world.push_back(c.world_from_ego);
+      depth.push_back(c.depth);
+      out.frame_indices.push_back(f);
+      out.timestamps_us.push_back(c.timestamps_us[0]);
+      if (f == begin) {
+        out.dataset = c.dataset;
+        out.scene = c.scene;
+        out.camera_names = c.camera_names;
+        out.ego_from_cam = c.ego_from_cam;
+      }
+    }
+    out.images = at::cat(images);
+    out.intrinsics = at::cat(intrinsics);
+    out.world_from_ego = at::cat(world);
+    out.depth = at::cat(depth);
+    return out;
+  }
+
+ private:
+  const data::Scene& scene_;
+  std::vector<int64_t> cameras_;
+  data::ResizeOptions resize_;
+  std::map<int64_t, data::Clip> cache_;
+};
+
+// drive_from_seg as a similarity [4,4] float64 [sR t; 0 1] applied to segment outputs.
+struct Placement {
+  at::Tensor matrix = at::eye(4, at::kDouble);
+  double scale = 1.0;
+};
+
+// The views of one segment's timestamp placed in the drive frame.
+EmittedFrame place(const data::Clip& clip, const ClipPrediction& pred, int64_t t, const Placement& p, int64_t segment) {
+  EmittedFrame e;
+  e.frame = clip.frame_indices[t];
+  e.timestamp_us = clip.timestamps_us[t];
+  e.segment = segment;
+  e.segment_begin = clip.frame_indices[0];
+  e.images = clip.images[t];
+  e.intrinsics = clip.intrinsics[t];
+  e.scale = p.scale;
+  const auto rot = p.matrix.narrow(0, 0, 3).narrow(1, 0, 3) / p.scale;  // R of the similarity
+  const auto trans = p.matrix.narrow(0, 0, 3).select(1, 3);
+  e.cam_from_ref = pred.cam_from_ref[t].to(at::kDouble);
+  e.points_in_ref = pred.points[t];
+  const auto ref_from_cam = geometry::invert_rigid(e.cam_from_ref);  // [C,4,4]
+  const auto r = at::matmul(rot, geometry::rotation_of(ref_from_cam));
+  const auto c = at::matmul(geometry::translation_of(ref_from_cam), rot.t()) * p.scale + trans;
+  e.world_from_cam = geometry::make_transform(r, c);
+  const auto pts = e.points_in_ref.to(at::kDouble);
+  e.points = (at::matmul(pts, rot.t()) * p.scale + trans).to(e.points_in_ref.scalar_type());
+  e.depth = p.scale == 1.0 ? pred.depth[t] : pred.depth[t] * p.scale;
+  if (pred.depth_conf.defined()) e.depth_conf = pred.depth_conf[t];
+  if (pred.points_conf.defined()) e.points_conf = pred.points_conf[t];
+  return e;
+}
+
+// How segment k and k−1 disagree on the timestamps both placed.
+SeamStats seam_stats(const std::map<int64_t, EmittedFrame>& previous, const std::map<int64_t, EmittedFrame>& current,
+                     int64_t segment) {
+  SeamStats s;
+  s.segment = segment;
+  double rot = 0, trans = 0, rel = 0;
+  int64_t views = 0, pixels = 0;
+  for (const auto& [f, b] : current) {
+    const auto it = previous.find(f);
+    if (it == previous.end()) continue;
+    const auto& a = it->second;
+    ++s.frames;
+    const auto angle = geometry::relative_rotation_angle(geometry::rotation_of(a.world_from_cam),
+                                                         geometry::rotation_of(b.world_from_cam));
+    rot += angle.sum().item<double>() * 180.0 / M_PI;
+    trans += (geometry::translation_of(a.world_from_cam) - geometry::translation_of(b.world_from_cam)).norm(2, -1).sum().item<double>();
+    views += a.world_from_cam.size(0);
+    const auto da = a.depth.to(at::kDouble), db = b.depth.to(at::kDouble);
+    const auto valid = (da > 0) & (db > 0) & da.isfinite() & db.isfinite();
+    pixels += valid.sum().item<int64_t>();
+    rel += ((da - db).abs() / da.clamp_min(1e-12)).masked_select(valid).sum().item<double>();
+  }
+  if (views > 0) {
+    s.rotation_deg = rot / views;
+    s.translation = trans / views;
+  }
+  s.depth_rel = pixels > 0 ? rel / pixels : std::nan("");
+  return s;
+}
+
+Eigen::Matrix4d world_from_cam0(const data::Scene& scene, int64_t frame, int64_t camera) {
+  return scene.info().frames[frame].world_from_ego * scene.info().cameras[camera].ego_from_cam;
+}
+
+}  // namespace
+
+void StreamOptions::check() const {
+  TRIG_CHECK(segment >= 2, "", "--segment", "a segment needs at least 2 timestamps, got ", segment);
+  const int64_t o = overlap_or_default();
+  TRIG_CHECK(o >= 1 && o < segment, "", "--overlap", "must be in [1, --segment - 1] = [1, ", segment - 1, "], got ", o);
+  TRIG_CHECK(start >= 0, "", "--start", "must be >= 0, got ", start);
+  TRIG_CHECK(max_frames >= 0, "", "--max-frames", "must be >= 0 (0 = to the end), got ", max_frames);
+  TRIG_CHECK(align_iterations >= 1, "", "align_iterations", "must be >= 1, got ", align_iterations);
+}
+
+std::vector<Segment> plan_segments(int64_t scene_frames, const StreamOptions& options) {
+  options.check();
+  TRIG_CHECK(options.start < scene_frames, "", "--start", "the drive has ", scene_frames, " timestamps; --start ",
+             options.start, " is past its end");
+  int64_t stop = scene_frames;
+  if (options.max_frames > 0) stop = std::min(stop, options.start + options.max_frames);
+  const int64_t n = stop - options.start, l = options.segment, stride = l - options.overlap_or_default();
+  TRIG_CHECK(n >= l, "", "--segment", "the drive has ", n, " timestamps from --start ", options.start,
+             " (--max-frames ", options.max_frames, "), fewer than one segment of ", l, "; give --segment <= ", n);
+  std::vector<Segment> out;
+  for (int64_t b = options.start;; b += stride) {
+    Segment s;
+    s.begin = std::min(b, stop - l);
+    s.end = s.begin + l;
+    s.emit_begin = out.empty() ? s.begin : out.back().end;
+    out.push_back(s);
+    if (s.end >= stop) break;
+  }
+  return out;
+}
+
+ModelPredictor::ModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16)
+    : net_(net), points_(std::move(points)), device_(device), bf16_(bf16) {
+  TRIG_CHECK(!bf16 || device.is_cuda(), "", "--bf16", "bf16 autocast needs --device cuda");
+}
+
+ClipPrediction ModelPredictor::predict(const data::Clip& segment, bool use_prior) {
+  const compat::CudaAutocastGuard autocast(bf16_);
+  return predict_clip(net_, segment, use_prior, points_, device_);
+}
+
+bool ModelPredictor::has_prior() const { return net_->options().prior.type != "none"; }
+
+RobustAlignment robust_sim3(const at::Tensor& src, const at::Tensor& dst, const at::Tensor& weights, int64_t iterations,
+                            bool with_scale) {
+  TRIG_CHECK(src.dim() == 2 && src.size(1) == 3 && dst.sizes() == src.sizes(), "", "alignment",
+             "expected src and dst [N,3] of one shape, got ", src.sizes(), " and ", dst.sizes());
+  const auto s = src.to(at::kDouble), d = dst.to(at::kDouble);
+  auto w0 = weights.defined() ? weights.to(at::kDouble).clamp_min(0) : at::ones({s.size(0)}, at::kDouble);
+  w0 = at::where(s.isfinite().all(-1) & d.isfinite().all(-1) & w0.isfinite(), w0, at::zeros_like(w0));
+  const auto active = w0 > 0;
+  TRIG_CHECK(active.sum().item<int64_t>() >= 3, "", "alignment", "fewer than 3 finite, confident point pairs on the overlap");
+  const auto ds = at::where(active.unsqueeze(-1), d, at::zeros_like(d));
+  const auto da = d.index({active});
+  const double spread = std::sqrt(std::max((da - da.mean(0)).square().sum(-1).mean().item<double>(), 1e-300));
+  auto fit_with = [&](const at::Tensor& w) {
+    try {
+      return geometry::umeyama_alignment(at::where(active.unsqueeze(-1), s, at::zeros_like(s)), ds, w, with_scale);
+    } catch (const c10::Error& e) {
+      throw Error("", "alignment", std::string("the overlap is degenerate: ") + e.what_without_backtrace());
+    }
+  };
+  auto w = w0;
+  RobustAlignment out;
+  out.transform = fit_with(w);
+  for (int64_t it = 0; it < iterations; ++it) {
+    const auto r = (out.transform.apply(at::where(active.unsqueeze(-1), s, at::zeros_like(s))) - ds).norm(2, -1);
+    const double median = r.index({active}).median().item<double>();
+    const double c = 4.685 * std::max(1.4826 * median, 1e-9 * spread);
+    const auto u = r / c;
+    w = w0 * at::where(u < 1, (1 - u * u).square(), at::zeros_like(u));
+    if (w.count_nonzero().item<int64_t>() < 3) break;  // keep the last fit with at least 3 points
+    out.transform = fit_with(w);
+  }
+  const auto r = (out.transform.apply(at::where(active.unsqueeze(-1), s, at::zeros_like(s))) - ds).norm(2, -1);
+  out.inliers = (w > 0).sum().item<int64_t>();
+  const double wsum = w.sum().item<double>();
+  out.rms = wsum > 0 ? std::sqrt((w * r.square()).sum().item<double>() / wsum) : 0;
+  return out;
+}
+
+StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, const StreamOptions& options,
+                         const std::vector<StreamSink*>& sinks, const std::function<void(int64_t, int64_t)>& progress) {
+  const auto t0 = Clock::now();
+  const auto& info = scene.info();
+  const auto plan = plan_segments(static_cast<int64_t>(info.frames.size()), options);
+  data::ClipOptions copt;
+  copt.cameras = options.cameras;
+  const auto cameras = data::select_cameras(scene, copt);
+  const bool use_prior = options.use_prior && predictor.has_prior();
+
+  StreamSummary summary;
+  auto& di = summary.info;
+  di.scene = info.scene;
+  for (auto c : cameras) di.cameras.push_back(info.cameras[c].name);
+  di.frames = plan.back().end - plan.front().begin;
+  di.segments = static_cast<int64_t>(plan.size());
+  di.segment_length = options.segment;
+  di.overlap = options.overlap_or_default();
+  di.mode = use_prior ? "prior" : "aligned";
+  di.metric = predictor.metric(use_prior);
+  di.world_from_drive = world_from_cam0(scene, plan.front().begin, cameras[0]);
+  const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(di.world_from_drive);
+  for (auto* s : sinks) s->begin(di);
+
+  FrameCache cache(scene, cameras, options.resize);
+  std::map<int64_t, EmittedFrame> previous;  // segment k−1's placed timestamps that segment k also holds
+  for (size_t k = 0; k < plan.size(); ++k) {
+    const auto ts = Clock::now();
+    const auto& seg = plan[k];
+    const auto clip = cache.segment(seg.begin, seg.end);
+    const auto tp = Clock::now();
+    const auto pred = predictor.predict(clip, use_prior);
+    summary.predict_seconds += seconds_since(tp);
+    TRIG_CHECK(pred.depth.dim() == 4 && pred.depth.size(0) == seg.end - seg.begin, info.scene, "prediction",
+               "segment ", k, ": expected [", seg.end - seg.begin, ",C,H,W] depth, got ", pred.depth.sizes());
+
+    Placement p;
+    SeamStats alignment;
+    if (use_prior) {
+      // The segment's reference is camera 0 at its first timestamp, known from the odometry and the rig.
+      if (seg.begin != plan.front().begin)
+        p.matrix = geometry::to_tensor(drive_from_world * world_from_cam0(scene, seg.begin, cameras[0]));
+    } else if (k > 0) {
+      // Fit drive_from_seg on the overlap views: this segment's points against segment k−1's as placed.
+      std::vector<at::Tensor> src, dst, w;
+      for (int64_t f = seg.begin; f < seg.end; ++f) {
+        const auto it = previous.find(f);
+        if (it == previous.end()) continue;
+        const int64_t t = f - seg.begin;
+        src.push_back(pred.points[t].reshape({-1, 3}));
+        dst.push_back(it->second.points.reshape({-1, 3}));
+        const auto wa = it->second.points_conf.defined() ? it->second.points_conf.reshape({-1}) : at::ones({src.back().size(0)});
+        const auto wb = pred.points_conf.defined() ? pred.points_conf[t].reshape({-1}) : at::ones({src.back().size(0)});
+        w.push_back(wa.to(at::kDouble) * wb.to(at::kDouble));
+      }
+      TRIG_CHECK(!src.empty(), info.scene, "--overlap", "segment ", k, " shares no timestamp with segment ", k - 1);
+      RobustAlignment fit;
+      try {
+        fit = robust_sim3(at::cat(src), at::cat(dst), at::cat(w), options.align_iterations, true);
+      } catch (const Error& e) {
+        throw Error(info.scene, "--no-prior", "seam " + std::to_string(k) + ": " + e.reason());
+      }
+      p.matrix = fit.transform.matrix();
+      p.scale = fit.transform.scale;
+      alignment.align_inliers = fit.inliers;
+      alignment.align_rms = fit.rms;
+      alignment.align_scale = fit.transform.scale;
+    }
+
+    std::map<int64_t, EmittedFrame> placed;
+    const int64_t next_begin = k + 1 < plan.size() ? plan[k + 1].begin : seg.end;
+    for (int64_t f = seg.begin; f < seg.end; ++f) {
+      const bool emit = f >= seg.emit_begin, keep = f >= next_begin, compare = previous.count(f) > 0;
+      if (!emit && !keep && !compare) continue;
+      placed.emplace(f, place(clip, pred, f - seg.begin, p, static_cast<int64_t>(k)));
+    }
+    if (k > 0) {
+      auto seam = seam_stats(previous, placed, static_cast<int64_t>(k));
+      seam.align_inliers = alignment.align_inliers;
+      seam.align_rms = alignment.align_rms;
+      seam.align_scale = alignment.align_scale;
+      for (auto* s : sinks) s->seam(seam);
+      summary.seams.push_back(seam);
+    }
+    for (int64_t f = seg.emit_begin; f < seg.end; ++f) {
+      for (auto* s : sinks) s->frame(placed.at(f));
+      ++summary.frames_emitted;
+    }
+    summary.segment_seconds.push_back(seconds_since(ts));
+    previous.clear();
+    for (auto& [f, e] : placed)
+      if (f >= next_begin) previous.emplace(f, std::move(e));
+    if (progress) progress(static_cast<int64_t>(k + 1), static_cast<int64_t>(plan.size()));
+  }
+  summary.seconds = seconds_since(t0);
+  summary.peak_rss_mb = resident_peak_mb();
+  for (auto* s : sinks) s->end(summary);
+  return summary;
+}
+
+}  // namespace trig::infer

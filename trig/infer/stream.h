@@ -1,0 +1,167 @@
+#pragma once
+// The chunked stream over a drive (DESIGN §6 "Long drives"; docs/streaming.md).
+//
+// A drive is N timestamps × C cameras. It is cut into segments of L timestamps that overlap by O
+// (starts L − O apart; the last segment ends at the drive's end, so it may overlap its predecessor by
+// more). Each segment is one clip through a SegmentPredictor (today's non-causal model, or an oracle
+// in tests); every timestamp is emitted exactly once, by the first segment that holds it, as soon as
+// that segment is done. Images are read per timestamp and kept only while a segment needs them.
+//
+// One world frame, the *drive frame*: camera 0 at the first streamed timestamp (OpenCV axes, the
+// clip convention of DESIGN §4.2 extended to the drive). `world_from_drive` (the scene's world from
+// that camera) is reported, so outputs map back to the scene's own world.
+//  - prior mode (the default; the scene has ego poses): segment k's reference (camera 0 at its first
+//    timestamp) is known exactly from the odometry and the rig, drive_from_ref_k =
+//    (world_from_cam0(t_start))⁻¹ · world_from_cam0(t_k); the model's metric predictions inside the
+//    segment are placed through it. No alignment, no drift beyond the odometry's own.
+//  - aligned mode (--no-prior): outputs are in each segment's normalised units, so segment k is placed
+//    by a Sim(3) fitted on its overlap views against segment k−1 as placed (confidence-weighted
+//    Umeyama, re-weighted robustly), and the chain starts at segment 0's units.
+// Per seam (segment k against k−1 on the overlap views, both as placed): the pose disagreement
+// (rotation deg, camera-centre distance in output units) and the relative depth disagreement.
+
+#include <ATen/ATen.h>
+#include <c10/core/Device.h>
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "trig/data/scene.h"
+#include "trig/geometry/umeyama.h"
+#include "trig/infer/prediction.h"
+#include "trig/model/trig_model.h"
+
+namespace trig::infer {
+
+struct StreamOptions {
+  int64_t segment = 4;       // L, timestamps per segment (>= 2)
+  int64_t overlap = -1;      // O, timestamps shared by consecutive segments (1 <= O < L); -1 = max(1, L/4)
+  int64_t start = 0;         // first scene frame streamed
+  int64_t max_frames = 0;    // timestamps streamed from `start`; 0 = to the end of the drive
+  bool use_prior = true;     // prior mode (needs ego poses) or aligned mode
+  std::vector<std::string> cameras;  // subset by name, in this order; empty = all
+  data::ResizeOptions resize;        // the model input size
+  int64_t align_iterations = 8;      // robust re-weighting rounds of the seam alignment
+  int64_t overlap_or_default() const { return overlap >= 0 ? overlap : std::max<int64_t>(1, segment / 4); }
+  void check() const;  // trig::Error naming the option (--segment, --overlap, --start, --max-frames)
+};
+
+// A segment: scene frames [begin, end); it emits [emit_begin, end).
+struct Segment {
+  int64_t begin = 0, end = 0, emit_begin = 0;
+};
+
+// The segments of a drive of `scene_frames` frames (errors name the option: a drive shorter than L
+// from `start`, L < 2, O >= L, ...).
+std::vector<Segment> plan_segments(int64_t scene_frames, const StreamOptions& options);
+
+// One segment (a clip of L timestamps) -> its prediction in the segment's reference frame (camera 0 at
+// its first timestamp), as predict_clip gives it.
+class SegmentPredictor {
+ public:
+  virtual ~SegmentPredictor() = default;
+  virtual ClipPrediction predict(const data::Clip& segment, bool use_prior) = 0;
+  // Whether predictions given use_prior are in metres (else in a per-segment normalised unit).
+  virtual bool metric(bool use_prior) const = 0;
+  virtual bool has_prior() const = 0;  // whether the predictor can take the trajectory prior at all
+};
+
+// Today's (non-causal) model through infer::predict_clip.
+class ModelPredictor : public SegmentPredictor {
+ public:
+  // bf16: the forward under CUDA bf16 autocast (outputs are float32).
+  ModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16 = false);
+  ClipPrediction predict(const data::Clip& segment, bool use_prior) override;
+  bool metric(bool use_prior) const override { return use_prior && has_prior(); }
+  bool has_prior() const override;
+
+ private:
+  model::TrigModel& net_;
+  std::string points_;
+  c10::Device device_;
+  bool bf16_;
+};
+
+// A confidence-weighted Sim(3) (or SE(3)) fit dst ≈ s·R·src + t, re-weighted robustly: each round
+// refits with weights w_i·ρ(r_i), ρ Tukey's biweight with c = 4.685 · 1.4826 · median(r) (floored
+// at 1e-9 of the points' spread), so gross outliers end with weight 0 and exact inliers are fitted
+// exactly.
+struct RobustAlignment {
+  geometry::Sim3 transform;
+  int64_t inliers = 0;     // points with a non-zero final weight
+  double rms = 0;          // weighted RMS residual of the inliers, dst units
+};
+RobustAlignment robust_sim3(const at::Tensor& src, const at::Tensor& dst, const at::Tensor& weights, int64_t iterations,
+                            bool with_scale = true);
+
+// One emitted timestamp, placed in the drive frame (what the writers and the drive evaluation read).
+struct EmittedFrame {
+  int64_t frame = 0;  // scene frame index
+  int64_t timestamp_us = 0;
+  int64_t segment = 0;
+  int64_t segment_begin = 0;       // the scene frame of the segment's reference
+  at::Tensor images;               // [C,3,H,W] float in [0,1] (the model input)
+  at::Tensor intrinsics;           // [C,3,3] float64, of the model input (the scene's calibration)
+  at::Tensor depth;                // [C,H,W] output units (metres in prior mode), camera z
+  at::Tensor depth_conf;           // [C,H,W] (or undefined)
+  at::Tensor points;               // [C,H,W,3] drive frame, output units
+  at::Tensor points_conf;          // [C,H,W] (or undefined)
+  at::Tensor world_from_cam;       // [C,4,4] float64, drive frame (rigid; translation in output units)
+  at::Tensor cam_from_ref;         // [C,4,4] float64, as predicted within the segment
+  at::Tensor points_in_ref;        // [C,H,W,3] as predicted within the segment (its units)
+  double scale = 1.0;              // output units per segment unit (aligned mode; 1 with the prior)
+};
+
+struct SeamStats {
+  int64_t segment = 0;                   // the later segment of the seam
+  int64_t frames = 0;                    // overlap timestamps compared
+  double rotation_deg = 0, translation = 0;  // mean over the overlap views
+  double depth_rel = 0;                  // mean |d_k − d_{k−1}| / d_{k−1} over pixels valid in both
+  int64_t align_inliers = -1;            // aligned mode: points kept by the robust fit (-1 = prior mode)
+  double align_rms = 0;
+  double align_scale = 1;
+};
+
+struct DriveInfo {
+  std::string scene;
+  std::vector<std::string> cameras;
+  int64_t frames = 0;    // timestamps to be emitted
+  int64_t segments = 0;
+  int64_t segment_length = 0, overlap = 0;
+  std::string mode;      // "prior" | "aligned"
+  bool metric = false;   // whether the output units are metres
+  Eigen::Matrix4d world_from_drive = Eigen::Matrix4d::Identity();
+};
+
+struct StreamSummary {
+  DriveInfo info;
+  int64_t frames_emitted = 0;
+  double seconds = 0, predict_seconds = 0;
+  double peak_rss_mb = 0;
+  double device_peak_mb = -1;          // the accelerator's peak allocated memory (-1: CPU or unknown)
+  std::vector<double> segment_seconds;  // wall time of each segment, read + predict + place + write
+  std::vector<SeamStats> seams;
+};
+
+// Receives a drive as it is streamed: begin once, then frames in order (each exactly once) and the
+// seams as they are measured, then end.
+class StreamSink {
+ public:
+  virtual ~StreamSink() = default;
+  virtual void begin(const DriveInfo& info) = 0;
+  virtual void frame(const EmittedFrame& frame) = 0;
+  virtual void seam(const SeamStats& seam) = 0;
+  virtual void end(const StreamSummary& summary) = 0;
+};
+
+// Streams `scene` through `predictor` into `sinks`. `progress(done, total)` after each segment.
+// In the chunked mode a timestamp's latency is its segment's wall time (every timestamp of a segment
+// is emitted when the segment is done): the p50 / p95 of segment_seconds.
+StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, const StreamOptions& options,
+                         const std::vector<StreamSink*>& sinks,
+                         const std::function<void(int64_t, int64_t)>& progress = {});
+
+}  // namespace trig::infer

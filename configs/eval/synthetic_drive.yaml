@@ -12,6 +12,7 @@ drive:
   rpe_step: 1
   block_frames: 10                  # timestamps per Acc/Comp block
   voxel: 0.2                        # metres, GT points of a block
-  crop_margin: 1.0                  # metres around a block's GT points
+  crop_radius: 20.0                 # metres around a block's camera-0 track
+  context_frames: 10                # GT views on either side of a block that may see its region
   min_depth: 1.0
   max_depth: 100.0

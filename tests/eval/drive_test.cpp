@@ -3,8 +3,14 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
+#include <nlohmann/json.hpp>
 
+#include "tests/support/oracle_predictor.h"
 #include "tests/support/shared_data.h"
+#include "trig/data/prepared.h"
+#include "trig/data/synth.h"
+#include "trig/infer/drive_writer.h"
 #include "trig/eval/drive.h"
 #include "trig/geometry/transform.h"
 
@@ -99,6 +105,127 @@ TEST(DriveMetrics, BadOptionsNameTheField) {
   o = DriveEvalOptions{};
   o.max_depth = 0.5;
   test::expect_error([&] { o.check(); }, "", "max_depth");
+}
+
+namespace {
+
+// A 2-camera synthetic drive streamed by the oracle (prior mode) into `out`.
+std::shared_ptr<data::PreparedScene> oracle_stream(const test::ScratchDir& dir, const std::filesystem::path& out,
+                                                   double voxel) {
+  data::SynthOptions so;
+  so.scenes = 1;
+  so.frames = 24;
+  so.cameras = 2;
+  so.width = 112;
+  so.height = 56;
+  so.seed = 21;
+  auto scene = data::PreparedScene::open(data::write_synthetic_scenes(dir / "drive", so, 1).at(0));
+  infer::StreamOptions o;
+  o.segment = 4;
+  o.overlap = 1;
+  o.resize.width = 112;
+  o.resize.height = 56;
+  infer::DriveWriterOptions wo;
+  wo.conf_quantile = 0;
+  wo.voxel = voxel;
+  infer::DriveWriter writer(out, wo);
+  test::OraclePredictor oracle;
+  infer::run_stream(*scene, oracle, o, {&writer});
+  return scene;
+}
+
+}  // namespace
+
+TEST(DriveEval, AnOracleStreamScoresPerfectly) {
+  test::ScratchDir dir;
+  const auto out = dir / "stream";
+  const auto scene = oracle_stream(dir, out, 0);
+  DriveEvalOptions o;
+  o.voxel = 0;
+  o.rpe_lengths = {20, 50};
+  const auto r = evaluate_drive(*scene, out, o);
+  EXPECT_EQ(r.mode, "prior");
+  EXPECT_TRUE(r.metric);
+  EXPECT_EQ(r.frames, 24);
+  EXPECT_EQ(r.views, 48);
+  EXPECT_LT(r.ate.unaligned, 1e-9);
+  EXPECT_LT(r.ate.sim3, 1e-9);
+  EXPECT_GT(r.rpe.pairs, 0);
+  EXPECT_LT(r.rpe.translation_pct, 1e-9);
+  EXPECT_LT(r.rpe.rotation_deg_per_100m, 1e-6);
+  // The depth maps are the GT's own 1/256-m PNG values, written again: exact.
+  EXPECT_EQ(r.abs_rel, 0.0);
+  EXPECT_EQ(r.delta, 1.0);
+  ASSERT_EQ(r.per_frame.size(), 24u);
+  // Every GT point of a block's region is in the cloud (float32 at ~100 m); the few cloud points there
+  // that only views outside the block's context saw are not in its GT, so Acc is small but not 0.
+  std::printf("oracle drive: Acc %.5f m, Comp %.6f m over %lld blocks\n", r.acc, r.comp, static_cast<long long>(r.blocks));
+  EXPECT_EQ(r.blocks, 3);
+  EXPECT_LT(r.comp, 1e-4);
+  EXPECT_LT(r.acc, 0.05);  // measured 0.008 m
+  // Reports, with the picture.
+  const auto files = write_drive_reports(dir / "eval", {r}, "oracle");
+  EXPECT_EQ(files.size(), 5u);
+  EXPECT_TRUE(std::filesystem::exists(dir / "eval" / ("topdown_" + scene->info().scene + ".png")));
+}
+
+TEST(DriveEval, CorruptedStreamFilesAreErrorsNamingTheFile) {
+  test::ScratchDir dir;
+  const auto out = dir / "stream";
+  const auto scene = oracle_stream(dir, out, 0.2);
+  DriveEvalOptions o;
+  const auto stats = test::read_bytes(out / "stream_stats.json");
+  const auto poses = test::read_bytes(out / "poses.jsonl");
+  const auto stats_file = (out / "stream_stats.json").string(), poses_file = (out / "poses.jsonl").string();
+  auto restore = [&] {
+    test::write_bytes(out / "stream_stats.json", stats);
+    test::write_bytes(out / "poses.jsonl", poses);
+  };
+  EXPECT_NO_THROW(evaluate_drive(*scene, out, o));
+  // stream_stats.json: truncated, not a stream's, a wrong type, a non-matrix.
+  test::write_bytes(out / "stream_stats.json", stats.substr(0, stats.size() / 2));
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, stats_file, "");
+  test::write_bytes(out / "stream_stats.json", "{\"format\": \"trig-predictions\"}");
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, stats_file, "format");
+  auto j = nlohmann::json::parse(stats);
+  j["metric"] = "yes";
+  test::write_bytes(out / "stream_stats.json", j.dump());
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, stats_file, "wrong types");
+  j = nlohmann::json::parse(stats);
+  j["world_from_drive"] = {1, 2, 3};
+  test::write_bytes(out / "stream_stats.json", j.dump());
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, stats_file, "world_from_drive");
+  j = nlohmann::json::parse(stats);
+  j["input_size"] = {56.5, 112};
+  test::write_bytes(out / "stream_stats.json", j.dump());
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, stats_file, "input_size");
+  j = nlohmann::json::parse(stats);
+  j["cameras"] = {"CAM_00", "CAM_FRONT"};
+  test::write_bytes(out / "stream_stats.json", j.dump());
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, stats_file, "CAM_FRONT");
+  restore();
+  // poses.jsonl: a truncated last line, a frame out of the scene, a float frame, a missing camera.
+  test::write_bytes(out / "poses.jsonl", poses.substr(0, poses.size() - 40));
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, poses_file, "line 48");
+  auto lines = poses.substr(0, poses.find('\n'));
+  auto first = nlohmann::json::parse(lines);
+  first["frame"] = 999;
+  test::write_bytes(out / "poses.jsonl", first.dump() + "\n" + poses.substr(poses.find('\n') + 1));
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, poses_file, "frame 999");
+  first["frame"] = 0.5;
+  test::write_bytes(out / "poses.jsonl", first.dump() + "\n" + poses.substr(poses.find('\n') + 1));
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, poses_file, "frame");
+  test::write_bytes(out / "poses.jsonl", poses.substr(poses.find('\n') + 1));  // frame 0 lacks camera 0
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, poses_file, "has 1 of 2 cameras");
+  test::write_bytes(out / "poses.jsonl", "");
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, poses_file, "empty stream");
+  restore();
+  // drive.ply cut short; a missing file.
+  const auto ply = test::read_bytes(out / "drive.ply");
+  test::write_bytes(out / "drive.ply", ply.substr(0, ply.size() - 7));
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, (out / "drive.ply").string(), "vertices");
+  std::filesystem::remove(out / "poses.jsonl");
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, poses_file, "");
 }
 
 }  // namespace trig::eval

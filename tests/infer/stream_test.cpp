@@ -8,6 +8,7 @@
 #include <random>
 #include <set>
 
+#include "tests/support/oracle_predictor.h"
 #include "tests/support/shared_data.h"
 #include "trig/data/prepared.h"
 #include "trig/data/sampler.h"
@@ -21,32 +22,7 @@
 namespace trig::infer {
 namespace {
 
-// GT cam_from_ref and depth, points back-projected from them, all in float64; `transform(k, ...)`
-// may move segment k's output into another frame.
-class OraclePredictor : public SegmentPredictor {
- public:
-  std::function<void(int64_t, ClipPrediction&)> transform;
-  ClipPrediction predict(const data::Clip& clip, bool) override {
-    const int64_t t = clip.frames(), c = clip.cameras(), h = clip.images.size(3), w = clip.images.size(4);
-    ClipPrediction p;
-    p.frame_index = at::tensor(clip.frame_indices, at::kLong);
-    p.cam_from_ref = data::cam_from_ref(clip);
-    p.depth = clip.depth.to(at::kDouble);
-    p.points = geometry::points_in_ref_from_depth(p.depth.reshape({t * c, h, w}), clip.intrinsics.reshape({t * c, 3, 3}),
-                                                  geometry::invert_rigid(p.cam_from_ref).reshape({t * c, 4, 4}))
-                   .reshape({t, c, h, w, 3});
-    p.depth_conf = at::ones({t, c, h, w});
-    p.points_conf = at::ones({t, c, h, w});
-    if (transform) transform(calls_, p);
-    ++calls_;
-    return p;
-  }
-  bool metric(bool use_prior) const override { return use_prior; }
-  bool has_prior() const override { return true; }
-
- private:
-  int64_t calls_ = 0;
-};
+using test::OraclePredictor;
 
 class CaptureSink : public StreamSink {
  public:

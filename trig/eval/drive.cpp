@@ -31,9 +31,11 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 double rmse(const at::Tensor& a, const at::Tensor& b) { return (a - b).square().sum(-1).mean().sqrt().item<double>(); }
 
-// KITTI devkit's rotationError: the angle of R, from its trace, clamped.
+// The angle of R: KITTI devkit's rotationError is acos((tr R − 1) / 2); the same angle from atan2 of the
+// sine and cosine parts keeps its precision near 0, where acos loses half the digits.
 double rotation_angle_rad(const Eigen::Matrix3d& r) {
-  return std::acos(std::max(std::min(0.5 * (r.trace() - 1.0), 1.0), -1.0));
+  const Eigen::Vector3d v(r(2, 1) - r(1, 2), r(0, 2) - r(2, 0), r(1, 0) - r(0, 1));
+  return std::atan2(0.5 * v.norm(), 0.5 * (r.trace() - 1.0));
 }
 
 Eigen::Matrix4d matrix_from_json(const nlohmann::json& j, const std::string& file, const std::string& field) {
@@ -65,7 +67,8 @@ void DriveEvalOptions::check() const {
   TRIG_CHECK(rpe_step >= 1, "", "rpe_step", "must be >= 1, got ", rpe_step);
   TRIG_CHECK(block_frames >= 1, "", "block_frames", "must be >= 1, got ", block_frames);
   TRIG_CHECK(voxel >= 0, "", "voxel", "must be >= 0, got ", voxel);
-  TRIG_CHECK(crop_margin >= 0, "", "crop_margin", "must be >= 0, got ", crop_margin);
+  TRIG_CHECK(crop_radius > 0, "", "crop_radius", "must be > 0 metres, got ", crop_radius);
+  TRIG_CHECK(context_frames >= 0, "", "context_frames", "must be >= 0, got ", context_frames);
   TRIG_CHECK(min_depth >= 0 && max_depth > min_depth, "", "max_depth", "need 0 <= min_depth < max_depth, got ", min_depth,
              " and ", max_depth);
 }
@@ -227,57 +230,73 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
   auto cloud = io::read_ply(cloud_file).points.to(at::kDouble);
   if (scale != 1.0 || !align.isIdentity()) cloud = geometry::transform_points(geometry::to_tensor(align), cloud * scale);
 
-  // Per timestamp: depth maps; per block: Acc/Comp.
+  // Per timestamp: depth maps and the GT points of its views (voxel-down-sampled, kept while a block
+  // may need them); per block: Acc/Comp of the cloud near the block's trajectory.
+  TRIG_CHECK(stats.contains("input_size") && stats["input_size"].is_array() && stats["input_size"].size() == 2, stats_file,
+             "input_size", "missing or not [height, width]");
+  const int64_t height = io::json_integer(stats["input_size"][0], stats_file, "input_size");
+  const int64_t width = io::json_integer(stats["input_size"][1], stats_file, "input_size");
+  TRIG_CHECK(height > 0 && width > 0 && height <= 16384 && width <= 16384, stats_file, "input_size", "out of range: ", height,
+             "x", width);
+  data::ResizeOptions resize;
+  resize.height = height;
+  resize.width = width;
   const bool have_maps = fs::is_directory(stream_dir / "depth");
   double abs_rel = 0, delta = 0, acc = 0, comp = 0;
   int64_t depth_frames = 0;
-  std::vector<at::Tensor> block_gt;
-  auto close_block = [&] {
-    if (block_gt.empty()) return;
-    auto gt = at::cat(block_gt);
-    block_gt.clear();
-    if (gt.size(0) == 0) return;
-    if (options.voxel > 0) gt = gt.index_select(0, geometry::voxel_downsample_indices(gt, options.voxel));
-    const auto lo = std::get<0>(gt.min(0)) - options.crop_margin, hi = std::get<0>(gt.max(0)) + options.crop_margin;
-    const auto inside = ((cloud >= lo) & (cloud <= hi)).all(-1);
-    const auto crop = cloud.index({inside});
-    const auto ac = accuracy_completeness(crop, gt, static_cast<int>(options.threads));
+  std::map<int64_t, at::Tensor> gt_points;  // index into `frames` -> [M,3] drive frame, GT units
+  const int64_t nf = static_cast<int64_t>(frames.size()), bsize = options.block_frames, ctx = options.context_frames;
+  const auto cam0_centres = centres(g_cam0);
+  auto close_block = [&](int64_t k) {
+    const int64_t b0 = k * bsize, b1 = std::min(nf, b0 + bsize);
+    std::vector<at::Tensor> parts;
+    for (auto it = gt_points.lower_bound(b0 - ctx); it != gt_points.end() && it->first < b1 + ctx; ++it) parts.push_back(it->second);
+    if (parts.empty()) return;
+    auto gt = at::cat(parts);
+    if (options.voxel > 0 && gt.size(0) > 0) gt = gt.index_select(0, geometry::voxel_downsample_indices(gt, options.voxel));
+    // The region: within crop_radius of the block's camera-0 track (a box first, then the distance).
+    const auto track = cam0_centres.narrow(0, b0, b1 - b0);
+    const auto lo = std::get<0>(track.min(0)) - options.crop_radius, hi = std::get<0>(track.max(0)) + options.crop_radius;
+    auto region = [&](const at::Tensor& pts) {
+      auto p = pts.index({((pts >= lo) & (pts <= hi)).all(-1)});
+      if (p.size(0) == 0) return p;
+      return p.index({nearest_distances(p, track, static_cast<int>(options.threads)) <= options.crop_radius});
+    };
+    const auto ac = accuracy_completeness(region(cloud), region(gt), static_cast<int>(options.threads));
     if (std::isfinite(ac.accuracy) && std::isfinite(ac.completeness)) {
       acc += ac.accuracy;
       comp += ac.completeness;
       ++r.blocks;
     }
   };
-  for (size_t i = 0; i < frames.size(); ++i) {
+  int64_t next_block = 0;
+  for (int64_t i = 0; i < nf; ++i) {
     const int64_t f = frames[i];
-    std::vector<at::Tensor> pd, gd;
+    std::vector<at::Tensor> pd, gd, pts_frame;
+    data::ClipRef ref;
+    ref.frames = {f};
+    ref.cameras = cams;
+    const auto gt = data::load_clip(scene, ref, resize);
     for (size_t ci = 0; ci < cams.size(); ++ci) {
       const int64_t c = cams[ci];
-      at::Tensor depth_pred;
-      int64_t h = 0, w = 0;
+      const auto gt_depth = gt.depth[0][ci].to(at::kDouble);
+      const auto valid = (gt_depth >= options.min_depth) & (gt_depth <= options.max_depth);
       if (have_maps) {
         const auto file = stream_dir / "depth" / info.cameras[c].name / infer::frame_file(f, ".png");
-        depth_pred = io::read_depth_png(file).to(at::kDouble) * scale;
-        h = depth_pred.size(0);
-        w = depth_pred.size(1);
+        const auto depth_pred = io::read_depth_png(file).to(at::kDouble) * scale;
+        TRIG_CHECK(depth_pred.size(0) == height && depth_pred.size(1) == width, file.string(), "size", "is ",
+                   depth_pred.size(1), "x", depth_pred.size(0), ", the stream's input ", width, "x", height);
+        pd.push_back(depth_pred.masked_select(valid & (depth_pred > 0)));
+        gd.push_back(gt_depth.masked_select(valid & (depth_pred > 0)));
       }
-      if (h == 0) continue;
-      data::ResizeOptions resize;
-      resize.height = h;
-      resize.width = w;
-      data::ClipRef ref;
-      ref.frames = {f};
-      ref.cameras = {c};
-      const auto gt = data::load_clip(scene, ref, resize);
-      const auto gt_depth = gt.depth[0][0].to(at::kDouble);
-      const auto valid = (gt_depth >= options.min_depth) & (gt_depth <= options.max_depth);
-      pd.push_back(depth_pred.masked_select(valid & (depth_pred > 0)));
-      gd.push_back(gt_depth.masked_select(valid & (depth_pred > 0)));
-      // GT points of the view in the drive frame.
       const Eigen::Matrix4d drive_from_cam = drive_from_world * info.frames[f].world_from_ego * info.cameras[c].ego_from_cam;
-      const auto pts = geometry::points_in_ref_from_depth(gt_depth, gt.intrinsics[0][0], geometry::to_tensor(drive_from_cam));
-      block_gt.push_back(pts.index({valid}).reshape({-1, 3}));
+      const auto pts = geometry::points_in_ref_from_depth(gt_depth, gt.intrinsics[0][ci], geometry::to_tensor(drive_from_cam));
+      pts_frame.push_back(pts.index({valid}).reshape({-1, 3}));
     }
+    auto frame_gt = at::cat(pts_frame);
+    if (options.voxel > 0 && frame_gt.size(0) > 0)
+      frame_gt = frame_gt.index_select(0, geometry::voxel_downsample_indices(frame_gt, options.voxel));
+    gt_points[i] = frame_gt;
     if (!pd.empty()) {
       const auto m = depth_metrics(at::cat(pd), at::cat(gd));
       if (m.count > 0) {
@@ -287,9 +306,12 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
         ++depth_frames;
       }
     }
-    if (static_cast<int64_t>(i + 1) % options.block_frames == 0) close_block();
+    // Close every block whose context is complete; forget GT frames no later block reads.
+    while (next_block * bsize < nf && (i + 1 >= std::min(nf, (next_block + 1) * bsize + ctx))) {
+      close_block(next_block++);
+      for (auto it = gt_points.begin(); it != gt_points.end() && it->first < next_block * bsize - ctx;) it = gt_points.erase(it);
+    }
   }
-  close_block();
   r.abs_rel = depth_frames ? abs_rel / depth_frames : kNaN;
   r.delta = depth_frames ? delta / depth_frames : kNaN;
   r.acc = r.blocks ? acc / r.blocks : kNaN;

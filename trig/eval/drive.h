@@ -15,10 +15,12 @@
 //  - Depth per timestamp: Abs Rel and δ<1.25 of the depth PNGs against the ground-truth camera-z depth
 //    at the same size, pooled over the timestamp's views (GT depth in [min_depth, max_depth]); a
 //    non-metric stream's depth is multiplied by the trajectory's Sim(3) scale (one scale per drive).
-//  - Acc/Comp of the fused cloud (drive.ply): per block of `block_frames` timestamps, the ground-truth
-//    points of the block's views (back-projected GT depth, voxel-down-sampled) against the cloud's
-//    points inside their bounding box grown by `crop_margin` metres, so the work is bounded by the
-//    block and not by the drive; the drive's Acc/Comp are the means over blocks.
+//  - Acc/Comp of the fused cloud (drive.ply), cropped around the trajectory: per block of
+//    `block_frames` timestamps, the region within `crop_radius` metres of the block's camera-0 track;
+//    there, the cloud's points against the ground-truth points (back-projected GT depth in
+//    [min_depth, max_depth], voxel-down-sampled) of the views of the block and of `context_frames`
+//    timestamps on either side (the views that see the region), so the work is bounded by the block
+//    and not by the drive; the drive's Acc/Comp are the means over blocks.
 
 #include <ATen/ATen.h>
 #include <Eigen/Core>
@@ -38,7 +40,8 @@ struct DriveEvalOptions {
   int64_t rpe_step = 1;         // first frames of the RPE sub-sequences (KITTI: every 10 at 10 Hz)
   int64_t block_frames = 10;    // timestamps per Acc/Comp block
   double voxel = 0.2;           // metres, down-sampling of the GT points of a block
-  double crop_margin = 1.0;     // metres around a block's GT points
+  double crop_radius = 20.0;    // metres around a block's camera-0 track
+  int64_t context_frames = 10;  // GT views on either side of a block that may see its region
   double min_depth = 1.0;       // metres (GT camera z)
   double max_depth = 100.0;     // metres (GT camera z)
   int64_t threads = 0;          // nearest-neighbour threads; 0 = hardware threads
@@ -48,7 +51,8 @@ struct DriveEvalOptions {
     v("rpe_step", rpe_step);
     v("block_frames", block_frames);
     v("voxel", voxel);
-    v("crop_margin", crop_margin);
+    v("crop_radius", crop_radius);
+    v("context_frames", context_frames);
     v("min_depth", min_depth);
     v("max_depth", max_depth);
     v("threads", threads);

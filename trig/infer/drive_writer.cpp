@@ -114,7 +114,7 @@ void DriveWriter::frame(const EmittedFrame& f) {
   // Fused cloud: confident, finite points whose voxel is new.
   auto pts = f.points.reshape({-1, 3});
   auto colors = (f.images.permute({0, 2, 3, 1}).reshape({-1, 3}) * 255).round().clamp(0, 255).to(at::kByte);
-  auto keep = pts.isfinite().all(-1);
+  auto keep = pts.isfinite().all(-1) & (f.depth.reshape({-1}) > 0);  // depth 0: no point (the oracle's sky)
   if (f.points_conf.defined() && options_.conf_quantile > 0) {
     const auto conf = f.points_conf.reshape({-1}).to(at::kFloat);
     const auto finite_conf = conf.masked_select(keep);
@@ -207,6 +207,7 @@ void DriveWriter::write_stats(bool complete, const StreamSummary* summary) {
                                        " at the first streamed timestamp"},
                    {"world_from_drive", matrix_json(info_.world_from_drive)},
                    {"cameras", info_.cameras},
+                   {"input_size", {info_.height, info_.width}},
                    {"segment_length", info_.segment_length},
                    {"overlap", info_.overlap},
                    {"segments", info_.segments},

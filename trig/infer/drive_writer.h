@@ -6,7 +6,7 @@
 //   trajectory_<CAM>.tum             world_from_cam per timestamp (drive frame; metres in prior mode)
 //   poses.jsonl                      one line per view: frame, timestamp_us, camera, segment,
 //                                    world_from_cam, cam_from_ref (as predicted in its segment)
-//   drive.ply                        the fused cloud: per timestamp the points above the confidence
+//   drive.ply                        the fused cloud: per timestamp the points (of positive depth) above the confidence
 //                                    quantile, kept only where their voxel is new (voxels remembered
 //                                    for `voxel_memory` timestamps: the cloud in memory is bounded)
 //   stream_stats.json                mode, units, timestamps/s, peak RSS, segments, seam errors

@@ -233,6 +233,8 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
   di.segments = static_cast<int64_t>(plan.size());
   di.segment_length = options.segment;
   di.overlap = options.overlap_or_default();
+  di.height = options.resize.height;
+  di.width = options.resize.width;
   di.mode = use_prior ? "prior" : "aligned";
   di.metric = predictor.metric(use_prior);
   di.world_from_drive = world_from_cam0(scene, plan.front().begin, cameras[0]);

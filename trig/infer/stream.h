@@ -131,6 +131,7 @@ struct DriveInfo {
   int64_t frames = 0;    // timestamps to be emitted
   int64_t segments = 0;
   int64_t segment_length = 0, overlap = 0;
+  int64_t height = 0, width = 0;  // the model input size
   std::string mode;      // "prior" | "aligned"
   bool metric = false;   // whether the output units are metres
   Eigen::Matrix4d world_from_drive = Eigen::Matrix4d::Identity();

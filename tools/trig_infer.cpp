@@ -123,7 +123,7 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
     auto flat_points = points.reshape({-1, 3});
     auto flat_conf = points_conf.reshape({-1});
     auto colors = (clip.images.permute({0, 1, 3, 4, 2}).reshape({-1, 3}) * 255).round().to(at::kByte);
-    const auto threshold = at::quantile(flat_conf, a.conf_quantile).item<float>();
+    const auto threshold = static_cast<float>(trig::infer::quantile_of(flat_conf, a.conf_quantile));
     const auto keep = (flat_conf >= threshold) & flat_points.isfinite().all(-1);
     flat_points = flat_points.index({keep});
     colors = colors.index({keep});
@@ -206,7 +206,7 @@ int run_drive(trig::model::TrigModel& model, const std::string& scene_dir, const
                a.stream.use_prior ? "prior" : "aligned",
                a.stream.use_prior ? " (metres, placed by the ego poses)" : " (segments chained by Sim(3) on their overlaps)");
   trig::infer::DriveWriter writer(out, a.writer);
-  trig::tools::Progress progress(scene->info().scene, static_cast<int64_t>(plan.size()));
+  trig::tools::Progress progress(scene->info().scene, static_cast<int64_t>(plan.size()), "segments");
   const int64_t views_per_segment = a.stream.segment * static_cast<int64_t>(scene->info().cameras.size());
   const auto summary = trig::infer::run_stream(*scene, predictor, a.stream, {&writer},
                                                [&](int64_t done, int64_t) { progress.update(done, done * views_per_segment); });

@@ -8,6 +8,7 @@
 
 #include "tests/support/oracle_predictor.h"
 #include "tests/support/shared_data.h"
+#include "tests/support/synth_scene.h"
 #include "trig/data/prepared.h"
 #include "trig/data/synth.h"
 #include "trig/infer/drive_writer.h"
@@ -112,13 +113,7 @@ namespace {
 // A 2-camera synthetic drive streamed by the oracle (prior mode) into `out`.
 std::shared_ptr<data::PreparedScene> oracle_stream(const test::ScratchDir& dir, const std::filesystem::path& out,
                                                    double voxel) {
-  data::SynthOptions so;
-  so.scenes = 1;
-  so.frames = 24;
-  so.cameras = 2;
-  so.width = 112;
-  so.height = 56;
-  so.seed = 21;
+  const auto so = test::one_scene(24, 2, 21);
   auto scene = data::PreparedScene::open(data::write_synthetic_scenes(dir / "drive", so, 1).at(0));
   infer::StreamOptions o;
   o.segment = 4;

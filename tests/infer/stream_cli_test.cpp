@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tests/support/shared_data.h"
+#include "tests/support/synth_scene.h"
 #include "trig/core/config.h"
 #include "trig/data/prepared.h"
 #include "trig/data/synth.h"
@@ -36,12 +37,7 @@ struct TinyDrive {
   std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
   std::string base;
   explicit TinyDrive(int64_t frames) {
-    data::SynthOptions so;
-    so.scenes = 1;
-    so.frames = frames;
-    so.cameras = 2;
-    so.width = 112;
-    so.height = 56;
+    const auto so = test::one_scene(frames);
     scene = data::write_synthetic_scenes(dir / "drive", so, 1).at(0);
     model::TrigModel tiny(read_options<model::ModelOptions>(Config::load(config), "model"));
     model::save_weights(dir / "tiny.safetensors", *tiny);
@@ -173,13 +169,7 @@ TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
 // nothing of the drive is held beyond the current segment and the writers' bounded state.
 TEST(SlowStream, PeakMemoryIsFlatInTheDriveLength) {
   test::ScratchDir dir;
-  data::SynthOptions so;
-  so.scenes = 1;
-  so.frames = 400;
-  so.cameras = 6;
-  so.width = 168;
-  so.height = 98;
-  so.seed = 11;
+  const auto so = test::one_scene(400, 6, 11, 168, 98);
   const auto scene = data::write_synthetic_scenes(dir / "drive", so, 2).at(0);
   const std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
   model::TrigModel tiny(read_options<model::ModelOptions>(Config::load(config), "model"));

@@ -10,6 +10,7 @@
 
 #include "tests/support/oracle_predictor.h"
 #include "tests/support/shared_data.h"
+#include "tests/support/synth_scene.h"
 #include "trig/data/prepared.h"
 #include "trig/data/sampler.h"
 #include "trig/data/synth.h"
@@ -41,13 +42,7 @@ struct Drive {
   std::shared_ptr<data::PreparedScene> scene;
   StreamOptions options;
   Drive(int64_t frames = 10) {
-    data::SynthOptions so;
-    so.scenes = 1;
-    so.frames = frames;
-    so.cameras = 2;
-    so.width = 112;
-    so.height = 56;
-    so.seed = 3;
+    const auto so = test::one_scene(frames, 2, 3);
     const auto dirs = data::write_synthetic_scenes(dir / "drive", so, 1);
     scene = data::PreparedScene::open(dirs.at(0));
     options.segment = 4;
@@ -62,7 +57,9 @@ struct Drive {
     return geometry::invert_rigid(w0) * i.frames[frame].world_from_ego * i.cameras[camera].ego_from_cam;
   }
   // Every view's GT points in the drive frame, straight from the scene (not through any segment).
-  at::Tensor gt_points(int64_t frame) const {
+  at::Tensor gt_points(int64_t frame) const { return gt_view_points(frame).first; }
+  // [C,H,W,3] and the pixels with ground-truth depth [C,H,W].
+  std::pair<at::Tensor, at::Tensor> gt_view_points(int64_t frame) const {
     data::ClipRef ref;
     ref.frames = {frame};
     ref.cameras = {0, 1};
@@ -71,7 +68,7 @@ struct Drive {
     for (int64_t c = 0; c < 2; ++c)
       out.push_back(geometry::points_in_ref_from_depth(clip.depth[0][c].to(at::kDouble), clip.intrinsics[0][c],
                                                        geometry::to_tensor(gt_drive_from_cam(frame, c))));
-    return at::stack(out);
+    return {at::stack(out), clip.depth[0] > 0};
   }
 };
 
@@ -164,9 +161,12 @@ TEST(Stream, PriorModeWithAnOraclePlacesEveryViewAtItsGroundTruth) {
     EXPECT_LT(s.translation, 1e-9);
     EXPECT_LT(s.depth_rel, 1e-12);
   }
-  // The fused cloud (no filtering) is the GT points of every view, in emission order.
+  // The fused cloud (no filtering) is the GT points of every view's pixels with depth, in emission order.
   std::vector<at::Tensor> gt;
-  for (const auto& f : capture.frames) gt.push_back(d.gt_points(f.frame).reshape({-1, 3}));
+  for (const auto& f : capture.frames) {
+    const auto [points, has_depth] = d.gt_view_points(f.frame);
+    gt.push_back(points.index({has_depth}));
+  }
   const auto cloud = io::read_ply(out / "drive.ply");
   const auto expected = at::cat(gt);
   ASSERT_EQ(cloud.points.size(0), expected.size(0));
@@ -263,6 +263,21 @@ TEST(Stream, RobustSim3IgnoresGrossOutliersAndNamesADegenerateOverlap) {
   // A plain (non-robust) Umeyama fit is pulled away by the same outliers.
   EXPECT_GT(std::abs(geometry::umeyama_alignment(src, dst).scale - 2.5), 1e-3);
   test::expect_error([&] { robust_sim3(src.narrow(0, 0, 2), dst.narrow(0, 0, 2), {}, 4); }, "", "fewer than 3");
+}
+
+TEST(Stream, QuantileOfLargeInputsMatchesATenOnSmallOnes) {
+  const auto v = at::randn({100001}, at::kDouble);
+  for (double q : {0.0, 0.25, 0.5, 0.9, 1.0}) EXPECT_DOUBLE_EQ(quantile_of(v, q), at::quantile(v, q).item<double>()) << q;
+  // Past at::quantile's 2^24 limit: against a full sort.
+  const int64_t n = (int64_t{1} << 24) + 3;
+  const auto big = at::rand({n});
+  const auto sorted = std::get<0>(big.sort());
+  const double pos = 0.5 * static_cast<double>(n - 1);
+  const auto lo = static_cast<int64_t>(pos);
+  const double expected = sorted[lo].item<double>() + (pos - lo) * (sorted[lo + 1].item<double>() - sorted[lo].item<double>());
+  EXPECT_DOUBLE_EQ(quantile_of(big, 0.5), expected);
+  EXPECT_THROW(at::quantile(big, 0.5), c10::Error);  // why quantile_of exists
+  test::expect_error([&] { quantile_of(at::empty({0}), 0.5); }, "", "quantile");
 }
 
 }  // namespace trig::infer

@@ -355,10 +355,13 @@ void plot_topdown(const fs::path& file, const DriveResult& r) {
   };
   track(r.gt_track, cv::Scalar(40, 160, 40));
   track(r.pred_track, cv::Scalar(40, 40, 220));
-  cv::putText(canvas.image, "ground truth", {canvas.left + 10, canvas.top + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
-              cv::Scalar(40, 160, 40), 1, cv::LINE_AA);
-  cv::putText(canvas.image, "predicted", {canvas.left + 10, canvas.top + 40}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
-              cv::Scalar(40, 40, 220), 1, cv::LINE_AA);
+  const int legend_x = canvas.image.cols - canvas.right - 150;  // top right, clear of the axis titles
+  cv::putText(canvas.image, "ground truth", {legend_x, canvas.top + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(40, 160, 40), 1,
+              cv::LINE_AA);
+  cv::putText(canvas.image, "predicted", {legend_x, canvas.top + 40}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(40, 40, 220), 1,
+              cv::LINE_AA);
+  cv::putText(canvas.image, "fused cloud", {legend_x, canvas.top + 60}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(150, 150, 150), 1,
+              cv::LINE_AA);
   io::write_png(file, canvas.image);
 }
 

@@ -53,6 +53,19 @@ nlohmann::json seam_json(const SeamStats& s) {
 
 }  // namespace
 
+double quantile_of(const at::Tensor& values, double q) {
+  const auto v = values.reshape({-1});
+  const int64_t n = v.numel();
+  TRIG_CHECK(n > 0 && q >= 0 && q <= 1, "", "quantile", "needs values and q in [0, 1], got ", n, " values, q = ", q);
+  if (n <= (int64_t{1} << 24)) return at::quantile(v, q).item<double>();
+  const double pos = q * static_cast<double>(n - 1);
+  const auto lo = static_cast<int64_t>(std::floor(pos));
+  const int64_t hi = std::min(lo + 1, n - 1);
+  const double a = std::get<0>(at::kthvalue(v, lo + 1)).item<double>();
+  const double b = std::get<0>(at::kthvalue(v, hi + 1)).item<double>();
+  return a + (pos - static_cast<double>(lo)) * (b - a);
+}
+
 std::string frame_file(int64_t frame, const std::string& suffix) {
   char buf[32];
   std::snprintf(buf, sizeof(buf), "%06lld", static_cast<long long>(frame));
@@ -118,7 +131,7 @@ void DriveWriter::frame(const EmittedFrame& f) {
   if (f.points_conf.defined() && options_.conf_quantile > 0) {
     const auto conf = f.points_conf.reshape({-1}).to(at::kFloat);
     const auto finite_conf = conf.masked_select(keep);
-    if (finite_conf.numel() > 0) keep = keep & (conf >= at::quantile(finite_conf, options_.conf_quantile).item<float>());
+    if (finite_conf.numel() > 0) keep = keep & (conf >= static_cast<float>(quantile_of(finite_conf, options_.conf_quantile)));
   }
   pts = pts.index({keep});
   colors = colors.index({keep});

@@ -14,6 +14,7 @@
 #include "trig/core/config.h"
 #include "trig/data/prepared.h"
 #include "trig/data/synth.h"
+#include "trig/infer/drive_writer.h"
 #include "trig/io/geometry_files.h"
 #include "trig/io/image.h"
 #include "trig/io/safetensors.h"
@@ -125,6 +126,34 @@ TEST(StreamCli, WritesTheDriveAndTrigEvalScoresIt) {
               0)
         << d.log(d.dir / "p.txt");
   }
+}
+
+TEST(StreamCli, AKilledRunLeavesEveryFileReadableUpToItsLastTimestamp) {
+  TinyDrive d(40);
+  const auto out = d.dir / "stream";
+  const auto so = out / d.scene.filename();
+  // Started in the background and killed (SIGKILL: no handler runs) once a few segments are out.
+  const std::string cmd = std::string(TRIG_TOOLS_DIR) + "/trig_infer " + d.base + " --stream --segment 2 --output " +
+                          out.string() + " --threads 1 --log-level warn > " + (d.dir / "log.txt").string() +
+                          " 2>&1 & pid=$!; for i in $(seq 1200); do grep -qs '\"frames_emitted\": [4-9]' " +
+                          (so / "stream_stats.json").string() + " && break; sleep 0.02; done; kill -9 $pid; wait $pid";
+  std::system(cmd.c_str());
+  const auto stats = nlohmann::json::parse(test::read_bytes(so / "stream_stats.json"));
+  const int64_t written = io::read_tum_trajectory(so / "trajectory_CAM_00.tum").size();
+  EXPECT_GE(written, 4);
+  if (stats["complete"] == true) GTEST_SKIP() << "the run ended before the kill (" << written << " timestamps)";
+  EXPECT_LT(written, 40);
+  // Every file reads, and they agree up to the last timestamp each has.
+  EXPECT_GE(static_cast<int64_t>(io::read_tum_trajectory(so / "trajectory_CAM_01.tum").size()), written - 1);
+  const auto cloud = io::read_ply(so / "drive.ply");
+  EXPECT_GT(cloud.points.size(0), 0);
+  const auto poses = test::read_bytes(so / "poses.jsonl");
+  int64_t lines = 0;
+  for (size_t b = 0, e; (e = poses.find('\n', b)) != std::string::npos; b = e + 1, ++lines)
+    EXPECT_NO_THROW(nlohmann::json::parse(poses.substr(b, e - b)));
+  EXPECT_GE(lines, 2 * (written - 1));
+  for (int64_t f = 0; f + 1 < written; ++f)
+    EXPECT_EQ(io::read_depth_png(so / "depth/CAM_01" / frame_file(f, ".png")).size(0), 56) << f;
 }
 
 TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {

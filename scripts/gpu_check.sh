@@ -182,12 +182,14 @@ print('outputs', [tuple(t.shape) for t in out], 'finite', all(bool(torch.isfinit
     --seed 5 > "$work/drive.log" 2>&1 || { say "trig_synth (drive) failed: $(tail -n 3 "$work/drive.log")"; failures=$((failures + 1)); }
   "$bin/trig_convert" --init --config "$scfg" --output "$work/stream_weights.safetensors" > "$work/init.log" 2>&1 ||
     { say "trig_convert --init failed: $(tail -n 3 "$work/init.log")"; failures=$((failures + 1)); }
+  local sdir
+  sdir="$(ls -d "$work"/drive/synth-* 2>/dev/null | head -n 1)"
   step "7a. stream $(basename "$scfg" .yaml), 6x$sframes timestamps, L 8 O 2 ${sbf16[*]}" 500 "$bin/trig_infer" --device "$dev" \
-    --config "$scfg" --checkpoint "$work/stream_weights.safetensors" --scene "$work/drive/synth-s0-0000" --output "$work/stream" \
+    --config "$scfg" --checkpoint "$work/stream_weights.safetensors" --scene "$sdir" --output "$work/stream" \
     "${ssize[@]}" --stream --segment 8 --overlap 2 --no-maps "${sbf16[@]}"
   step "7b. stream statistics" 60 "$py" -c "
 import json
-s = json.load(open('$work/stream/synth-s0-0000/stream_stats.json'))
+s = json.load(open('$work/stream/$(basename "$sdir")/stream_stats.json'))
 print('timestamps/s %.2f, latency p50 %.3f s p95 %.3f s, peak allocated %s MB, peak RSS %.0f MB, %d segments' % (
     s['timestamps_per_s'], s['latency_s']['p50'], s['latency_s']['p95'], s.get('device_peak_allocated_mb', 'n/a'),
     s['peak_rss_mb'], s['segments']))"

@@ -6,7 +6,7 @@
 # checkpoint at OUT/checkpoint (a training checkpoint folder, which trig_infer and trig_eval accept)
 # and its config at OUT/config.yaml, then scores the held-out scenes with trig_eval at the recipe's
 # resolution (168x98) and clip length (2 frames), metric, no alignment, with the points from the depth
-# map and the predicted cameras (eval.points: depth; trig/eval/predict.h): that table is printed and
+# map and the predicted cameras (eval.points: depth; trig/infer/predict.h): that table is printed and
 # kept in OUT/eval/results.md, the point head's in OUT/eval_point_head/results.md. 9–13 minutes on
 # 2 cores (docs/learning.md).
 set -euo pipefail

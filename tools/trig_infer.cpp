@@ -58,7 +58,7 @@ struct SceneArgs {
   double conf_quantile = 0.5;  // keep the points above this quantile of the point confidence
   double voxel = 0.0;          // metres; 0 = no down-sampling
   bool colmap = false;
-  std::string points = "head";  // head | depth (trig/eval/predict.h)
+  std::string points = "head";  // head | depth (trig/infer/predict.h)
 };
 
 using trig::infer::frame_file;
@@ -98,7 +98,7 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
     const auto t0 = std::chrono::steady_clock::now();
     const auto clip = trig::data::load_clip(*scene, clips[k], resize);
     const int64_t t = clip.frames(), c = clip.cameras(), h = a.height, w = a.width;
-    // Metric when the prior is given; cameras re-expressed in the predicted view 0 (trig/eval/predict.h).
+    // Metric when the prior is given; cameras re-expressed in the predicted view 0 (trig/infer/predict.h).
     const auto pred = trig::infer::predict_clip(model, clip, use_prior, a.points, device);
     const auto& depth = pred.depth;
     const auto& points = pred.points;

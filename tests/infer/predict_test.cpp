@@ -1,4 +1,4 @@
-// Model outputs -> predictions (trig/eval/predict.h): the camera gauge of relative-pose training is
+// Model outputs -> predictions (trig/infer/predict.h): the camera gauge of relative-pose training is
 // removed, and points back-projected from depth with the predicted cameras reproduce the ground truth.
 
 #include <gtest/gtest.h>

@@ -54,7 +54,7 @@ struct EvalOptions {
   int64_t min_pose_pixels = 100;        // valid GT pixels a frame needs to take part in pose pairs
   std::vector<int64_t> auc_thresholds{5, 10, 15, 30};  // degrees
   bool use_prior = true;                // --checkpoint: feed the GT rig/trajectory as the pose prior
-  std::string points = "head";          // --checkpoint: head | depth (depth + cameras; trig/eval/predict.h)
+  std::string points = "head";          // --checkpoint: head | depth (depth + cameras; trig/infer/predict.h)
   int64_t threads = 0;                  // nearest-neighbour threads; 0 = hardware threads
   data::ResizeOptions resize;           // --checkpoint: the model input size
   template <class V>

@@ -135,7 +135,7 @@ TEST(StreamCli, AKilledRunLeavesEveryFileReadableUpToItsLastTimestamp) {
   // Started in the background and killed (SIGKILL: no handler runs) once a few segments are out.
   const std::string cmd = std::string(TRIG_TOOLS_DIR) + "/trig_infer " + d.base + " --stream --segment 2 --output " +
                           out.string() + " --threads 1 --log-level warn > " + (d.dir / "log.txt").string() +
-                          " 2>&1 & pid=$!; for i in $(seq 1200); do grep -qs '\"frames_emitted\": [4-9]' " +
+                          " 2>&1 & pid=$!; for i in $(seq 1200); do grep -Eqs '\"frames_emitted\": ([4-9]|[1-9][0-9]+),' " +
                           (so / "stream_stats.json").string() + " && break; sleep 0.02; done; kill -9 $pid; wait $pid";
   std::system(cmd.c_str());
   const auto stats = nlohmann::json::parse(test::read_bytes(so / "stream_stats.json"));

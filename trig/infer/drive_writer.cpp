@@ -136,6 +136,9 @@ void DriveWriter::frame(const EmittedFrame& f) {
   pts = pts.index({keep});
   colors = colors.index({keep});
   if (options_.voxel > 0 && pts.size(0) > 0) {
+    // The set's bound, reserved once: no rehash later, so its memory does not depend on the drive.
+    if (voxels_.bucket_count() < 16)
+      voxels_.reserve(static_cast<size_t>(std::min<int64_t>(pts.size(0) * options_.voxel_memory, int64_t{1} << 22)));
     const auto cells = (pts.to(at::kDouble) / options_.voxel).floor().to(at::kLong).contiguous();
     const int64_t* cp = cells.data_ptr<int64_t>();
     std::vector<int64_t> fresh;

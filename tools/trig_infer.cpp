@@ -63,21 +63,24 @@ struct SceneArgs {
 
 using trig::infer::frame_file;
 
+// A prepared scene (scene.json) or a rig folder (rig.yaml + images/<CAMERA>/...); a prepared scene always
+// has ego poses.
+trig::data::RigFolderScene open_scene_folder(const std::string& scene_dir) {
+  namespace fs = std::filesystem;
+  if (!fs::exists(fs::path(scene_dir) / "scene.json") && fs::exists(fs::path(scene_dir) / "rig.yaml"))
+    return trig::data::open_rig_folder(scene_dir);
+  return {trig::data::PreparedScene::open(scene_dir), true};
+}
+
 int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, const SceneArgs& a,
               c10::Device device) {
   namespace fs = std::filesystem;
-  // A prepared scene (scene.json) or a rig folder (rig.yaml + images/<CAMERA>/...).
-  std::shared_ptr<trig::data::PreparedScene> scene;
+  const auto opened = open_scene_folder(scene_dir);
+  const auto& scene = opened.scene;
   bool use_prior = a.use_prior;
-  if (!fs::exists(fs::path(scene_dir) / "scene.json") && fs::exists(fs::path(scene_dir) / "rig.yaml")) {
-    auto rig = trig::data::open_rig_folder(scene_dir);
-    scene = rig.scene;
-    if (!rig.has_poses && use_prior) {
-      spdlog::info("rig.yaml gives no ego poses: running without the pose prior");
-      use_prior = false;
-    }
-  } else {
-    scene = trig::data::PreparedScene::open(scene_dir);
+  if (!opened.has_poses && use_prior) {
+    spdlog::info("rig.yaml gives no ego poses: running without the pose prior");
+    use_prior = false;
   }
   // A model without a prior encoder cannot take the poses (its outputs stay normalised).
   if (model->options().prior.type == "none") use_prior = false;
@@ -182,16 +185,11 @@ struct StreamArgs {
 int run_drive(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, StreamArgs a,
               c10::Device device) {
   namespace fs = std::filesystem;
-  std::shared_ptr<trig::data::PreparedScene> scene;
-  if (!fs::exists(fs::path(scene_dir) / "scene.json") && fs::exists(fs::path(scene_dir) / "rig.yaml")) {
-    auto rig = trig::data::open_rig_folder(scene_dir);
-    TRIG_CHECK(rig.has_poses || !a.stream.use_prior, (fs::path(scene_dir) / "rig.yaml").string(), "--no-prior",
-               "the rig folder gives no ego poses (no frames: in rig.yaml), which the prior mode places the "
-               "segments with; add them or stream with --no-prior");
-    scene = rig.scene;
-  } else {
-    scene = trig::data::PreparedScene::open(scene_dir);
-  }
+  const auto opened = open_scene_folder(scene_dir);
+  const auto& scene = opened.scene;
+  TRIG_CHECK(opened.has_poses || !a.stream.use_prior, (fs::path(scene_dir) / "rig.yaml").string(), "--no-prior",
+             "the rig folder gives no ego poses (no frames: in rig.yaml), which the prior mode places the "
+             "segments with; add them or stream with --no-prior");
   trig::infer::ModelPredictor predictor(model, a.points, device, a.bf16);
   a.writer.device = device;
   trig::reset_device_peak_allocated(device);

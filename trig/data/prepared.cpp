@@ -47,30 +47,12 @@ struct Ctx {
   }
   template <int R, int C>
   Eigen::Matrix<double, R, C> matrix(const json& v, const std::string& field) const {
-    TRIG_CHECK(v.is_array() && v.size() == R, file, field, "expected a ", R, "x", C, " matrix (list of ", R, " rows)");
-    Eigen::Matrix<double, R, C> m;
-    for (int i = 0; i < R; ++i) {
-      TRIG_CHECK(v[i].is_array() && v[i].size() == C, file, field, "row ", i, " must have ", C, " numbers");
-      for (int j = 0; j < C; ++j) {
-        TRIG_CHECK(v[i][j].is_number(), file, field, "entry (", i, ",", j, ") is ", kind_of(v[i][j]), ", not a number");
-        m(i, j) = v[i][j].get<double>();
-        TRIG_CHECK(std::isfinite(m(i, j)), file, field, "entry (", i, ",", j, ") is not finite");
-      }
-    }
-    return m;
+    return io::json_matrix(v, R, C, file, field);
   }
   static std::string join(const std::string& where, const char* key) { return where.empty() ? key : where + "." + key; }
 };
 
-json to_json(const Eigen::MatrixXd& m) {
-  json rows = json::array();
-  for (int i = 0; i < m.rows(); ++i) {
-    json row = json::array();
-    for (int j = 0; j < m.cols(); ++j) row.push_back(m(i, j));
-    rows.push_back(row);
-  }
-  return rows;
-}
+json to_json(const Eigen::MatrixXd& m) { return io::json_from_matrix(m); }
 
 std::string frame_name(size_t index, const std::string& ext) {
   char buf[32];

@@ -38,20 +38,6 @@ double rotation_angle_rad(const Eigen::Matrix3d& r) {
   return std::atan2(0.5 * v.norm(), 0.5 * (r.trace() - 1.0));
 }
 
-Eigen::Matrix4d matrix_from_json(const nlohmann::json& j, const std::string& file, const std::string& field) {
-  TRIG_CHECK(j.is_array() && j.size() == 4, file, field, "expected a 4x4 matrix, got ", io::json_kind(j));
-  Eigen::Matrix4d m;
-  for (int i = 0; i < 4; ++i) {
-    TRIG_CHECK(j[i].is_array() && j[i].size() == 4, file, field, "expected a 4x4 matrix");
-    for (int k = 0; k < 4; ++k) {
-      TRIG_CHECK(j[i][k].is_number(), file, field, "expected numbers, got ", io::json_kind(j[i][k]));
-      m(i, k) = j[i][k].get<double>();
-      TRIG_CHECK(std::isfinite(m(i, k)), file, field, "non-finite entry");
-    }
-  }
-  return m;
-}
-
 at::Tensor centres(const std::vector<Eigen::Matrix4d>& world_from_cam) {
   auto out = at::empty({static_cast<int64_t>(world_from_cam.size()), 3}, at::kDouble);
   for (size_t i = 0; i < world_from_cam.size(); ++i)
@@ -143,7 +129,7 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
              "wrong types for mode / metric / cameras");
   r.mode = stats["mode"].get<std::string>();
   r.metric = stats["metric"].get<bool>();
-  const Eigen::Matrix4d world_from_drive = matrix_from_json(stats["world_from_drive"], stats_file, "world_from_drive");
+  const Eigen::Matrix4d world_from_drive = io::json_matrix(stats["world_from_drive"], 4, 4, stats_file, "world_from_drive");
   const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(world_from_drive);
   for (const char* key : {"timestamps_per_s", "peak_rss_mb", "seconds"})
     if (stats.contains(key) && stats[key].is_number()) r.stream[key] = stats[key].get<double>();
@@ -182,7 +168,7 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
                info.scene);
     TRIG_CHECK(j["camera"].is_string() && camera_index.count(j["camera"].get<std::string>()), poses_file, where,
                "unknown camera");
-    pred[f][camera_index.at(j["camera"].get<std::string>())] = matrix_from_json(j["world_from_cam"], poses_file, where);
+    pred[f][camera_index.at(j["camera"].get<std::string>())] = io::json_matrix(j["world_from_cam"], 4, 4, poses_file, where);
   }
   TRIG_CHECK(!pred.empty(), poses_file, "poses", "no pose (an empty stream)");
 

@@ -13,6 +13,7 @@
 #include "trig/io/file.h"
 #include "trig/io/geometry_files.h"
 #include "trig/io/image.h"
+#include "trig/io/json.h"
 
 namespace trig::infer {
 namespace fs = std::filesystem;
@@ -20,15 +21,9 @@ namespace {
 
 double now_s() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
-nlohmann::json matrix_json(const at::Tensor& m44) {
-  const auto m = m44.to(at::kDouble).contiguous();
-  const double* p = m.data_ptr<double>();
-  nlohmann::json rows = nlohmann::json::array();
-  for (int i = 0; i < 4; ++i) rows.push_back({p[4 * i], p[4 * i + 1], p[4 * i + 2], p[4 * i + 3]});
-  return rows;
-}
+nlohmann::json matrix_json(const at::Tensor& m44) { return io::json_from_matrix(geometry::to_matrix4d(m44)); }
 
-nlohmann::json matrix_json(const Eigen::Matrix4d& m) { return matrix_json(geometry::to_tensor(m)); }
+nlohmann::json matrix_json(const Eigen::Matrix4d& m) { return io::json_from_matrix(m); }
 
 // Voxel cells packed into one key: 21 bits per axis (±2^20 cells: ±210 km at 0.2 m).
 uint64_t voxel_key(int64_t x, int64_t y, int64_t z) {

@@ -1,5 +1,7 @@
 #include "trig/io/json.h"
 
+#include <cmath>
+
 #include <limits>
 
 #include "trig/core/error.h"
@@ -47,6 +49,32 @@ int64_t json_integer(const nlohmann::json& v, const std::string& file, const std
     return static_cast<int64_t>(u);
   }
   return v.get<int64_t>();
+}
+
+Eigen::MatrixXd json_matrix(const nlohmann::json& v, int rows, int cols, const std::string& file, const std::string& field) {
+  TRIG_CHECK(v.is_array() && v.size() == static_cast<size_t>(rows), file, field, "expected a ", rows, "x", cols,
+             " matrix (list of ", rows, " rows)");
+  Eigen::MatrixXd m(rows, cols);
+  for (int i = 0; i < rows; ++i) {
+    TRIG_CHECK(v[i].is_array() && v[i].size() == static_cast<size_t>(cols), file, field, "row ", i, " must have ", cols,
+               " numbers");
+    for (int j = 0; j < cols; ++j) {
+      TRIG_CHECK(v[i][j].is_number(), file, field, "entry (", i, ",", j, ") is ", json_kind(v[i][j]), ", not a number");
+      m(i, j) = v[i][j].get<double>();
+      TRIG_CHECK(std::isfinite(m(i, j)), file, field, "entry (", i, ",", j, ") is not finite");
+    }
+  }
+  return m;
+}
+
+nlohmann::json json_from_matrix(const Eigen::MatrixXd& m) {
+  nlohmann::json rows = nlohmann::json::array();
+  for (int i = 0; i < m.rows(); ++i) {
+    nlohmann::json row = nlohmann::json::array();
+    for (int j = 0; j < m.cols(); ++j) row.push_back(m(i, j));
+    rows.push_back(row);
+  }
+  return rows;
 }
 
 }  // namespace trig::io

@@ -2,6 +2,7 @@
 // JSON documents read from files (scene.json, DDAD scene and calibration files, trainer_state.json):
 // parsed with a nesting limit, so that printing or walking a value from a file cannot recurse without
 // bound (docs/reliability.md).
+#include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
 #include <cstdint>
@@ -27,5 +28,10 @@ const char* json_kind(const nlohmann::json& j);
 // would truncate or take out of range), an unsigned above 2^63 - 1 or any other kind is a trig::Error
 // naming `file` and `field`.
 int64_t json_integer(const nlohmann::json& v, const std::string& file, const std::string& field);
+
+// `v` as a rows×cols matrix: a list of `rows` lists of `cols` finite numbers, else a trig::Error naming
+// `file` and `field` (and the row or entry). json_from_matrix writes that form (row-major nested lists).
+Eigen::MatrixXd json_matrix(const nlohmann::json& v, int rows, int cols, const std::string& file, const std::string& field);
+nlohmann::json json_from_matrix(const Eigen::MatrixXd& m);
 
 }  // namespace trig::io

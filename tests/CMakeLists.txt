@@ -20,7 +20,7 @@ trig_add_test_binary(trig_io_tests
   LIBS trig_io)
 trig_add_test_binary(trig_model_tests
   SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp model/export_test.cpp model/part_profiler_test.cpp
-          model/winograd_test.cpp
+          model/winograd_test.cpp model/causal_test.cpp
   LIBS trig_model)
 target_compile_definitions(trig_model_tests PRIVATE TRIG_PYTHON="${TRIG_PYTHON}")
 if(TARGET trig_convert)

@@ -19,4 +19,7 @@ model:
   backbone: {depth: 24, num_heads: 16, mlp_ratio: 4.0, num_register_tokens: 4, frozen: true}
   camera_head: {enabled: true, trunk_depth: 4, num_heads: 16, mlp_ratio: 4.0, iterations: 4}
   dpt: {depth: true, points: true, features: 256, out_channels: [256, 512, 1024, 1024], layers: [4, 11, 17, 23], frames_chunk_size: 8}
-  prior: {type: decoupled, dropout: 0.0}
+  prior: {type: decoupled, dropout: 0.0, traj_dropout: 0.0}
+  # The causal mode (docs/streaming.md): a timestamp sees the anchor (first) timestamp, the last
+  # `window` timestamps and itself; off for the paper's batch model.
+  causal: {enabled: false, window: 8, rig_scope: window, anchor: true}

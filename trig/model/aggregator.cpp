@@ -71,7 +71,7 @@ std::vector<std::vector<BlockKind>> build_schedule(const std::string& schedule, 
 }
 
 at::Tensor run_block(BlockImpl& block, BlockKind kind, const at::Tensor& tokens, const at::Tensor& positions,
-                     int64_t batch, int64_t frames) {
+                     int64_t batch, int64_t frames, const CausalMode& causal) {
   const int64_t bs = tokens.size(0), pp = tokens.size(1), d = tokens.size(2);
   const int64_t s = bs / batch, t = frames, c = s / frames;
   switch (kind) {
@@ -83,13 +83,25 @@ at::Tensor run_block(BlockImpl& block, BlockKind kind, const at::Tensor& tokens,
       const auto to_streams = [&](const at::Tensor& x, int64_t ch) {
         return x.reshape({batch, t, c, pp, ch}).permute({0, 2, 1, 3, 4}).reshape({batch * c, t * pp, ch});
       };
-      const auto y = block.forward(to_streams(tokens, d), to_streams(positions, 2));
+      const auto y = block.forward(to_streams(tokens, d), to_streams(positions, 2), causal.band(pp));
       return y.reshape({batch, c, t, pp, d}).permute({0, 2, 1, 3, 4}).reshape({bs, pp, d});
     }
     case BlockKind::kGlobal:
-      return block.forward(tokens.reshape({batch, s * pp, d}), positions.reshape({batch, s * pp, 2})).reshape({bs, pp, d});
+      if (causal.enabled && !causal.rig_window) {
+        // Rig scope "timestamp": the C views of each timestamp by themselves (time-major: contiguous).
+        return block.forward(tokens.reshape({batch * t, c * pp, d}), positions.reshape({batch * t, c * pp, 2})).reshape({bs, pp, d});
+      }
+      return block.forward(tokens.reshape({batch, s * pp, d}), positions.reshape({batch, s * pp, 2}), causal.band(c * pp))
+          .reshape({bs, pp, d});
   }
   return tokens;
+}
+
+int64_t AggregatorStreamState::bytes() const {
+  int64_t total = 0;
+  for (const auto& layer : rings)
+    for (const auto& r : layer) total += r.bytes();
+  return total;
 }
 
 AggregatorImpl::AggregatorImpl(const AggregatorOptions& o) : options_(o) {
@@ -173,15 +185,16 @@ at::Tensor AggregatorImpl::injection(int64_t site, const at::Tensor& z_geo, cons
   return adapter->forward(z).reshape({batch * views, options_.embed_dim});
 }
 
-AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frames, const at::Tensor& pose_encoding,
-                                         const at::Tensor& prior_keep, const std::vector<int64_t>& keep_layers) {
-  TORCH_CHECK(images.dim() == 5 && images.size(2) == 3, "Aggregator: images must be [B,S,3,H,W], got ", images.sizes());
-  const int64_t b = images.size(0), s = images.size(1), h = images.size(3), w = images.size(4);
-  TORCH_CHECK(frames >= 1 && s % frames == 0, "Aggregator: ", s, " views are not a whole number of ", frames, " frames");
-  const int64_t t = frames, c = s / frames;
-  const int64_t d = options_.embed_dim;
-  const int64_t hp = h / options_.patch_size, wp = w / options_.patch_size;
+BlockImpl& AggregatorImpl::block_at(size_t layer, BlockKind kind) {
+  const torch::nn::ModuleDict& group = kind == BlockKind::kFrame      ? frame_blocks
+                                       : kind == BlockKind::kTemporal ? temporal_blocks
+                                       : kind == BlockKind::kRigFrame ? rig_frame_blocks
+                                                                      : global_blocks;
+  return *group->operator[](std::to_string(layer))->as<BlockImpl>();
+}
 
+at::Tensor AggregatorImpl::patch_tokens(const at::Tensor& images) {
+  const int64_t b = images.size(0), s = images.size(1), h = images.size(3), w = images.size(4);
   // ImageNet normalisation, then the (frozen) DINOv2 patch tokens.
   // Built from at::full so that a TorchScript trace records the constants (at::tensor's host copy is
   // not a traced op).
@@ -190,13 +203,23 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
                     at::full({1, 1, 1, 1, 1}, values[2], images.options())},
                    2);
   };
-  at::Tensor patches;  // [B·S, P, D]
-  {
-    TRIG_PART("dino");
-    const auto mean = channel_constants(kMean);
-    const auto std = channel_constants(kStd);
-    patches = patch_embed->forward(((images - mean) / std).reshape({b * s, 3, h, w}));
-  }
+  TRIG_PART("dino");
+  const auto mean = channel_constants(kMean);
+  const auto std = channel_constants(kStd);
+  return patch_embed->forward(((images - mean) / std).reshape({b * s, 3, h, w}));
+}
+
+AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frames, const at::Tensor& pose_encoding,
+                                         const at::Tensor& prior_keep, const std::vector<int64_t>& keep_layers,
+                                         const at::Tensor& traj_keep) {
+  TORCH_CHECK(images.dim() == 5 && images.size(2) == 3, "Aggregator: images must be [B,S,3,H,W], got ", images.sizes());
+  const int64_t b = images.size(0), s = images.size(1), h = images.size(3), w = images.size(4);
+  TORCH_CHECK(frames >= 1 && s % frames == 0, "Aggregator: ", s, " views are not a whole number of ", frames, " frames");
+  const int64_t t = frames, c = s / frames;
+  const int64_t d = options_.embed_dim;
+  const int64_t hp = h / options_.patch_size, wp = w / options_.patch_size;
+
+  const auto patches = patch_tokens(images);  // [B·S, P, D]
   TRIG_PART("aggregator");
 
   // The prior: z_geo [B,S,D] (decoupled) or the raw encodings (entangled); dropped clips get zeros.
@@ -207,10 +230,13 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
     if (prior_keep.defined()) enc = pose_encoding * prior_keep.view({b, 1, 1}).to(pose_encoding.scalar_type());
     if (options_.prior == PriorType::kDecoupled) {
       const auto e = enc.to(camera_token.scalar_type()).view({b, t, c, 9});
-      const auto z_traj = traj_encoder->forward(e.select(2, 0)).unsqueeze(2);  // reference camera over time [B,T,1,D]
-      const auto z_rig = rig_encoder->forward(e.select(1, 0)).unsqueeze(1);    // each camera at t = 0 [B,1,C,D]
+      auto z_traj = traj_encoder->forward(e.select(2, 0)).unsqueeze(2);  // reference camera over time [B,T,1,D]
+      if (traj_keep.defined()) z_traj = z_traj * traj_keep.view({b, 1, 1, 1}).to(z_traj.scalar_type());
+      const auto z_rig = rig_encoder->forward(e.select(1, 0)).unsqueeze(1);  // each camera at t = 0 [B,1,C,D]
       z_geo = (z_traj + z_rig).reshape({b, s, d});
       if (prior_keep.defined()) z_geo = z_geo * prior_keep.view({b, 1, 1}).to(z_geo.scalar_type());
+    } else {
+      TORCH_CHECK(!traj_keep.defined(), "Aggregator: dropping only the trajectory needs the decoupled prior");
     }
     enc = enc.to(camera_token.scalar_type());
   } else {
@@ -232,20 +258,17 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
   AggregatorOutput out;
   out.patch_start_idx = 1 + options_.num_register_tokens;
   out.layers.resize(schedule_.size());
+  const auto causal = options_.causal;
   for (size_t l = 0; l < schedule_.size(); ++l) {
     at::Tensor first_frame;
     for (auto kind : schedule_[l]) {
-      const torch::nn::ModuleDict& group = kind == BlockKind::kFrame      ? frame_blocks
-                                           : kind == BlockKind::kTemporal ? temporal_blocks
-                                           : kind == BlockKind::kRigFrame ? rig_frame_blocks
-                                                                          : global_blocks;
-      auto* blk = group->operator[](std::to_string(l))->as<BlockImpl>();
+      auto* blk = &block_at(l, kind);
       if (options_.checkpoint_activations && is_training() && at::GradMode::is_enabled() && tokens.requires_grad()) {
-        tokens = checkpoint([blk, kind, b, t](const std::vector<at::Tensor>& in) {
-                   return std::vector<at::Tensor>{run_block(*blk, kind, in[0], in[1], b, t)};
+        tokens = checkpoint([blk, kind, b, t, causal](const std::vector<at::Tensor>& in) {
+                   return std::vector<at::Tensor>{run_block(*blk, kind, in[0], in[1], b, t, causal)};
                  }, {tokens, pos})[0];
       } else {
-        tokens = run_block(*blk, kind, tokens, pos, b, t);
+        tokens = run_block(*blk, kind, tokens, pos, b, t, causal);
       }
       if (kind == BlockKind::kFrame || kind == BlockKind::kRigFrame) {
         // OmniVGGT's injection after every frame-attention block, into the camera token only.
@@ -258,6 +281,116 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
     }
     if (keep[l]) out.layers[l] = at::cat({first_frame, tokens}, -1).view({b, s, pp, 2 * d});
   }
+  return out;
+}
+
+AggregatorStreamState AggregatorImpl::begin_stream(int64_t batch, int64_t cameras, int64_t height, int64_t width,
+                                                   const at::TensorOptions& options) const {
+  TORCH_CHECK(options_.causal.enabled, "Aggregator: the step path needs the causal mode (model.causal.enabled)");
+  TORCH_CHECK(batch >= 1 && cameras >= 1 && height % options_.patch_size == 0 && width % options_.patch_size == 0,
+              "Aggregator: a stream needs batch, cameras >= 1 and a size that is a multiple of ", options_.patch_size,
+              ", got ", batch, ", ", cameras, ", ", height, "x", width);
+  AggregatorStreamState st;
+  st.batch = batch;
+  st.cameras = cameras;
+  st.height = height;
+  st.width = width;
+  const int64_t pp = 1 + options_.num_register_tokens + (height / options_.patch_size) * (width / options_.patch_size);
+  const int64_t heads = options_.num_heads, hd = options_.embed_dim / options_.num_heads;
+  const auto& causal = options_.causal;
+  st.rings.resize(schedule_.size());
+  for (size_t l = 0; l < schedule_.size(); ++l) {
+    for (auto kind : schedule_[l]) {
+      if (kind == BlockKind::kTemporal) {
+        st.rings[l].emplace_back(batch * cameras, heads, pp, hd, causal.band(pp), options);
+      } else if (kind == BlockKind::kGlobal && causal.rig_window) {
+        st.rings[l].emplace_back(batch, heads, cameras * pp, hd, causal.band(cameras * pp), options);
+      } else {
+        st.rings[l].emplace_back();
+      }
+    }
+  }
+  return st;
+}
+
+AggregatorOutput AggregatorImpl::step(const at::Tensor& images, AggregatorStreamState& state, const at::Tensor& pose_encoding,
+                                      const at::Tensor& traj_keep, const std::vector<int64_t>& keep_layers) {
+  TORCH_CHECK(options_.causal.enabled, "Aggregator: the step path needs the causal mode (model.causal.enabled)");
+  const int64_t b = state.batch, c = state.cameras, d = options_.embed_dim;
+  TORCH_CHECK(images.dim() == 5 && images.sizes() == at::IntArrayRef({b, c, 3, state.height, state.width}),
+              "Aggregator::step: expected images [", b, ",", c, ",3,", state.height, ",", state.width, "] for this stream, got ",
+              images.sizes());
+  const int64_t t = state.timestamps;
+  const int64_t hp = state.height / options_.patch_size, wp = state.width / options_.patch_size;
+  const bool has_prior = options_.prior != PriorType::kNone && pose_encoding.defined();
+  TORCH_CHECK(state.prior < 0 || state.prior == (has_prior ? 1 : 0), "Aggregator::step: timestamp ", t,
+              has_prior ? " has a prior but the stream began without one" : " has no prior but the stream began with one");
+  state.prior = has_prior ? 1 : 0;
+
+  const auto patches = patch_tokens(images);  // [B·C, P, D]
+  TRIG_PART("aggregator");
+  at::Tensor z_geo, enc;
+  if (has_prior) {
+    TORCH_CHECK(pose_encoding.sizes() == at::IntArrayRef({b, c, 9}), "Aggregator::step: pose_encoding must be [", b, ",", c,
+                ",9], got ", pose_encoding.sizes());
+    enc = pose_encoding.to(camera_token.scalar_type());
+    if (options_.prior == PriorType::kDecoupled) {
+      // The rig part is read at the anchor (t = 0) and kept; the trajectory part is this timestamp's.
+      if (t == 0) state.z_rig = rig_encoder->forward(enc).unsqueeze(1);  // [B,1,C,D]
+      auto z_traj = traj_encoder->forward(enc.select(1, 0)).view({b, 1, 1, d});
+      if (traj_keep.defined()) z_traj = z_traj * traj_keep.view({b, 1, 1, 1}).to(z_traj.scalar_type());
+      z_geo = (z_traj + state.z_rig).reshape({b, c, d});
+    } else {
+      TORCH_CHECK(!traj_keep.defined(), "Aggregator: dropping only the trajectory needs the decoupled prior");
+    }
+  }
+  // The reference tokens go to view (anchor, camera 0) only, as expand_special does in the batch.
+  const auto special = [&](const at::Tensor& token) {
+    const int64_t n = token.size(2);
+    const auto x = t == 0 ? expand_special(token, b, c) : token.narrow(1, 1, 1).expand({b, c, n, d}).reshape({b * c, n, d});
+    return x.to(patches.scalar_type());
+  };
+  int64_t site = 0;
+  auto camera = special(camera_token);
+  if (num_sites_ > 0) camera = camera + injection(site++, z_geo, enc, b, c).unsqueeze(1);
+  auto tokens = at::cat({camera, special(register_token), patches}, 1);  // [B·C, P', D]
+  const int64_t pp = tokens.size(1);
+  const auto pos = patch_positions(b * c, hp, wp, 1 + options_.num_register_tokens, images.device());
+  const auto pos_rig = pos.reshape({b, c * pp, 2});
+
+  std::vector<bool> keep(schedule_.size(), keep_layers.empty());
+  for (int64_t l : keep_layers) {
+    TORCH_CHECK(l >= 0 && l < static_cast<int64_t>(keep.size()), "Aggregator: layer ", l, " does not exist");
+    keep[l] = true;
+  }
+  AggregatorOutput out;
+  out.patch_start_idx = 1 + options_.num_register_tokens;
+  out.layers.resize(schedule_.size());
+  for (size_t l = 0; l < schedule_.size(); ++l) {
+    at::Tensor first_frame;
+    for (size_t i = 0; i < schedule_[l].size(); ++i) {
+      const auto kind = schedule_[l][i];
+      auto& blk = block_at(l, kind);
+      auto& ring = state.rings[l][i];
+      if (kind == BlockKind::kTemporal) {
+        tokens = blk.step(tokens, pos, ring, t);  // [B·C, P', D] is already one sequence per camera
+      } else if (kind == BlockKind::kGlobal) {
+        const auto x = tokens.reshape({b, c * pp, d});
+        tokens = (ring.defined() ? blk.step(x, pos_rig, ring, t) : blk.forward(x, pos_rig)).reshape({b * c, pp, d});
+      } else {
+        tokens = blk.forward(tokens, pos);
+      }
+      if (kind == BlockKind::kFrame || kind == BlockKind::kRigFrame) {
+        if (num_sites_ > 0) {
+          const auto inj = injection(site++, z_geo, enc, b, c);
+          tokens = at::cat({tokens.narrow(1, 0, 1) + inj.unsqueeze(1), tokens.narrow(1, 1, pp - 1)}, 1);
+        }
+        if (!first_frame.defined()) first_frame = tokens;
+      }
+    }
+    if (keep[l]) out.layers[l] = at::cat({first_frame, tokens}, -1).view({b, c, pp, 2 * d});
+  }
+  ++state.timestamps;
   return out;
 }
 

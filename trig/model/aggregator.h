@@ -14,6 +14,12 @@
 //  - rig3:        trig with L = {0,11,23}
 // Each layer's output for the heads is [first frame-attention output ‖ layer output] (B,S,P',2D),
 // which is VGGT's frame‖global concatenation in VGGT mode.
+//
+// Causal mode (AggregatorOptions::causal, model.causal): temporal blocks see, per camera, the anchor
+// timestamp + the last K timestamps + the current one; global blocks see the C views of those
+// timestamps (rig scope "window") or the C views of the current timestamp only ("timestamp"). The
+// batch path bands the attention (banded_attention); the step path (AggregatorImpl::step) runs one
+// timestamp against per-block KvRing caches and equals the batch path's rows for that timestamp.
 
 #include <torch/nn/module.h>
 #include <torch/nn/modules/container/moduledict.h>
@@ -48,6 +54,7 @@ struct AggregatorOptions {
   DinoOptions dino;
   AttentionKernel kernel = AttentionKernel::kAuto;
   bool checkpoint_activations = false;  // training: recompute each block in the backward pass
+  CausalMode causal;
 };
 
 // The blocks each layer runs, in order.
@@ -58,8 +65,20 @@ const char* block_group_name(BlockKind kind);  // "frame_blocks", "temporal_bloc
 // Runs `block` over tokens [B·S, P', D] (views time-major, S = T·C) with the attention layout of
 // `kind` (frame and rig-frame: per view; temporal: per camera over T; global: all views) and returns
 // the tokens in the same [B·S, P', D] layout. positions [B·S, P', 2].
+// causal: the band of the causal mode (temporal and global kinds).
 at::Tensor run_block(BlockImpl& block, BlockKind kind, const at::Tensor& tokens, const at::Tensor& positions,
-                     int64_t batch, int64_t frames);
+                     int64_t batch, int64_t frames, const CausalMode& causal = {});
+
+// The step path's state of one stream: the caches of every temporal and global block, preallocated
+// by AggregatorImpl::begin_stream for a fixed batch, camera count and input size.
+struct AggregatorStreamState {
+  int64_t batch = 0, cameras = 0, height = 0, width = 0;
+  int64_t timestamps = 0;                  // stepped so far (the next step is timestamp `timestamps`)
+  int64_t prior = -1;                      // -1: not yet known; 0: stepped without a prior; 1: with
+  at::Tensor z_rig;                        // decoupled prior: the anchor's rig encoding [B,1,C,D]
+  std::vector<std::vector<KvRing>> rings;  // [layer][block of the layer]; undefined for frame blocks
+  int64_t bytes() const;                   // all caches, keys + values
+};
 
 struct AggregatorOutput {
   std::vector<at::Tensor> layers;  // one per layer, [B,S,P',2D]; undefined where not requested
@@ -72,9 +91,19 @@ class AggregatorImpl : public torch::nn::Module {
 
   // images [B,S,3,H,W] in [0,1]; frames = T (S must be a multiple); pose_encoding [B,S,9] from
   // prepare_prior or undefined (no prior); prior_keep [B] bool or undefined (all kept).
-  // keep_layers: which layer outputs to return (empty = all).
+  // keep_layers: which layer outputs to return (empty = all). traj_keep [B] bool or undefined (all
+  // kept): false drops only the trajectory part of a decoupled prior (z_traj = 0; the rig stays).
   AggregatorOutput forward(const at::Tensor& images, int64_t frames, const at::Tensor& pose_encoding = {},
-                           const at::Tensor& prior_keep = {}, const std::vector<int64_t>& keep_layers = {});
+                           const at::Tensor& prior_keep = {}, const std::vector<int64_t>& keep_layers = {},
+                           const at::Tensor& traj_keep = {});
+
+  // The step path (causal mode only): caches for `batch` streams of `cameras` views at height×width.
+  AggregatorStreamState begin_stream(int64_t batch, int64_t cameras, int64_t height, int64_t width,
+                                     const at::TensorOptions& options) const;
+  // One timestamp: images [B,C,3,H,W], pose_encoding [B,C,9] (relative to the anchor's camera 0, as
+  // prepare_prior gives it) or undefined; traj_keep as in forward. Layers are [B,C,P',2D].
+  AggregatorOutput step(const at::Tensor& images, AggregatorStreamState& state, const at::Tensor& pose_encoding = {},
+                        const at::Tensor& traj_keep = {}, const std::vector<int64_t>& keep_layers = {});
 
   const AggregatorOptions& options() const { return options_; }
   const std::vector<std::vector<BlockKind>>& schedule() const { return schedule_; }
@@ -92,6 +121,8 @@ class AggregatorImpl : public torch::nn::Module {
   // [B·S, D] added to the camera tokens at injection site k.
   at::Tensor injection(int64_t site, const at::Tensor& z_geo, const at::Tensor& pose_encoding, int64_t batch,
                        int64_t views);
+  BlockImpl& block_at(size_t layer, BlockKind kind);
+  at::Tensor patch_tokens(const at::Tensor& images);  // normalisation + DINOv2 -> [B·S, P, D]
 
   AggregatorOptions options_;
   std::vector<std::vector<BlockKind>> schedule_;

@@ -40,7 +40,44 @@ CameraHeadImpl::CameraHeadImpl(const CameraHeadOptions& o) : options_(o) {
   pose_branch = register_module("pose_branch", Mlp(d, d / 2, kPoseEncodingDim));
 }
 
-std::vector<at::Tensor> CameraHeadImpl::forward(const at::Tensor& tokens, int64_t num_iterations) {
+std::vector<at::Tensor> CameraHeadImpl::forward(const at::Tensor& tokens, int64_t num_iterations, const TimeBand& band) {
+  return refine(tokens, num_iterations, [&](at::Tensor x, int64_t) {
+    for (auto& blk : blocks_) x = blk->forward(x, {}, band);
+    return x;
+  });
+}
+
+int64_t CameraHeadImpl::StreamState::bytes() const {
+  int64_t total = 0;
+  for (const auto& r : rings) total += r.bytes();
+  return total;
+}
+
+CameraHeadImpl::StreamState CameraHeadImpl::begin_stream(int64_t batch, int64_t cameras, const TimeBand& band,
+                                                         int64_t num_iterations, const at::TensorOptions& options) const {
+  TORCH_CHECK(band.enabled() && band.block == cameras, "CameraHead: the step path needs the causal band over ", cameras,
+              " cameras");
+  StreamState st;
+  const int64_t heads = options_.num_heads, hd = options_.dim_in / options_.num_heads;
+  for (int64_t i = 0; i < num_iterations * options_.trunk_depth; ++i) st.rings.emplace_back(batch, heads, cameras, hd, band, options);
+  return st;
+}
+
+std::vector<at::Tensor> CameraHeadImpl::step(const at::Tensor& tokens, StreamState& state) {
+  const int64_t depth = options_.trunk_depth;
+  const int64_t iterations = static_cast<int64_t>(state.rings.size()) / depth;
+  TORCH_CHECK(iterations >= 1, "CameraHead::step: the stream state has no caches (begin_stream first)");
+  const int64_t t = state.timestamps;
+  auto out = refine(tokens, iterations, [&](at::Tensor x, int64_t it) {
+    for (int64_t k = 0; k < depth; ++k) x = blocks_[static_cast<size_t>(k)]->step(x, {}, state.rings[static_cast<size_t>(it * depth + k)], t);
+    return x;
+  });
+  ++state.timestamps;
+  return out;
+}
+
+std::vector<at::Tensor> CameraHeadImpl::refine(const at::Tensor& tokens, int64_t num_iterations,
+                                               const std::function<at::Tensor(at::Tensor, int64_t)>& trunk_pass) {
   TORCH_CHECK(tokens.dim() == 4 && tokens.size(3) == options_.dim_in && tokens.size(2) >= 1,
               "CameraHead: expected tokens [B, S, P', ", options_.dim_in, "], got ", tokens.sizes());
   TORCH_CHECK(num_iterations >= 1, "CameraHead: num_iterations must be >= 1, got ", num_iterations);
@@ -59,7 +96,7 @@ std::vector<at::Tensor> CameraHeadImpl::forward(const at::Tensor& tokens, int64_
     const auto mod = poseLN_modulation->forward(embedded).chunk(3, -1);  // shift, scale, gate
     // DiT-style adaLN: gate · (LN(c)·(1 + scale) + shift), plus the unmodulated token.
     auto x = mod[2] * (c_normed * (1 + mod[1]) + mod[0]) + c;
-    for (auto& blk : blocks_) x = blk->forward(x);
+    x = trunk_pass(x, it);
     const auto delta = pose_branch->forward(trunk_norm->forward(x));
     // VGGT detaches the running sum too ("to avoid backprop through time"): a later iteration's loss
     // reaches only its own delta, not the earlier iterations' trunk passes. Values are unchanged.

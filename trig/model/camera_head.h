@@ -14,6 +14,7 @@
 #include <torch/nn/pimpl.h>
 
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "trig/model/layers.h"
@@ -41,7 +42,20 @@ class CameraHeadImpl : public torch::nn::Module {
 
   // tokens: the last aggregator layer's output [B, S, P', dim_in] (camera token at index 0 of P').
   // Returns one activated pose encoding [B, S, 9] per iteration; the last one is the prediction.
-  std::vector<at::Tensor> forward(const at::Tensor& tokens, int64_t num_iterations = 4);
+  // band: the causal mode's band over the S camera tokens (blocks of C per timestamp), or none.
+  std::vector<at::Tensor> forward(const at::Tensor& tokens, int64_t num_iterations = 4, const TimeBand& band = {});
+
+  // The step path: one cache per (iteration, trunk block), each over the C camera tokens of a
+  // timestamp, so that every iteration's trunk sees exactly what the banded batch trunk sees.
+  struct StreamState {
+    int64_t timestamps = 0;
+    std::vector<KvRing> rings;  // [iteration · trunk_depth + block]
+    int64_t bytes() const;
+  };
+  StreamState begin_stream(int64_t batch, int64_t cameras, const TimeBand& band, int64_t num_iterations,
+                           const at::TensorOptions& options) const;
+  // tokens [B, C, P', dim_in] of one timestamp -> one pose encoding [B, C, 9] per iteration.
+  std::vector<at::Tensor> step(const at::Tensor& tokens, StreamState& state);
 
   const CameraHeadOptions& options() const { return options_; }
 
@@ -56,6 +70,9 @@ class CameraHeadImpl : public torch::nn::Module {
   // adaln_norm (LayerNorm without affine, eps 1e-6) has no parameters and is applied functionally.
 
  private:
+  // The refinement loop; trunk(x, iteration) runs the trunk blocks of one iteration.
+  std::vector<at::Tensor> refine(const at::Tensor& tokens, int64_t num_iterations,
+                                 const std::function<at::Tensor(at::Tensor, int64_t)>& trunk_pass);
   CameraHeadOptions options_;
   std::vector<Block> blocks_;  // typed handles to the modules in `trunk`
 };

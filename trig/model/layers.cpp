@@ -199,6 +199,52 @@ at::Tensor softmax_attention(const at::Tensor& q, const at::Tensor& k, const at:
   }
 }
 
+at::Tensor banded_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, const TimeBand& band,
+                            AttentionKernel kernel) {
+  TORCH_CHECK(band.enabled() && band.window >= 0, "banded_attention: a band needs block > 0 and window >= 0");
+  const int64_t n = q.size(2), blk = band.block;
+  TORCH_CHECK(n % blk == 0 && k.size(2) == n && v.size(2) == n, "banded_attention: ", n,
+              " tokens are not whole blocks of ", blk, " (or k, v differ: ", k.sizes(), ", ", v.sizes(), ")");
+  const int64_t frames = n / blk;
+  std::vector<at::Tensor> rows;
+  rows.reserve(static_cast<size_t>(frames));
+  for (int64_t t = 0; t < frames; ++t) {
+    const int64_t begin = band.range_begin(t);
+    auto keys = k.narrow(2, begin * blk, (t + 1 - begin) * blk);
+    auto values = v.narrow(2, begin * blk, (t + 1 - begin) * blk);
+    if (band.adds_anchor(t)) {
+      // The anchor block and the window: one small copy of keys per query block, never a (T·block)² mask.
+      keys = at::cat({k.narrow(2, 0, blk), keys}, 2);
+      values = at::cat({v.narrow(2, 0, blk), values}, 2);
+    }
+    rows.push_back(softmax_attention(q.narrow(2, t * blk, blk).contiguous(), keys.contiguous(), values.contiguous(), kernel));
+  }
+  return frames == 1 ? rows[0] : at::cat(rows, 2);
+}
+
+KvRing::KvRing(int64_t batch, int64_t heads, int64_t block, int64_t head_dim, const TimeBand& band,
+               const at::TensorOptions& options)
+    : band_(band), block_(block), slots_(slots_for(band)) {
+  TORCH_CHECK(band.window >= 0 && block > 0, "KvRing: window must be >= 0 and block > 0, got ", band.window, ", ", block);
+  keys = at::zeros({batch, heads, slots_ * block, head_dim}, options);
+  values = at::zeros({batch, heads, slots_ * block, head_dim}, options);
+}
+
+int64_t KvRing::slot_of(int64_t t) const {
+  const int64_t cycle = band_.window + 1;
+  if (band_.anchor) return t == 0 ? 0 : 1 + (t - 1) % cycle;
+  return t % cycle;
+}
+
+int64_t KvRing::valid_after(int64_t t) const {
+  const int64_t cycle = band_.window + 1;
+  return band_.anchor ? 1 + std::min(t, cycle) : std::min(t + 1, cycle);
+}
+
+int64_t KvRing::bytes() const {
+  return defined() ? static_cast<int64_t>(keys.numel() * keys.element_size() + values.numel() * values.element_size()) : 0;
+}
+
 AttentionKernel resolve_attention_kernel(AttentionKernel kernel) {
   if (kernel != AttentionKernel::kAuto) return kernel;
   return compat::kHasScaledDotProductAttention ? AttentionKernel::kSdpa : AttentionKernel::kChunked;
@@ -245,7 +291,7 @@ AttentionImpl::AttentionImpl(const AttentionOptions& options) : options_(options
   proj = register_module("proj", torch::nn::Linear(torch::nn::LinearOptions(options.dim, options.dim).bias(options.proj_bias)));
 }
 
-at::Tensor AttentionImpl::forward(const at::Tensor& x, const at::Tensor& positions) {
+std::tuple<at::Tensor, at::Tensor, at::Tensor> AttentionImpl::project(const at::Tensor& x, const at::Tensor& positions) {
   const int64_t b = x.size(0), n = x.size(1), c = x.size(2);
   const int64_t heads = options_.num_heads;
   const auto qkv_out = qkv->forward(x).reshape({b, n, 3, heads, c / heads}).permute({2, 0, 3, 1, 4});
@@ -259,7 +305,27 @@ at::Tensor AttentionImpl::forward(const at::Tensor& x, const at::Tensor& positio
     q = rope_2d(q, positions, options_.rope_frequency);
     k = rope_2d(k, positions, options_.rope_frequency);
   }
-  const auto out = softmax_attention(q.contiguous(), k.contiguous(), v.contiguous(), options_.kernel);
+  return {q, k, v};
+}
+
+at::Tensor AttentionImpl::forward(const at::Tensor& x, const at::Tensor& positions, const TimeBand& band) {
+  const int64_t b = x.size(0), n = x.size(1), c = x.size(2);
+  const auto [q, k, v] = project(x, positions);
+  const auto out = band.enabled() ? banded_attention(q, k, v, band, options_.kernel)
+                                  : softmax_attention(q.contiguous(), k.contiguous(), v.contiguous(), options_.kernel);
+  return proj->forward(out.transpose(1, 2).reshape({b, n, c}));
+}
+
+at::Tensor AttentionImpl::step(const at::Tensor& x, const at::Tensor& positions, KvRing& cache, int64_t t) {
+  const int64_t b = x.size(0), n = x.size(1), c = x.size(2);
+  TORCH_CHECK(cache.defined() && n == cache.block() && cache.keys.size(0) == b, "Attention::step: expected [",
+              cache.defined() ? cache.keys.size(0) : 0, ", ", cache.block(), ", C] tokens for the cache, got ", x.sizes());
+  const auto [q, k, v] = project(x, positions);
+  const int64_t slot = cache.slot_of(t), valid = cache.valid_after(t);
+  cache.keys.narrow(2, slot * n, n).copy_(k);
+  cache.values.narrow(2, slot * n, n).copy_(v);
+  const auto keys = cache.keys.narrow(2, 0, valid * n), values = cache.values.narrow(2, 0, valid * n);
+  const auto out = softmax_attention(q.contiguous(), keys, values, options_.kernel);
   return proj->forward(out.transpose(1, 2).reshape({b, n, c}));
 }
 
@@ -285,8 +351,13 @@ BlockImpl::BlockImpl(const BlockOptions& o) {
   ls2 = register_module("ls2", LayerScale(o.dim, o.init_values));
 }
 
-at::Tensor BlockImpl::forward(const at::Tensor& x, const at::Tensor& positions) {
-  auto y = x + ls1->forward(attn->forward(norm1->forward(x), positions));
+at::Tensor BlockImpl::forward(const at::Tensor& x, const at::Tensor& positions, const TimeBand& band) {
+  auto y = x + ls1->forward(attn->forward(norm1->forward(x), positions, band));
+  return y + ls2->forward(mlp->forward(norm2->forward(y)));
+}
+
+at::Tensor BlockImpl::step(const at::Tensor& x, const at::Tensor& positions, KvRing& cache, int64_t t) {
+  auto y = x + ls1->forward(attn->step(norm1->forward(x), positions, cache, t));
   return y + ls2->forward(mlp->forward(norm2->forward(y)));
 }
 

@@ -12,8 +12,10 @@
 #include <torch/nn/modules/normalization.h>
 #include <torch/nn/pimpl.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <functional>
+#include <tuple>
 #include <vector>
 
 namespace trig::model {
@@ -55,6 +57,59 @@ at::Tensor patch_positions(int64_t batch, int64_t hp, int64_t wp, int64_t num_sp
 using CheckpointFunction = std::function<std::vector<at::Tensor>(const std::vector<at::Tensor>&)>;
 std::vector<at::Tensor> checkpoint(const CheckpointFunction& fn, const std::vector<at::Tensor>& inputs);
 
+// The causal mode's attention band (model.causal; DESIGN §6 "Long drives"; docs/streaming.md). A
+// sequence is laid out as consecutive timestamp blocks of `block` tokens; the queries of timestamp t
+// see the anchor block (timestamp 0) when `anchor`, the blocks of timestamps max(0, t − window) … t − 1
+// and their own. block == 0: no band (full attention). There is no time index in the RoPE, so the
+// order of the visible blocks does not matter.
+struct TimeBand {
+  int64_t block = 0;
+  int64_t window = 0;
+  bool anchor = true;
+  bool enabled() const { return block > 0; }
+  // The first timestamp of t's contiguous key range; the anchor block is added when it lies before it.
+  int64_t range_begin(int64_t t) const { return std::max<int64_t>(0, t - window); }
+  bool adds_anchor(int64_t t) const { return anchor && range_begin(t) > 0; }
+};
+
+// model.causal as the modules take it: which attention is banded, and how.
+struct CausalMode {
+  bool enabled = false;
+  int64_t window = 8;      // K: the timestamps before the current one that stay visible
+  bool anchor = true;      // timestamp 0 (of the drive or segment) stays visible too
+  bool rig_window = true;  // Rig (global) layers: the band (window) or only the current timestamp (timestamp)
+  TimeBand band(int64_t block) const { return enabled ? TimeBand{block, window, anchor} : TimeBand{}; }
+};
+
+// softmax attention restricted to a band over q, k, v [B,H,T·block,D]: one query block per timestamp
+// against its narrowed key range (plus the anchor block): exact, differentiable, no dense mask.
+at::Tensor banded_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, const TimeBand& band,
+                            AttentionKernel kernel = AttentionKernel::kAuto);
+
+// The step path's key/value cache of one attention block: a ring of timestamp slots, preallocated once,
+// keys stored after q/k-norm and RoPE and written in place (never concatenated). With the anchor,
+// slot 0 holds timestamp 0 and timestamps t >= 1 cycle through slots 1 … window + 1; without it all
+// timestamps cycle through window + 1 slots. After writing timestamp t the valid slots are a prefix,
+// so a step attends to keys.narrow(2, 0, valid_after(t)·block) (the whole buffer once warm).
+class KvRing {
+ public:
+  KvRing() = default;
+  // keys and values [batch, heads, slots·block, head_dim].
+  KvRing(int64_t batch, int64_t heads, int64_t block, int64_t head_dim, const TimeBand& band, const at::TensorOptions& options);
+  static int64_t slots_for(const TimeBand& band) { return band.window + 1 + (band.anchor ? 1 : 0); }
+  int64_t slot_of(int64_t t) const;
+  int64_t valid_after(int64_t t) const;
+  int64_t block() const { return block_; }
+  int64_t slots() const { return slots_; }
+  bool defined() const { return keys.defined(); }
+  int64_t bytes() const;  // keys + values
+  at::Tensor keys, values;
+
+ private:
+  TimeBand band_;
+  int64_t block_ = 0, slots_ = 0;
+};
+
 struct AttentionOptions {
   int64_t dim = 1024;
   int64_t num_heads = 16;
@@ -68,8 +123,12 @@ struct AttentionOptions {
 class AttentionImpl : public torch::nn::Module {
  public:
   explicit AttentionImpl(const AttentionOptions& options);
-  // x [B, N, C]; positions [B, N, 2] or undefined (no RoPE).
-  at::Tensor forward(const at::Tensor& x, const at::Tensor& positions = {});
+  // x [B, N, C]; positions [B, N, 2] or undefined (no RoPE); band: the causal band over N (or none).
+  at::Tensor forward(const at::Tensor& x, const at::Tensor& positions = {}, const TimeBand& band = {});
+  // The step path: x [B, block, C] are timestamp t's tokens; their keys and values are written into
+  // `cache` (at its slot for t) and the queries attend to the cache's valid slots.
+  at::Tensor step(const at::Tensor& x, const at::Tensor& positions, KvRing& cache, int64_t t);
+  int64_t head_dim() const { return options_.dim / options_.num_heads; }
   const AttentionOptions& options() const { return options_; }
   void set_kernel(AttentionKernel kernel) { options_.kernel = kernel; }
 
@@ -77,6 +136,8 @@ class AttentionImpl : public torch::nn::Module {
   torch::nn::LayerNorm q_norm{nullptr}, k_norm{nullptr};
 
  private:
+  // q, k, v [B, heads, N, head_dim], q and k normalised and rotated.
+  std::tuple<at::Tensor, at::Tensor, at::Tensor> project(const at::Tensor& x, const at::Tensor& positions);
   AttentionOptions options_;
 };
 TORCH_MODULE(Attention);
@@ -115,7 +176,8 @@ struct BlockOptions {
 class BlockImpl : public torch::nn::Module {
  public:
   explicit BlockImpl(const BlockOptions& options);
-  at::Tensor forward(const at::Tensor& x, const at::Tensor& positions = {});
+  at::Tensor forward(const at::Tensor& x, const at::Tensor& positions = {}, const TimeBand& band = {});
+  at::Tensor step(const at::Tensor& x, const at::Tensor& positions, KvRing& cache, int64_t t);  // AttentionImpl::step
 
   torch::nn::LayerNorm norm1{nullptr}, norm2{nullptr};
   Attention attn{nullptr};

@@ -29,9 +29,11 @@ struct PreparedPrior {
 };
 
 // cam_from_ref [B,S,4,4] (or [B,S,3,4]), intrinsics [B,S,3,3] of the H×W model input; `cameras` per
-// frame and the scale reference ("clip" | "rig", geometry::scale_of).
+// frame and the scale reference ("clip" | "rig", geometry::scale_of). scale [B]: use this scale
+// instead (the causal step path's, fixed at the anchor).
 PreparedPrior prepare_prior(const at::Tensor& cam_from_ref, const at::Tensor& intrinsics, int64_t height,
-                            int64_t width, int64_t cameras = 1, const std::string& scale_reference = "clip");
+                            int64_t width, int64_t cameras = 1, const std::string& scale_reference = "clip",
+                            const at::Tensor& scale = {});
 
 // Prior dropout for training: a [B] bool mask, true = keep the clip's prior, each clip dropped with
 // probability `drop_probability` (drawn from the given generator, or the default one).

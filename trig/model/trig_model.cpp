@@ -42,6 +42,23 @@ void ModelOptions::check() const {
   }
   check_choice(prior.type, {"decoupled", "entangled", "none"}, "prior.type");
   TRIG_CHECK(prior.dropout >= 0 && prior.dropout <= 1, "", "prior.dropout", "must be in [0, 1], got ", prior.dropout);
+  check_choice(prior.scale, {"clip", "rig"}, "prior.scale");
+  TRIG_CHECK(prior.traj_dropout >= 0 && prior.traj_dropout <= 1, "", "prior.traj_dropout", "must be in [0, 1], got ",
+             prior.traj_dropout);
+  if (prior.traj_dropout > 0) {
+    TRIG_CHECK(prior.type == "decoupled", "", "prior.traj_dropout",
+               "drops the trajectory part of the decoupled prior; prior.type is '", prior.type, "'");
+    // The clip scale is the mean distance of all views: it would carry the ego motion the dropout hides.
+    TRIG_CHECK(prior.scale == "rig", "", "prior.traj_dropout", "needs prior.scale: rig (the clip scale reads the trajectory)");
+  }
+  TRIG_CHECK(causal.window >= 0, "", "causal.window", "must be >= 0 (K, the timestamps kept before the current one), got ",
+             causal.window);
+  check_choice(causal.rig_scope, {"window", "timestamp"}, "causal.rig_scope");
+  if (causal.enabled && prior.type != "none") {
+    // The clip scale averages over every view of the clip, future ones included.
+    TRIG_CHECK(prior.scale == "rig", "", "prior.scale",
+               "must be rig in causal mode (the clip scale reads future timestamps), got '", prior.scale, "'");
+  }
   check_choice(attention, {"auto", "sdpa", "chunked", "materialized"}, "attention");
   TRIG_CHECK(attention_chunk_mb > 0, "", "attention_chunk_mb", "must be > 0");
 }
@@ -86,6 +103,7 @@ TrigModelImpl::TrigModelImpl(const ModelOptions& o) : options_(o) {
   ao.prior = parse_prior_type(o.prior.type);
   ao.kernel = kernel;
   ao.checkpoint_activations = o.checkpoint_activations;
+  ao.causal = o.causal.mode();
   ao.dino.img_size = o.img_size;
   ao.dino.patch_size = o.patch_size;
   ao.dino.embed_dim = o.embed_dim;
@@ -131,39 +149,18 @@ TrigModelImpl::TrigModelImpl(const ModelOptions& o) : options_(o) {
   }
 }
 
-ModelOutputs TrigModelImpl::forward(const at::Tensor& images_in, int64_t frames, const std::optional<PriorInputs>& prior,
-                                    bool keep_all_layers) {
-  const auto images = images_in.dim() == 4 ? images_in.unsqueeze(0) : images_in;
-  TORCH_CHECK(images.dim() == 5 && images.size(2) == 3, "TrigModel: images must be [B,S,3,H,W], got ", images_in.sizes());
-  const int64_t b = images.size(0), h = images.size(3), w = images.size(4);
-  ModelOutputs out;
-  out.scale = at::ones({b}, images.options());
+std::vector<int64_t> TrigModelImpl::kept_layers(bool keep_all_layers) const {
+  if (keep_all_layers) return {};
+  auto keep = options_.dpt.layers;
+  keep.push_back(options_.depth - 1);
+  return keep;
+}
 
-  at::Tensor pose_encoding, keep;
-  if (prior && prior->cam_from_ref.defined() && options_.prior.type != "none") {
-    TORCH_CHECK(frames > 0 && images.size(1) % frames == 0, "TrigModel: ", images.size(1), " views are not ", frames, " whole frames");
-    const auto prepared = prepare_prior(prior->cam_from_ref.to(images.options()), prior->intrinsics.to(images.options()), h, w,
-                                        images.size(1) / frames, options_.prior.scale);
-    pose_encoding = prepared.pose_encoding;
-    out.scale = prepared.scale;
-    out.metric = true;
-    if (is_training() && options_.prior.dropout > 0) {
-      keep = sample_prior_keep_mask(b, options_.prior.dropout).to(images.device());
-      // A clip whose prior was dropped is in normalised units.
-      out.scale = at::where(keep, out.scale, at::ones_like(out.scale));
-    }
-  }
-
-  std::vector<int64_t> keep_layers;
-  if (!keep_all_layers) {
-    keep_layers = options_.dpt.layers;
-    keep_layers.push_back(options_.depth - 1);
-  }
-  auto agg = aggregator->forward(images, frames, pose_encoding, keep, keep_layers);
-
+void TrigModelImpl::run_heads(ModelOutputs& out, AggregatorOutput& agg, int64_t h, int64_t w, bool keep_all_layers,
+                              const std::function<std::vector<at::Tensor>(const at::Tensor&)>& camera) {
   if (!camera_head.is_empty()) {
     TRIG_PART("camera_head");
-    out.pose_enc_list = camera_head->forward(agg.layers.back(), options_.camera_head.iterations);
+    out.pose_enc_list = camera(agg.layers.back());
     out.pose_enc = out.pose_enc_list.back();
   }
   if (!depth_head.is_empty()) {
@@ -175,6 +172,101 @@ ModelOutputs TrigModelImpl::forward(const at::Tensor& images_in, int64_t frames,
     std::tie(out.world_points, out.world_points_conf) = point_head->forward(agg.layers, h, w, agg.patch_start_idx);
   }
   if (keep_all_layers) out.aggregator_layers = std::move(agg.layers);
+}
+
+namespace {
+
+void check_rig_only(const ModelOptions& o) {
+  TRIG_CHECK(o.prior.type == "decoupled", "", "--prior rig",
+             "the rig-only prior needs the decoupled prior (model.prior.type: decoupled), this model has '", o.prior.type, "'");
+  TRIG_CHECK(o.prior.scale == "rig", "", "--prior rig",
+             "the rig-only prior needs model.prior.scale: rig (the clip scale reads the trajectory)");
+}
+
+}  // namespace
+
+ModelOutputs TrigModelImpl::forward(const at::Tensor& images_in, int64_t frames, const std::optional<PriorInputs>& prior,
+                                    bool keep_all_layers) {
+  const auto images = images_in.dim() == 4 ? images_in.unsqueeze(0) : images_in;
+  TORCH_CHECK(images.dim() == 5 && images.size(2) == 3, "TrigModel: images must be [B,S,3,H,W], got ", images_in.sizes());
+  const int64_t b = images.size(0), h = images.size(3), w = images.size(4);
+  ModelOutputs out;
+  out.scale = at::ones({b}, images.options());
+
+  at::Tensor pose_encoding, keep, traj_keep;
+  if (prior && prior->cam_from_ref.defined() && options_.prior.type != "none") {
+    TORCH_CHECK(frames > 0 && images.size(1) % frames == 0, "TrigModel: ", images.size(1), " views are not ", frames, " whole frames");
+    const int64_t cameras = images.size(1) / frames;
+    TRIG_CHECK(!options_.causal.enabled || cameras >= 2, "", "model.causal",
+               "a prior in causal mode needs >= 2 cameras (the rig scale; one camera's scale would read the future)");
+    const auto prepared = prepare_prior(prior->cam_from_ref.to(images.options()), prior->intrinsics.to(images.options()), h, w,
+                                        cameras, options_.prior.scale);
+    pose_encoding = prepared.pose_encoding;
+    out.scale = prepared.scale;
+    out.metric = true;
+    if (!prior->trajectory) {
+      check_rig_only(options_);
+      traj_keep = at::zeros({b}, at::TensorOptions().dtype(at::kBool).device(images.device()));
+    }
+    if (is_training() && options_.prior.dropout > 0) {
+      keep = sample_prior_keep_mask(b, options_.prior.dropout).to(images.device());
+      // A clip whose prior was dropped is in normalised units.
+      out.scale = at::where(keep, out.scale, at::ones_like(out.scale));
+    }
+    if (is_training() && options_.prior.traj_dropout > 0) {
+      const auto tk = sample_prior_keep_mask(b, options_.prior.traj_dropout).to(images.device());
+      traj_keep = traj_keep.defined() ? (traj_keep & tk) : tk;
+    }
+  }
+
+  auto agg = aggregator->forward(images, frames, pose_encoding, keep, kept_layers(keep_all_layers), traj_keep);
+  const int64_t cameras = images.size(1) / frames;
+  const auto band = options_.causal.mode().band(cameras);
+  run_heads(out, agg, h, w, keep_all_layers,
+            [&](const at::Tensor& x) { return camera_head->forward(x, options_.camera_head.iterations, band); });
+  return out;
+}
+
+StreamState TrigModelImpl::begin_stream(int64_t batch, int64_t cameras, int64_t height, int64_t width) {
+  TRIG_CHECK(options_.causal.enabled, "", "model.causal.enabled",
+             "the step path (a causal stream) needs a causal model; this one is not (model.causal.enabled: false)");
+  const auto options = aggregator->camera_token.options();
+  StreamState st;
+  st.aggregator = aggregator->begin_stream(batch, cameras, height, width, options);
+  if (!camera_head.is_empty())
+    st.camera = camera_head->begin_stream(batch, cameras, options_.causal.mode().band(cameras), options_.camera_head.iterations,
+                                          options);
+  st.scale = at::ones({batch}, options);
+  return st;
+}
+
+ModelOutputs TrigModelImpl::step(const at::Tensor& images_in, StreamState& state, const std::optional<PriorInputs>& prior,
+                                 bool keep_all_layers) {
+  const auto images = images_in.dim() == 4 ? images_in.unsqueeze(0) : images_in;
+  TORCH_CHECK(images.dim() == 5 && images.size(2) == 3, "TrigModel::step: images must be [B,C,3,H,W], got ", images_in.sizes());
+  const int64_t b = images.size(0), c = images.size(1), h = images.size(3), w = images.size(4);
+  const int64_t t = state.timestamps();
+  ModelOutputs out;
+  at::Tensor pose_encoding, traj_keep;
+  if (prior && prior->cam_from_ref.defined() && options_.prior.type != "none") {
+    TRIG_CHECK(c >= 2, "", "model.causal",
+               "a prior in causal mode needs >= 2 cameras (the rig scale; one camera's scale would read the future)");
+    const auto prepared = prepare_prior(prior->cam_from_ref.to(images.options()), prior->intrinsics.to(images.options()), h, w,
+                                        c, options_.prior.scale, t == 0 ? at::Tensor() : state.scale);
+    if (t == 0) {
+      state.scale = prepared.scale;  // frame 0's rig baselines: what the batch forward's rig scale reads
+      state.metric = true;
+    }
+    pose_encoding = prepared.pose_encoding;
+    if (!prior->trajectory) {
+      check_rig_only(options_);
+      traj_keep = at::zeros({b}, at::TensorOptions().dtype(at::kBool).device(images.device()));
+    }
+  }
+  out.scale = state.scale;
+  out.metric = state.metric;
+  auto agg = aggregator->step(images, state.aggregator, pose_encoding, traj_keep, kept_layers(keep_all_layers));
+  run_heads(out, agg, h, w, keep_all_layers, [&](const at::Tensor& x) { return camera_head->step(x, state.camera); });
   return out;
 }
 

@@ -13,6 +13,7 @@
 
 #include <torch/nn/module.h>
 
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -100,13 +101,34 @@ struct ModelOptions {
     // of all views) or "rig" (frame 0's cameras only: independent of clip length and ego speed;
     // docs/learning.md).
     std::string scale = "clip";
+    // Training: probability of dropping only the trajectory part of a clip's decoupled prior (the ego
+    // poses), keeping the rig: what the rig-only prior (PriorInputs::trajectory = false) runs with.
+    double traj_dropout = 0.0;
     template <class V>
     void visit(V&& v) {
       v("type", type);
       v("dropout", dropout);
       v("scale", scale);
+      v("traj_dropout", traj_dropout);
     }
   } prior;
+
+  // The causal mode (DESIGN §6 "Long drives"; docs/streaming.md): Traj, Rig and camera-trunk attention
+  // see the anchor timestamp + the last `window` timestamps + the current one. No new parameters.
+  struct Causal {
+    bool enabled = false;
+    int64_t window = 8;               // K >= 0
+    std::string rig_scope = "window";  // window | timestamp
+    bool anchor = true;
+    template <class V>
+    void visit(V&& v) {
+      v("enabled", enabled);
+      v("window", window);
+      v("rig_scope", rig_scope);
+      v("anchor", anchor);
+    }
+    CausalMode mode() const { return {enabled, window, anchor, rig_scope == "window"}; }
+  } causal;
 
   std::string attention = "auto";  // auto | chunked | materialized
   int64_t attention_chunk_mb = 64;
@@ -133,6 +155,7 @@ struct ModelOptions {
     v("camera_head", camera_head);
     v("dpt", dpt);
     v("prior", prior);
+    v("causal", causal);
     v("attention", attention);
     v("attention_chunk_mb", attention_chunk_mb);
     v("checkpoint_activations", checkpoint_activations);
@@ -145,6 +168,9 @@ AttentionKernel parse_attention_kernel(const std::string& name);
 struct PriorInputs {
   at::Tensor cam_from_ref;  // [B,S,4,4], metres, view 0 = identity
   at::Tensor intrinsics;    // [B,S,3,3]
+  // false: the rig only. The ego trajectory is not read (only the views of timestamp 0 are, for the
+  // rig calibration and the rig scale); the model estimates the ego motion. Decoupled prior, rig scale.
+  bool trajectory = true;
 };
 
 struct ModelOutputs {
@@ -161,6 +187,16 @@ struct ModelOutputs {
   at::Tensor metric_pose_enc() const;
 };
 
+// One causal stream's state for TrigModelImpl::step: every cache, preallocated by begin_stream.
+struct StreamState {
+  AggregatorStreamState aggregator;
+  CameraHeadImpl::StreamState camera;
+  at::Tensor scale;     // [B] the anchor's rig scale (set at timestamp 0; ones without a prior)
+  bool metric = false;  // whether the stream has a prior (then outputs × scale are metres)
+  int64_t timestamps() const { return aggregator.timestamps; }
+  int64_t cache_bytes() const { return aggregator.bytes() + camera.bytes(); }
+};
+
 class TrigModelImpl : public torch::nn::Module {
  public:
   explicit TrigModelImpl(const ModelOptions& options);
@@ -170,6 +206,15 @@ class TrigModelImpl : public torch::nn::Module {
   ModelOutputs forward(const at::Tensor& images, int64_t frames, const std::optional<PriorInputs>& prior = std::nullopt,
                        bool keep_all_layers = false);
 
+  // The causal step path (model.causal.enabled): a stream of `batch` drives with `cameras` views of
+  // height×width each; caches in the parameters' dtype on their device.
+  StreamState begin_stream(int64_t batch, int64_t cameras, int64_t height, int64_t width);
+  // One timestamp: images [B,C,3,H,W] (or [C,3,H,W]); prior cam_from_ref [B,C,4,4] relative to the
+  // anchor's camera 0 (the stream's first timestamp), intrinsics [B,C,3,3]. Outputs as forward's,
+  // with S = C, equal to the causal batch forward's rows of this timestamp.
+  ModelOutputs step(const at::Tensor& images, StreamState& state, const std::optional<PriorInputs>& prior = std::nullopt,
+                    bool keep_all_layers = false);
+
   const ModelOptions& options() const { return options_; }
 
   Aggregator aggregator{nullptr};
@@ -177,6 +222,10 @@ class TrigModelImpl : public torch::nn::Module {
   DptHead depth_head{nullptr}, point_head{nullptr};
 
  private:
+  // Camera, depth and point heads on the aggregator's layers (forward and step alike).
+  void run_heads(ModelOutputs& out, AggregatorOutput& agg, int64_t height, int64_t width, bool keep_all_layers,
+                 const std::function<std::vector<at::Tensor>(const at::Tensor&)>& camera);
+  std::vector<int64_t> kept_layers(bool keep_all_layers) const;
   ModelOptions options_;
 };
 TORCH_MODULE(TrigModel);

@@ -79,6 +79,11 @@ int main(int argc, char** argv) {
   app.add_option("--data-root", data_root, "Root of the (prepared) datasets")->required();
   app.add_option("--output", output, "Output folder for the reports");
   app.add_option("--align", align, "Override eval.align: none | sim3")->check(CLI::IsMember({"none", "sim3"}));
+  std::string prior_name;
+  app.add_option("--prior", prior_name,
+                 "--checkpoint: the pose prior fed to the model: full (rig + ego trajectory; eval.use_prior), rig (the rig "
+                 "only: metric, the model estimates the ego motion), none")
+      ->check(CLI::IsMember({"full", "rig", "none"}));
   app.add_option("--save-predictions", save_predictions, "--checkpoint: also write the predictions to DIR");
   app.add_option("--max-clips", max_clips, "Evaluate at most N clips per benchmark (0 = all; smoke tests)");
   std::string drive;
@@ -224,6 +229,10 @@ int main(int argc, char** argv) {
           options = read_options<eval::EvalOptions>(merged, "eval");
         }
         if (!align.empty()) options.align = align;
+        if (!prior_name.empty()) {
+          options.use_prior = prior_name != "none";
+          options.prior_trajectory = prior_name == "full";
+        }
         options.check();
         const auto scenes = eval::open_benchmark_scenes(options, data_root);
         std::vector<data::ClipRef> refs;
@@ -247,7 +256,10 @@ int main(int argc, char** argv) {
         for (size_t k = 0; k < refs.size(); ++k) {
           const auto clip = loader.next();
           TRIG_CHECK(clip.has_value(), "", "loader", "ended early");
-          const auto pred = infer::predict_clip(net, *clip, options.use_prior, options.points, device);
+          const auto prior_mode = !options.use_prior ? infer::PriorMode::kNone
+                                  : options.prior_trajectory ? infer::PriorMode::kFull
+                                                             : infer::PriorMode::kRig;
+          const auto pred = infer::predict_clip(net, *clip, prior_mode, options.points, device);
           if (!warned && (!options.use_prior || model_options.prior.type == "none") && options.align == "none") {
             spdlog::warn("no camera prior: predictions are in normalised units; consider --align sim3");
             warned = true;

@@ -14,7 +14,8 @@
 //   trig_infer --config configs/model/tiny.yaml --checkpoint tiny.safetensors --scene demo_out/synthetic/synth-s0-0000 \
 //              --output demo_out/inference --frames 4 --colmap
 //   trig_infer --config configs/train/synthetic_tiny.yaml --checkpoint runs/tiny/checkpoints/step_00000150 \
-//              --scene drive/synth-s0-0000 --output drive_out --stream --segment 4 --overlap 1 [--no-prior]
+//              --scene drive/synth-s0-0000 --output drive_out --stream --segment 4 --overlap 1 [--prior full|rig|none]
+//   trig_infer ... --stream --stream-mode causal: one timestamp at a time through a causal model (model.causal)
 //
 // Input tensors: images (B,S,3,H,W) in [0,1]; optional prior cam_from_ref (B,S,4,4, metres, view 0 =
 // identity) with intrinsics (B,S,3,3). Outputs: pose_enc_iter{k}, pose_enc, depth, depth_conf,
@@ -25,6 +26,7 @@
 
 #include <chrono>
 #include <filesystem>
+#include <memory>
 #include <nlohmann/json.hpp>
 
 #include "tools/common/cli.h"
@@ -54,7 +56,7 @@ namespace {
 struct SceneArgs {
   int64_t frames = 4;
   int64_t height = 294, width = 518;
-  bool use_prior = true;
+  trig::infer::PriorMode prior = trig::infer::PriorMode::kFull;
   double conf_quantile = 0.5;  // keep the points above this quantile of the point confidence
   double voxel = 0.0;          // metres; 0 = no down-sampling
   bool colmap = false;
@@ -77,13 +79,14 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
   namespace fs = std::filesystem;
   const auto opened = open_scene_folder(scene_dir);
   const auto& scene = opened.scene;
-  bool use_prior = a.use_prior;
-  if (!opened.has_poses && use_prior) {
-    spdlog::info("rig.yaml gives no ego poses: running without the pose prior");
-    use_prior = false;
+  auto prior = a.prior;
+  if (!opened.has_poses && prior == trig::infer::PriorMode::kFull) {
+    spdlog::info("rig.yaml gives no ego poses: running without the pose prior (--prior rig gives the rig alone)");
+    prior = trig::infer::PriorMode::kNone;
   }
   // A model without a prior encoder cannot take the poses (its outputs stay normalised).
-  if (model->options().prior.type == "none") use_prior = false;
+  if (model->options().prior.type == "none") prior = trig::infer::PriorMode::kNone;
+  const bool use_prior = prior != trig::infer::PriorMode::kNone;
   const auto& info = scene->info();
   trig::data::ClipOptions clip_options;
   clip_options.frames = a.frames;
@@ -102,7 +105,7 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
     const auto clip = trig::data::load_clip(*scene, clips[k], resize);
     const int64_t t = clip.frames(), c = clip.cameras(), h = a.height, w = a.width;
     // Metric when the prior is given; cameras re-expressed in the predicted view 0 (trig/infer/predict.h).
-    const auto pred = trig::infer::predict_clip(model, clip, use_prior, a.points, device);
+    const auto pred = trig::infer::predict_clip(model, clip, prior, a.points, device);
     const auto& depth = pred.depth;
     const auto& points = pred.points;
     const auto& depth_conf = pred.depth_conf;
@@ -179,35 +182,59 @@ struct StreamArgs {
   trig::infer::DriveWriterOptions writer;
   std::string points = "head";
   bool bf16 = false;
+  std::string mode = "chunked";  // --stream-mode
 };
 
-// --stream: the chunked stream over a whole drive (trig/infer/stream.h), written as it goes.
+// --stream: the chunked or causal stream over a whole drive (trig/infer/stream.h), written as it goes.
 int run_drive(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, StreamArgs a,
               c10::Device device) {
   namespace fs = std::filesystem;
   const auto opened = open_scene_folder(scene_dir);
   const auto& scene = opened.scene;
-  TRIG_CHECK(opened.has_poses || !a.stream.use_prior, (fs::path(scene_dir) / "rig.yaml").string(), "--no-prior",
+  using trig::infer::PriorMode;
+  TRIG_CHECK(opened.has_poses || a.stream.prior != PriorMode::kFull, (fs::path(scene_dir) / "rig.yaml").string(), "--prior",
              "the rig folder gives no ego poses (no frames: in rig.yaml), which the prior mode places the "
-             "segments with; add them or stream with --no-prior");
-  trig::infer::ModelPredictor predictor(model, a.points, device, a.bf16);
+             "segments with; add them or stream with --prior rig or --no-prior");
+  const bool causal = a.mode == "causal";
+  std::unique_ptr<trig::infer::SegmentPredictor> chunked;
+  std::unique_ptr<trig::infer::StepPredictor> stepper;
+  if (causal) {
+    stepper = std::make_unique<trig::infer::CausalModelPredictor>(model, a.points, device, a.bf16);
+  } else {
+    chunked = std::make_unique<trig::infer::ModelPredictor>(model, a.points, device, a.bf16);
+  }
   a.writer.device = device;
   trig::reset_device_peak_allocated(device);
-  if (a.stream.use_prior && !predictor.has_prior()) {
+  if (a.stream.prior != PriorMode::kNone && model->options().prior.type == "none") {
     spdlog::warn("the model has no prior encoder (model.prior.type: none): streaming in aligned mode");
-    a.stream.use_prior = false;
+    a.stream.prior = PriorMode::kNone;
   }
-  const auto plan = trig::infer::plan_segments(static_cast<int64_t>(scene->info().frames.size()), a.stream);
+  const auto frames_total = static_cast<int64_t>(scene->info().frames.size());
+  const auto plan = causal ? trig::infer::plan_causal_segments(frames_total, a.stream)
+                           : trig::infer::plan_segments(frames_total, a.stream);
   const fs::path out = fs::path(output) / scene->info().scene;
-  spdlog::info("{}: {} timestamps in {} segment(s) of {} (overlap {}), {} mode{}", scene->info().scene,
-               plan.back().end - plan.front().begin, plan.size(), a.stream.segment, a.stream.overlap_or_default(),
-               a.stream.use_prior ? "prior" : "aligned",
-               a.stream.use_prior ? " (metres, placed by the ego poses)" : " (segments chained by Sim(3) on their overlaps)");
+  const char* how = a.stream.prior == PriorMode::kFull ? " (metres, placed by the ego poses)"
+                    : a.stream.prior == PriorMode::kRig
+                        ? (causal ? " (metres through the rig; segments chained by the predicted ego poses)"
+                                  : " (metres through the rig; segments chained by SE(3) on their overlaps)")
+                        : " (segments chained by Sim(3) on their overlaps)";
+  spdlog::info("{}: {} timestamps in {} {} segment(s) of {} (overlap {}){}, prior {}{}", scene->info().scene,
+               plan.back().end - plan.front().begin, plan.size(), a.mode, a.stream.segment, a.stream.overlap_or_default(),
+               causal ? ", window K = " + std::to_string(model->options().causal.window) : std::string(),
+               trig::infer::prior_mode_name(a.stream.prior), how);
   trig::infer::DriveWriter writer(out, a.writer);
-  trig::tools::Progress progress(scene->info().scene, static_cast<int64_t>(plan.size()), "segments");
-  const int64_t views_per_segment = a.stream.segment * static_cast<int64_t>(scene->info().cameras.size());
-  const auto summary = trig::infer::run_stream(*scene, predictor, a.stream, {&writer},
-                                               [&](int64_t done, int64_t) { progress.update(done, done * views_per_segment); });
+  trig::infer::StreamSummary summary;
+  if (causal) {
+    trig::tools::Progress progress(scene->info().scene, plan.back().end - plan.front().begin, "timestamps");
+    const int64_t views = static_cast<int64_t>(a.stream.cameras.empty() ? scene->info().cameras.size() : a.stream.cameras.size());
+    summary = trig::infer::run_causal_stream(*scene, *stepper, a.stream, {&writer},
+                                             [&](int64_t done, int64_t) { progress.update(done, done * views); });
+  } else {
+    trig::tools::Progress progress(scene->info().scene, static_cast<int64_t>(plan.size()), "segments");
+    const int64_t views_per_segment = a.stream.segment * static_cast<int64_t>(scene->info().cameras.size());
+    summary = trig::infer::run_stream(*scene, *chunked, a.stream, {&writer},
+                                      [&](int64_t done, int64_t) { progress.update(done, done * views_per_segment); });
+  }
   double rot = 0, trans = 0;
   for (const auto& s : summary.seams) rot += s.rotation_deg, trans += s.translation;
   const double n = std::max<double>(1, summary.seams.size());
@@ -242,7 +269,12 @@ int main(int argc, char** argv) {
   app.add_option("--output", output, "Output safetensors (--tensors) or folder (--scene)")->required();
   app.add_option("--height", scene_args.height, "--scene: model input height (multiple of 14)");
   app.add_option("--width", scene_args.width, "--scene: model input width (multiple of 14)");
-  app.add_flag("--no-prior", no_prior, "--scene: do not give the scene's camera poses to the model (normalised output)");
+  app.add_flag("--no-prior", no_prior, "--scene: do not give the scene's camera poses to the model (normalised output); = --prior none");
+  std::string prior_name = "full";
+  app.add_option("--prior", prior_name,
+                 "--scene: the pose prior: full (rig + ego trajectory), rig (the rig only: metric, the model estimates "
+                 "the ego motion), none")
+      ->check(CLI::IsMember({"full", "rig", "none"}));
   app.add_option("--conf-quantile", scene_args.conf_quantile, "--scene: keep points above this confidence quantile");
   app.add_option("--voxel", scene_args.voxel, "--scene: voxel size (m) for down-sampling the point cloud (0 = off)");
   app.add_option("--points", scene_args.points, "--scene: point map from the point head or from depth + predicted cameras")
@@ -264,6 +296,10 @@ int main(int argc, char** argv) {
                  "--stream: also write clip_<k>.safetensors of T timestamps each (trig_eval --predictions)");
   app.add_option("--voxel-memory", stream_args.writer.voxel_memory, "--stream: timestamps a drive.ply voxel is remembered");
   app.add_flag("--no-maps", no_maps, "--stream: no per-view depth and confidence PNGs");
+  app.add_option("--stream-mode", stream_args.mode,
+                 "--stream: chunked (overlapping segments through the batch model) or causal (one timestamp at a time "
+                 "through a causal model's step path; docs/streaming.md)")
+      ->check(CLI::IsMember({"chunked", "causal"}));
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
     const auto config = trig::Config::load(config_path, overrides);
     const auto options = trig::read_options<trig::model::ModelOptions>(config, "model");
@@ -272,7 +308,11 @@ int main(int argc, char** argv) {
     model->eval();
     model->to(device);
     TRIG_CHECK(!stream || !scene_dir.empty(), "", "--stream", "--stream needs --scene DIR");
-    for (const char* opt : {"--segment", "--overlap", "--start", "--max-frames", "--export-clips", "--voxel-memory", "--no-maps"})
+    TRIG_CHECK(!no_prior || app.count("--prior") == 0 || prior_name == "none", "", "--no-prior",
+               "--no-prior contradicts --prior ", prior_name);
+    const auto prior_mode = no_prior ? trig::infer::PriorMode::kNone : trig::infer::parse_prior_mode(prior_name);
+    for (const char* opt : {"--segment", "--overlap", "--start", "--max-frames", "--export-clips", "--voxel-memory", "--no-maps",
+                            "--stream-mode"})
       TRIG_CHECK(stream || app.count(opt) == 0, "", "--stream", opt, " is an option of --stream; add --stream");
     if (stream) {
       // The segment length and input size default to the config's clip when it has a data: section.
@@ -283,7 +323,7 @@ int main(int argc, char** argv) {
         stream_args.stream.segment = config.at("data.clip.frames").as<int64_t>();
       }
       stream_args.stream.overlap = overlap;
-      stream_args.stream.use_prior = !no_prior;
+      stream_args.stream.prior = prior_mode;
       stream_args.stream.resize.height = scene_args.height;
       stream_args.stream.resize.width = scene_args.width;
       if (app.count("--height") == 0 && config.has("data.resize.height"))
@@ -299,7 +339,7 @@ int main(int argc, char** argv) {
     }
     if (!scene_dir.empty()) {
       scene_args.frames = frames > 0 ? frames : 4;
-      scene_args.use_prior = !no_prior;
+      scene_args.prior = prior_mode;
       return run_scene(model, scene_dir, output, scene_args, device);
     }
     TRIG_CHECK(!tensors.empty(), "", "trig_infer", "give --tensors FILE or --scene DIR");

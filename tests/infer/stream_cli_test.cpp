@@ -128,6 +128,76 @@ TEST(StreamCli, WritesTheDriveAndTrigEvalScoresIt) {
   }
 }
 
+// The causal stream: with one segment covering the drive it equals the causal model's clip path (the
+// batch forward, banded), and on a longer drive every prior mode runs, writes and is scored.
+TEST(StreamCli, CausalStreamEqualsTheCausalClipPathAndRunsInEveryPriorMode) {
+  TinyDrive d(9);
+  const std::string causal = " --set model.causal.enabled=true --set model.causal.window=2 --set model.prior.scale=rig";
+  const auto clip_out = d.dir / "clip", stream_out = d.dir / "stream";
+  ASSERT_EQ(run("trig_infer", d.base + causal + " --frames 9 --output " + clip_out.string(), d.dir / "a.txt"), 0)
+      << d.log(d.dir / "a.txt");
+  ASSERT_EQ(run("trig_infer", d.base + causal + " --stream --stream-mode causal --segment 9 --export-clips 9 --output " +
+                    stream_out.string(),
+                d.dir / "b.txt"),
+            0)
+      << d.log(d.dir / "b.txt");
+  const auto name = d.scene.filename();
+  const auto a = io::SafetensorsFile::open(clip_out / name / "clip_0.safetensors");
+  const auto b = io::SafetensorsFile::open(stream_out / name / "clip_0.safetensors");
+  for (const char* key : {"depth", "points", "cam_from_ref", "depth_conf", "points_conf"}) {
+    const auto x = a.tensor(key).to(at::kDouble), y = b.tensor(key).to(at::kDouble);
+    ASSERT_EQ(x.sizes(), y.sizes()) << key;
+    EXPECT_LE((x - y).abs().max().item<double>(), 1e-4 * std::max(1.0, x.abs().max().item<double>())) << key;
+  }
+  auto stats = nlohmann::json::parse(test::read_bytes(stream_out / name / "stream_stats.json"));
+  EXPECT_EQ(stats["stream_mode"], "causal");
+  EXPECT_EQ(stats["causal_window"], 2);
+  EXPECT_EQ(stats["frames_emitted"], 9);
+  EXPECT_GT(stats["cache_mb"].get<double>(), 0);
+
+  for (const std::string prior : {"full", "rig", "none"}) {
+    const auto out = d.dir / ("causal_" + prior);
+    ASSERT_EQ(run("trig_infer", d.base + causal + " --stream --stream-mode causal --segment 4 --overlap 1 --prior " + prior +
+                      " --output " + out.string(),
+                  d.dir / "c.txt"),
+              0)
+        << d.log(d.dir / "c.txt");
+    stats = nlohmann::json::parse(test::read_bytes(out / name / "stream_stats.json"));
+    EXPECT_EQ(stats["mode"], prior == "full" ? "prior" : prior == "rig" ? "rig" : "aligned") << prior;
+    EXPECT_EQ(stats["metric"], prior != "none") << prior;
+    EXPECT_EQ(stats["segments"], 3) << prior;
+    EXPECT_EQ(stats["frames_emitted"], 9) << prior;
+    EXPECT_EQ(io::read_tum_trajectory(out / name / "trajectory_CAM_01.tum").size(), 9u) << prior;
+    const auto ev = d.dir / ("eval_" + prior);
+    ASSERT_EQ(run("trig_eval", "--drive " + out.string() + " --data-root " + (d.dir / "drive").string() + " --output " + ev.string(),
+                  d.dir / "e.txt"),
+              0)
+        << d.log(d.dir / "e.txt");
+    const auto r = nlohmann::json::parse(test::read_bytes(ev / "results.json"));
+    EXPECT_EQ(r["drives"][0]["frames"], 9) << prior;
+  }
+  // The chunked stream takes the rig-only prior too (SE(3) seams, metric).
+  const auto rig_out = d.dir / "chunked_rig";
+  ASSERT_EQ(run("trig_infer", d.base + causal + " --stream --segment 4 --overlap 1 --prior rig --output " + rig_out.string(),
+                d.dir / "r.txt"),
+            0)
+      << d.log(d.dir / "r.txt");
+  stats = nlohmann::json::parse(test::read_bytes(rig_out / name / "stream_stats.json"));
+  EXPECT_EQ(stats["mode"], "rig");
+  EXPECT_EQ(stats["metric"], true);
+  ASSERT_EQ(stats["seams"].size(), 2u);
+  for (const auto& seam : stats["seams"]) EXPECT_DOUBLE_EQ(seam["align_scale"].get<double>(), 1.0);
+  // A non-causal model is refused with one line naming the option.
+  const auto log = d.dir / "refused.txt";
+  EXPECT_NE(run("trig_infer", d.base + " --stream --stream-mode causal --output " + (d.dir / "x").string(), log), 0);
+  const auto text = d.log(log);
+  EXPECT_NE(text.find("--stream-mode"), std::string::npos) << text;
+  EXPECT_NE(text.find("model.causal.enabled"), std::string::npos) << text;
+  // The rig-only prior on a model with the clip scale.
+  EXPECT_NE(run("trig_infer", d.base + " --frames 4 --prior rig --output " + (d.dir / "y").string(), log), 0);
+  EXPECT_NE(d.log(log).find("prior.scale: rig"), std::string::npos) << d.log(log);
+}
+
 TEST(StreamCli, AKilledRunLeavesEveryFileReadableUpToItsLastTimestamp) {
   TinyDrive d(40);
   const auto out = d.dir / "stream";

@@ -176,7 +176,7 @@ TEST(Stream, PriorModeWithAnOraclePlacesEveryViewAtItsGroundTruth) {
 
 TEST(Stream, AlignedModeRecoversARandomSim3PerSegmentDespiteOutliers) {
   Drive d(12);
-  d.options.use_prior = false;
+  d.options.prior = infer::PriorMode::kNone;
   d.options.overlap = 2;
   const auto plan = plan_segments(12, d.options);
   ASSERT_EQ(plan.size(), 5u);
@@ -245,6 +245,92 @@ TEST(Stream, AlignedModeRecoversARandomSim3PerSegmentDespiteOutliers) {
     EXPECT_LT(s.align_inliers, 2 * s.frames * 56 * 112);
     EXPECT_LT(s.translation, 1e-6);
     EXPECT_LT(s.depth_rel, 1e-6);
+  }
+}
+
+TEST(CausalStream, SegmentPlanEmitsEveryTimestampOnceFromTheOlderSegment) {
+  StreamOptions o;
+  o.segment = 4;
+  o.overlap = 1;
+  auto plan = plan_causal_segments(10, o);
+  ASSERT_EQ(plan.size(), 3u);
+  EXPECT_EQ(plan[1].begin, 3);
+  EXPECT_EQ(plan[1].emit_begin, 4);  // the newer segment warms up on [3, 4) while segment 0 emits it
+  EXPECT_EQ(plan[2].end, 10);
+  o.overlap = 2;
+  plan = plan_causal_segments(11, o);
+  std::vector<int64_t> emitted;
+  for (size_t k = 0; k < plan.size(); ++k) {
+    const int64_t until = k + 1 < plan.size() ? plan[k + 1].emit_begin : plan[k].end;
+    EXPECT_LE(until, plan[k].end);
+    for (int64_t f = plan[k].emit_begin; f < until; ++f) emitted.push_back(f);
+  }
+  EXPECT_EQ(emitted, (std::vector<int64_t>{0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10}));
+  // A drive shorter than one segment is one segment (the causal stream needs no full clip).
+  EXPECT_EQ(plan_causal_segments(3, o).size(), 1u);
+  o.overlap = 4;
+  test::expect_error([&] { plan_causal_segments(10, o); }, "", "--overlap");
+}
+
+// The causal runner with the oracle, in all three prior modes: every timestamp emitted once, in order,
+// as it is read, at its ground-truth pose (prior: by the odometry; rig: by chaining the older
+// segment's predicted anchor pose; aligned: by the overlap Sim(3) of each segment's random frame).
+TEST(CausalStream, EveryModePlacesTheOracleAtTheGroundTruth) {
+  for (const auto prior : {PriorMode::kFull, PriorMode::kRig, PriorMode::kNone}) {
+    Drive d(11);
+    d.options.prior = prior;
+    d.options.overlap = 2;
+    test::OracleStepPredictor oracle;
+    std::vector<geometry::Sim3> frames;
+    std::mt19937_64 rng(3);
+    std::uniform_real_distribution<double> u(-1, 1);
+    if (prior == PriorMode::kNone) {
+      oracle.transform = [&](int64_t k, ClipPrediction& p) {
+        while (static_cast<int64_t>(frames.size()) <= k) {
+          geometry::Sim3 s;
+          s.scale = std::exp(0.5 * u(rng));
+          const auto axis = at::tensor({u(rng), u(rng), u(rng)}, at::kDouble);
+          s.rotation = geometry::rotation_from_axis_angle(axis / axis.norm(), at::tensor(2.0 * u(rng), at::kDouble)).reshape({3, 3});
+          s.translation = at::tensor({10 * u(rng), 10 * u(rng), 10 * u(rng)}, at::kDouble);
+          frames.push_back(s);
+        }
+        const auto& s = frames[k];
+        p.points = s.apply(p.points);
+        p.depth = p.depth * s.scale;
+        const auto ref_from_cam = geometry::invert_rigid(p.cam_from_ref);
+        const auto r = at::matmul(s.rotation, geometry::rotation_of(ref_from_cam));
+        const auto c = at::matmul(geometry::translation_of(ref_from_cam), s.rotation.t()) * s.scale + s.translation;
+        p.cam_from_ref = geometry::invert_rigid(geometry::make_transform(r, c));
+      };
+    }
+    CaptureSink capture;
+    const auto summary = run_causal_stream(*d.scene, oracle, d.options, {&capture});
+    const std::string what = prior_mode_name(prior);
+    EXPECT_EQ(summary.info.stream_mode, "causal");
+    EXPECT_EQ(summary.info.mode, prior == PriorMode::kFull ? "prior" : prior == PriorMode::kRig ? "rig" : "aligned");
+    EXPECT_EQ(summary.info.metric, prior != PriorMode::kNone);
+    ASSERT_EQ(capture.frames.size(), 11u) << what;
+    EXPECT_EQ(summary.segment_seconds.size(), 11u) << what;  // one latency sample per timestamp
+    EXPECT_EQ(oracle.sessions, 5) << what;                    // [0,4) [2,6) [4,8) [6,10) [8,11)
+    ASSERT_EQ(summary.seams.size(), 4u) << what;
+    for (const auto& s : summary.seams) EXPECT_LT(s.translation, 1e-6) << what;
+    double worst = 0;
+    for (size_t i = 0; i < capture.frames.size(); ++i) {
+      const auto& f = capture.frames[i];
+      EXPECT_EQ(f.frame, static_cast<int64_t>(i)) << what;
+      for (int64_t c = 0; c < 2; ++c) {
+        Eigen::Matrix4d gt = d.gt_drive_from_cam(f.frame, c);
+        if (prior == PriorMode::kNone) {  // segment 0's frame: T_0 applied to the drive frame
+          const auto& t0 = frames[0];
+          gt.topLeftCorner<3, 3>() = geometry::to_matrix4d(geometry::make_transform(t0.rotation, at::zeros({3}, at::kDouble)))
+                                         .topLeftCorner<3, 3>() * gt.topLeftCorner<3, 3>();
+          const auto centre = t0.apply(geometry::to_tensor(d.gt_drive_from_cam(f.frame, c)).narrow(0, 0, 3).select(1, 3).unsqueeze(0))[0];
+          gt.topRightCorner<3, 1>() = Eigen::Vector3d(centre[0].item<double>(), centre[1].item<double>(), centre[2].item<double>());
+        }
+        worst = std::max(worst, max_abs(geometry::to_matrix4d(f.world_from_cam[c]), gt));
+      }
+    }
+    EXPECT_LT(worst, 1e-6) << what;
   }
 }
 

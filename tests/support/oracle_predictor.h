@@ -5,6 +5,7 @@
 // trig_infer, which the test binaries that include it link.
 
 #include <functional>
+#include <memory>
 
 #include "trig/geometry/camera.h"
 #include "trig/geometry/transform.h"
@@ -15,7 +16,7 @@ namespace trig::test {
 class OraclePredictor : public infer::SegmentPredictor {
  public:
   std::function<void(int64_t, infer::ClipPrediction&)> transform;
-  infer::ClipPrediction predict(const data::Clip& clip, bool) override {
+  infer::ClipPrediction predict(const data::Clip& clip, infer::PriorMode) override {
     const int64_t t = clip.frames(), c = clip.cameras(), h = clip.images.size(3), w = clip.images.size(4);
     infer::ClipPrediction p;
     p.frame_index = at::tensor(clip.frame_indices, at::kLong);
@@ -30,11 +31,50 @@ class OraclePredictor : public infer::SegmentPredictor {
     ++calls_;
     return p;
   }
-  bool metric(bool use_prior) const override { return use_prior; }
+  bool metric(infer::PriorMode prior) const override { return prior != infer::PriorMode::kNone; }
   bool has_prior() const override { return true; }
 
  private:
   int64_t calls_ = 0;
+};
+
+// The causal runner's oracle: each segment's session returns every timestamp's ground truth in the
+// segment's reference (camera 0 at the segment's first timestamp); `transform(segment, prediction)`
+// may move it into another frame.
+class OracleStepPredictor : public infer::StepPredictor {
+ public:
+  std::function<void(int64_t, infer::ClipPrediction&)> transform;
+  int64_t sessions = 0;
+
+  class Session : public infer::StepSession {
+   public:
+    Session(OracleStepPredictor& owner, int64_t index) : owner_(owner), index_(index) {}
+    infer::ClipPrediction step(const data::Clip& clip) override {
+      const int64_t c = clip.cameras(), h = clip.images.size(3), w = clip.images.size(4);
+      const auto world_from_cam = at::matmul(clip.world_from_ego[0], clip.ego_from_cam);  // [C,4,4]
+      if (!world_from_ref_.defined()) world_from_ref_ = world_from_cam[0].clone();
+      infer::ClipPrediction p;
+      p.frame_index = at::tensor(clip.frame_indices, at::kLong);
+      p.cam_from_ref = at::matmul(geometry::invert_rigid(world_from_cam), world_from_ref_).unsqueeze(0);
+      p.depth = clip.depth.to(at::kDouble);
+      p.points = geometry::points_in_ref_from_depth(p.depth.reshape({c, h, w}), clip.intrinsics.reshape({c, 3, 3}),
+                                                    geometry::invert_rigid(p.cam_from_ref).reshape({c, 4, 4}))
+                     .reshape({1, c, h, w, 3});
+      p.depth_conf = at::ones({1, c, h, w});
+      p.points_conf = at::ones({1, c, h, w});
+      if (owner_.transform) owner_.transform(index_, p);
+      return p;
+    }
+
+   private:
+    OracleStepPredictor& owner_;
+    int64_t index_;
+    at::Tensor world_from_ref_;
+  };
+
+  std::unique_ptr<infer::StepSession> begin(infer::PriorMode) override { return std::make_unique<Session>(*this, sessions++); }
+  bool metric(infer::PriorMode prior) const override { return prior != infer::PriorMode::kNone; }
+  bool has_prior() const override { return true; }
 };
 
 }  // namespace trig::test

@@ -54,6 +54,7 @@ struct EvalOptions {
   int64_t min_pose_pixels = 100;        // valid GT pixels a frame needs to take part in pose pairs
   std::vector<int64_t> auc_thresholds{5, 10, 15, 30};  // degrees
   bool use_prior = true;                // --checkpoint: feed the GT rig/trajectory as the pose prior
+  bool prior_trajectory = true;         // --checkpoint: false = the rig only (trig_eval --prior rig)
   std::string points = "head";          // --checkpoint: head | depth (depth + cameras; trig/infer/predict.h)
   int64_t threads = 0;                  // nearest-neighbour threads; 0 = hardware threads
   data::ResizeOptions resize;           // --checkpoint: the model input size
@@ -73,6 +74,7 @@ struct EvalOptions {
     v("min_pose_pixels", min_pose_pixels);
     v("auc_thresholds", auc_thresholds);
     v("use_prior", use_prior);
+    v("prior_trajectory", prior_trajectory);
     v("points", points);
     v("threads", threads);
     v("resize", resize);

@@ -212,6 +212,7 @@ void DriveWriter::write_stats(bool complete, const StreamSummary* summary) {
   nlohmann::json j{{"format", "trig-stream"},
                    {"scene", info_.scene},
                    {"mode", info_.mode},
+                   {"stream_mode", info_.stream_mode},
                    {"metric", info_.metric},
                    {"units", info_.metric ? "metres" : "the first segment's normalised units"},
                    {"world_frame", "drive: camera " + (info_.cameras.empty() ? std::string("0") : info_.cameras[0]) +
@@ -231,10 +232,12 @@ void DriveWriter::write_stats(bool complete, const StreamSummary* summary) {
                    {"points_written", ply_.vertices()},
                    {"voxels_remembered", voxels_.size()},
                    {"seams", seams}};
+  if (info_.window >= 0) j["causal_window"] = info_.window;
   if (!options_.device.is_cpu()) j["device_peak_allocated_mb"] = device_peak_allocated_mb(options_.device);
   if (summary) {
     j["predict_seconds"] = summary->predict_seconds;
-    // A timestamp's latency in the chunked mode is its segment's wall time.
+    if (summary->cache_bytes > 0) j["cache_mb"] = summary->cache_bytes / 1048576.0;
+    // A timestamp's latency: chunked, its segment's wall time; causal, its own.
     auto times = summary->segment_seconds;
     std::sort(times.begin(), times.end());
     auto pct = [&](double q) { return times.empty() ? 0.0 : times[std::min(times.size() - 1, static_cast<size_t>(q * (times.size() - 1) + 0.5))]; };

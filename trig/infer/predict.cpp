@@ -9,6 +9,37 @@
 
 namespace trig::infer {
 
+PriorMode parse_prior_mode(const std::string& name, const std::string& option) {
+  if (name == "full") return PriorMode::kFull;
+  if (name == "rig") return PriorMode::kRig;
+  if (name == "none") return PriorMode::kNone;
+  throw Error("", option, "must be full, rig or none, got '" + name + "'");
+}
+
+const char* prior_mode_name(PriorMode mode) {
+  switch (mode) {
+    case PriorMode::kFull: return "full";
+    case PriorMode::kRig: return "rig";
+    default: return "none";
+  }
+}
+
+std::optional<model::PriorInputs> prior_inputs(const model::TrigModel& net, const data::Clip& clip, PriorMode mode,
+                                               c10::Device device) {
+  if (mode == PriorMode::kNone || net->options().prior.type == "none") return std::nullopt;
+  const int64_t T = clip.frames(), C = clip.cameras();
+  at::Tensor cam_from_ref;
+  if (mode == PriorMode::kFull) {
+    cam_from_ref = data::cam_from_ref(clip);
+  } else {
+    // cam_c_from_cam_0 of the rig, the same at every timestamp: nothing of the ego motion.
+    const auto rig = at::matmul(geometry::invert_rigid(clip.ego_from_cam), clip.ego_from_cam[0]);  // [C,4,4]
+    cam_from_ref = rig.unsqueeze(0).expand({T, C, 4, 4});
+  }
+  return model::PriorInputs{cam_from_ref.reshape({1, T * C, 4, 4}).to(device, at::kFloat),
+                            clip.intrinsics.reshape({1, T * C, 3, 3}).to(device, at::kFloat), mode == PriorMode::kFull};
+}
+
 at::Tensor cam_from_view0(const at::Tensor& cam_from_x) {
   TRIG_CHECK(cam_from_x.dim() >= 3 && cam_from_x.size(-1) == 4 && cam_from_x.size(-2) == 4, "", "cam_from_x",
              "expected [...,S,4,4], got ", cam_from_x.sizes());
@@ -17,7 +48,7 @@ at::Tensor cam_from_view0(const at::Tensor& cam_from_x) {
 }
 
 ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t frames, int64_t height, int64_t width,
-                                       const at::Tensor& frame_index, const std::string& points) {
+                                       const at::Tensor& frame_index, const std::string& points, at::Tensor* gauge) {
   TRIG_CHECK(points == "head" || points == "depth", "", "eval.points", "must be head or depth, got '", points, "'");
   const auto depth = out.metric ? out.metric_depth() : out.depth;
   const auto pose = out.metric ? out.metric_pose_enc() : out.pose_enc;
@@ -33,7 +64,13 @@ ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t f
   p.frame_index = frame_index;
   p.depth = depth.to(at::kCPU, at::kFloat).reshape({T, C, H, W});
   const auto decoded = geometry::extrinsics_from_pose_encoding(pose.to(at::kCPU, at::kDouble)[0], H, W);
-  const auto cam_from_ref = cam_from_view0(decoded.cam_from_ref);  // [S,4,4]
+  at::Tensor cam_from_ref;  // [S,4,4]
+  if (gauge && gauge->defined()) {
+    cam_from_ref = geometry::relative_transform(decoded.cam_from_ref, gauge->unsqueeze(0).expand_as(decoded.cam_from_ref));
+  } else {
+    if (gauge) *gauge = decoded.cam_from_ref[0].clone();
+    cam_from_ref = cam_from_view0(decoded.cam_from_ref);
+  }
   p.cam_from_ref = cam_from_ref.to(at::kFloat).reshape({T, C, 4, 4});
   p.depth_conf = out.depth_conf.to(at::kCPU, at::kFloat).reshape({T, C, H, W});
   if (points == "head") {
@@ -50,16 +87,12 @@ ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t f
   return p;
 }
 
-ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, bool use_prior, const std::string& points,
+ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, PriorMode prior, const std::string& points,
                             c10::Device device) {
   const int64_t T = clip.frames(), C = clip.cameras(), H = clip.images.size(3), W = clip.images.size(4);
   const auto images = clip.images.reshape({1, T * C, 3, H, W}).to(device);
-  std::optional<model::PriorInputs> prior;
-  if (use_prior && net->options().prior.type != "none")
-    prior = model::PriorInputs{data::cam_from_ref(clip).reshape({1, T * C, 4, 4}).to(device, at::kFloat),
-                               clip.intrinsics.reshape({1, T * C, 3, 3}).to(device, at::kFloat)};
   at::NoGradGuard no_grad;
-  const auto out = net->forward(images, T, prior);
+  const auto out = net->forward(images, T, prior_inputs(net, clip, prior, device));
   return prediction_from_outputs(out, T, H, W, at::tensor(clip.frame_indices, at::kLong), points);
 }
 

@@ -16,6 +16,7 @@
 #include <ATen/ATen.h>
 #include <c10/core/Device.h>
 
+#include <optional>
 #include <string>
 
 #include "trig/data/scene.h"
@@ -24,17 +25,32 @@
 
 namespace trig::infer {
 
+// Which prior a run feeds the model: the rig and the ego trajectory ("full"), the rig calibration only
+// ("rig": the model estimates the ego motion; decoupled prior with the rig scale), or none.
+enum class PriorMode { kFull, kRig, kNone };
+PriorMode parse_prior_mode(const std::string& name, const std::string& option = "--prior");  // full | rig | none
+const char* prior_mode_name(PriorMode mode);
+
+// The model's prior inputs for a clip (views time-major, batch 1) in the given mode, or none when the
+// mode is kNone or the model has no prior encoder. kRig gives every timestamp the rig's own relative
+// poses (the ego trajectory is never read); the model ignores all but timestamp 0's.
+std::optional<model::PriorInputs> prior_inputs(const model::TrigModel& net, const data::Clip& clip, PriorMode mode,
+                                               c10::Device device);
+
 // cam_from_x [...,S,4,4] (any common frame x) -> cam_from_ref [...,S,4,4] with view 0 the identity.
 at::Tensor cam_from_view0(const at::Tensor& cam_from_x);
 
 // Model outputs of a clip of T frames (views time-major) at H×W -> predictions. `points` as above;
-// anything else is a trig::Error naming eval.points.
+// anything else is a trig::Error naming eval.points. gauge: the causal step path's, view 0 of the
+// stream's first timestamp (its cam0_from_x [4,4] float64): when defined it fixes the
+// gauge instead of this output's view 0; when undefined and given, it is set from this output's view 0.
 ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t frames, int64_t height, int64_t width,
-                                       const at::Tensor& frame_index, const std::string& points);
+                                       const at::Tensor& frame_index, const std::string& points,
+                                       at::Tensor* gauge = nullptr);
 
-// Runs `net` (in eval mode, under no-grad) on the clip, with the clip's ground-truth cameras as the
-// pose prior when use_prior and the model has one.
-ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, bool use_prior, const std::string& points,
+// Runs `net` (in eval mode, under no-grad) on the clip, with the clip's ground-truth rig (and
+// trajectory, kFull) as the pose prior when the model has one.
+ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, PriorMode prior, const std::string& points,
                             c10::Device device);
 
 }  // namespace trig::infer

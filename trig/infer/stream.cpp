@@ -4,6 +4,8 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <memory>
+#include <optional>
 
 #include "trig/core/compat.h"
 #include "trig/core/error.h"
@@ -129,6 +131,41 @@ SeamStats seam_stats(const std::map<int64_t, EmittedFrame>& previous, const std:
   return s;
 }
 
+const char* mode_name(PriorMode prior) {
+  return prior == PriorMode::kFull ? "prior" : prior == PriorMode::kRig ? "rig" : "aligned";
+}
+
+// Places a segment by its overlap with the previous one: points [H,W,3] (and confidences) of the
+// overlap timestamps, in order from `first`, fitted against the previous segment's placed frames.
+void fit_overlap(const std::vector<at::Tensor>& points, const std::vector<at::Tensor>& conf, int64_t first,
+                 const std::map<int64_t, EmittedFrame>& previous, PriorMode prior, int64_t iterations,
+                 const std::string& scene, int64_t segment, Placement& p, SeamStats& alignment) {
+  std::vector<at::Tensor> src, dst, w;
+  int64_t f = first;
+  for (size_t i = 0; i < points.size(); ++i, ++f) {
+    const auto it = previous.find(f);
+    if (it == previous.end()) continue;
+    src.push_back(points[i].reshape({-1, 3}));
+    dst.push_back(it->second.points.reshape({-1, 3}));
+    const auto wa = it->second.points_conf.defined() ? it->second.points_conf.reshape({-1}) : at::ones({src.back().size(0)});
+    const auto wb = conf[i].defined() ? conf[i].reshape({-1}) : at::ones({src.back().size(0)});
+    w.push_back(wa.to(at::kDouble) * wb.to(at::kDouble));
+  }
+  TRIG_CHECK(!src.empty(), scene, "--overlap", "segment ", segment, " shares no timestamp with segment ", segment - 1);
+  const bool with_scale = prior == PriorMode::kNone;
+  RobustAlignment fit;
+  try {
+    fit = robust_sim3(at::cat(src), at::cat(dst), at::cat(w), iterations, with_scale);
+  } catch (const Error& e) {
+    throw Error(scene, with_scale ? "--no-prior" : "--prior rig", "seam " + std::to_string(segment) + ": " + e.reason());
+  }
+  p.matrix = fit.transform.matrix();
+  p.scale = fit.transform.scale;
+  alignment.align_inliers = fit.inliers;
+  alignment.align_rms = fit.rms;
+  alignment.align_scale = fit.transform.scale;
+}
+
 Eigen::Matrix4d world_from_cam0(const data::Scene& scene, int64_t frame, int64_t camera) {
   return scene.info().frames[frame].world_from_ego * scene.info().cameras[camera].ego_from_cam;
 }
@@ -170,9 +207,9 @@ ModelPredictor::ModelPredictor(model::TrigModel& net, std::string points, c10::D
   TRIG_CHECK(!bf16 || device.is_cuda(), "", "--bf16", "bf16 autocast needs --device cuda");
 }
 
-ClipPrediction ModelPredictor::predict(const data::Clip& segment, bool use_prior) {
+ClipPrediction ModelPredictor::predict(const data::Clip& segment, PriorMode prior) {
   const compat::CudaAutocastGuard autocast(bf16_);
-  return predict_clip(net_, segment, use_prior, points_, device_);
+  return predict_clip(net_, segment, prior, points_, device_);
 }
 
 bool ModelPredictor::has_prior() const { return net_->options().prior.type != "none"; }
@@ -223,7 +260,8 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
   data::ClipOptions copt;
   copt.cameras = options.cameras;
   const auto cameras = data::select_cameras(scene, copt);
-  const bool use_prior = options.use_prior && predictor.has_prior();
+  const PriorMode prior = predictor.has_prior() ? options.prior : PriorMode::kNone;
+  const bool use_prior = prior == PriorMode::kFull;
 
   StreamSummary summary;
   auto& di = summary.info;
@@ -235,8 +273,8 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
   di.overlap = options.overlap_or_default();
   di.height = options.resize.height;
   di.width = options.resize.width;
-  di.mode = use_prior ? "prior" : "aligned";
-  di.metric = predictor.metric(use_prior);
+  di.mode = mode_name(prior);
+  di.metric = predictor.metric(prior);
   di.world_from_drive = world_from_cam0(scene, plan.front().begin, cameras[0]);
   const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(di.world_from_drive);
   for (auto* s : sinks) s->begin(di);
@@ -248,7 +286,7 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
     const auto& seg = plan[k];
     const auto clip = cache.segment(seg.begin, seg.end);
     const auto tp = Clock::now();
-    const auto pred = predictor.predict(clip, use_prior);
+    const auto pred = predictor.predict(clip, prior);
     summary.predict_seconds += seconds_since(tp);
     TRIG_CHECK(pred.depth.dim() == 4 && pred.depth.size(0) == seg.end - seg.begin, info.scene, "prediction",
                "segment ", k, ": expected [", seg.end - seg.begin, ",C,H,W] depth, got ", pred.depth.sizes());
@@ -260,30 +298,16 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
       if (seg.begin != plan.front().begin)
         p.matrix = geometry::to_tensor(drive_from_world * world_from_cam0(scene, seg.begin, cameras[0]));
     } else if (k > 0) {
-      // Fit drive_from_seg on the overlap views: this segment's points against segment k−1's as placed.
-      std::vector<at::Tensor> src, dst, w;
+      // Fit drive_from_seg on the overlap views: this segment's points against segment k−1's as placed
+      // (a Sim(3) in normalised units; an SE(3) with the rig, whose outputs are metric).
+      std::vector<at::Tensor> pts, conf;
       for (int64_t f = seg.begin; f < seg.end; ++f) {
-        const auto it = previous.find(f);
-        if (it == previous.end()) continue;
-        const int64_t t = f - seg.begin;
-        src.push_back(pred.points[t].reshape({-1, 3}));
-        dst.push_back(it->second.points.reshape({-1, 3}));
-        const auto wa = it->second.points_conf.defined() ? it->second.points_conf.reshape({-1}) : at::ones({src.back().size(0)});
-        const auto wb = pred.points_conf.defined() ? pred.points_conf[t].reshape({-1}) : at::ones({src.back().size(0)});
-        w.push_back(wa.to(at::kDouble) * wb.to(at::kDouble));
+        if (!previous.count(f)) continue;
+        pts.push_back(pred.points[f - seg.begin]);
+        conf.push_back(pred.points_conf.defined() ? pred.points_conf[f - seg.begin] : at::Tensor());
       }
-      TRIG_CHECK(!src.empty(), info.scene, "--overlap", "segment ", k, " shares no timestamp with segment ", k - 1);
-      RobustAlignment fit;
-      try {
-        fit = robust_sim3(at::cat(src), at::cat(dst), at::cat(w), options.align_iterations, true);
-      } catch (const Error& e) {
-        throw Error(info.scene, "--no-prior", "seam " + std::to_string(k) + ": " + e.reason());
-      }
-      p.matrix = fit.transform.matrix();
-      p.scale = fit.transform.scale;
-      alignment.align_inliers = fit.inliers;
-      alignment.align_rms = fit.rms;
-      alignment.align_scale = fit.transform.scale;
+      fit_overlap(pts, conf, seg.begin, previous, prior, options.align_iterations, info.scene, static_cast<int64_t>(k), p,
+                  alignment);
     }
 
     std::map<int64_t, EmittedFrame> placed;
@@ -310,6 +334,220 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
     for (auto& [f, e] : placed)
       if (f >= next_begin) previous.emplace(f, std::move(e));
     if (progress) progress(static_cast<int64_t>(k + 1), static_cast<int64_t>(plan.size()));
+  }
+  summary.seconds = seconds_since(t0);
+  summary.peak_rss_mb = resident_peak_mb();
+  for (auto* s : sinks) s->end(summary);
+  return summary;
+}
+
+namespace {
+
+// One causal segment's step path through TrigModel::step: the stream state is allocated at the first
+// timestamp (its camera count and size), and the gauge (the predicted camera 0 of that timestamp)
+// fixes the frame every later timestamp is expressed in, as predict_clip's view 0 does for a clip.
+class ModelStepSession : public StepSession {
+ public:
+  ModelStepSession(model::TrigModel& net, const std::string& points, c10::Device device, bool bf16, PriorMode prior)
+      : net_(net), points_(points), device_(device), bf16_(bf16), prior_(prior) {}
+
+  ClipPrediction step(const data::Clip& clip) override {
+    TRIG_CHECK(clip.frames() == 1, clip.scene, "stream", "a causal step takes one timestamp, got ", clip.frames());
+    const int64_t C = clip.cameras(), H = clip.images.size(3), W = clip.images.size(4);
+    const compat::CudaAutocastGuard autocast(bf16_);
+    at::NoGradGuard no_grad;
+    if (!state_) state_ = std::make_unique<model::StreamState>(net_->begin_stream(1, C, H, W));
+    std::optional<model::PriorInputs> prior;
+    if (prior_ == PriorMode::kFull && net_->options().prior.type != "none") {
+      // Relative to the segment's anchor: camera 0 at its first timestamp.
+      const auto world_from_cam = at::matmul(clip.world_from_ego[0], clip.ego_from_cam);  // [C,4,4]
+      if (!world_from_ref_.defined()) world_from_ref_ = world_from_cam[0].clone();
+      const auto cam_from_ref = at::matmul(geometry::invert_rigid(world_from_cam), world_from_ref_);
+      prior = model::PriorInputs{cam_from_ref.unsqueeze(0).to(device_, at::kFloat),
+                                 clip.intrinsics.reshape({1, C, 3, 3}).to(device_, at::kFloat), true};
+    } else if (prior_ == PriorMode::kRig) {
+      prior = prior_inputs(net_, clip, PriorMode::kRig, device_);
+    }
+    const auto out = net_->step(clip.images.reshape({1, C, 3, H, W}).to(device_), *state_, prior);
+    return prediction_from_outputs(out, 1, H, W, at::tensor(clip.frame_indices, at::kLong), points_, &gauge_);
+  }
+
+  int64_t cache_bytes() const override { return state_ ? state_->cache_bytes() : 0; }
+
+ private:
+  model::TrigModel& net_;
+  std::string points_;
+  c10::Device device_;
+  bool bf16_;
+  PriorMode prior_;
+  std::unique_ptr<model::StreamState> state_;
+  at::Tensor world_from_ref_, gauge_;
+};
+
+// A live causal segment.
+struct LiveSegment {
+  int64_t index = 0;
+  Segment range;
+  std::unique_ptr<StepSession> session;
+  Placement placement;
+  bool placed = false;
+  std::map<int64_t, EmittedFrame> overlap;                        // placed frames shared with a neighbour
+  std::vector<std::pair<data::Clip, ClipPrediction>> pending;     // aligned mode: before its placement
+};
+
+}  // namespace
+
+CausalModelPredictor::CausalModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16)
+    : net_(net), points_(std::move(points)), device_(device), bf16_(bf16) {
+  TRIG_CHECK(!bf16 || device.is_cuda(), "", "--bf16", "bf16 autocast needs --device cuda");
+  TRIG_CHECK(net->options().causal.enabled, "", "--stream-mode",
+             "causal needs a causal model (model.causal.enabled: true, e.g. scripts/train_causal.sh); this one is not: use "
+             "--stream-mode chunked");
+}
+
+std::unique_ptr<StepSession> CausalModelPredictor::begin(PriorMode prior) {
+  return std::make_unique<ModelStepSession>(net_, points_, device_, bf16_, has_prior() ? prior : PriorMode::kNone);
+}
+
+bool CausalModelPredictor::has_prior() const { return net_->options().prior.type != "none"; }
+int64_t CausalModelPredictor::window() const { return net_->options().causal.window; }
+
+std::vector<Segment> plan_causal_segments(int64_t scene_frames, const StreamOptions& options) {
+  options.check();
+  TRIG_CHECK(options.start < scene_frames, "", "--start", "the drive has ", scene_frames, " timestamps; --start ",
+             options.start, " is past its end");
+  int64_t stop = scene_frames;
+  if (options.max_frames > 0) stop = std::min(stop, options.start + options.max_frames);
+  const int64_t l = options.segment, o = options.overlap_or_default();
+  std::vector<Segment> out;
+  for (int64_t b = options.start;; b += l - o) {
+    Segment s;
+    s.begin = b;
+    s.end = std::min(b + l, stop);
+    s.emit_begin = out.empty() ? b : b + o;
+    out.push_back(s);
+    if (s.end >= stop) break;
+  }
+  return out;
+}
+
+StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predictor, const StreamOptions& options,
+                                const std::vector<StreamSink*>& sinks, const std::function<void(int64_t, int64_t)>& progress) {
+  const auto t0 = Clock::now();
+  const auto& info = scene.info();
+  const auto plan = plan_causal_segments(static_cast<int64_t>(info.frames.size()), options);
+  data::ClipOptions copt;
+  copt.cameras = options.cameras;
+  const auto cameras = data::select_cameras(scene, copt);
+  const PriorMode prior = predictor.has_prior() ? options.prior : PriorMode::kNone;
+
+  StreamSummary summary;
+  auto& di = summary.info;
+  di.scene = info.scene;
+  for (auto c : cameras) di.cameras.push_back(info.cameras[c].name);
+  const int64_t first = plan.front().begin, stop = plan.back().end;
+  di.frames = stop - first;
+  di.segments = static_cast<int64_t>(plan.size());
+  di.segment_length = options.segment;
+  di.overlap = options.overlap_or_default();
+  di.height = options.resize.height;
+  di.width = options.resize.width;
+  di.mode = mode_name(prior);
+  di.metric = predictor.metric(prior);
+  di.stream_mode = "causal";
+  di.window = predictor.window();
+  di.world_from_drive = world_from_cam0(scene, first, cameras[0]);
+  const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(di.world_from_drive);
+  for (auto* s : sinks) s->begin(di);
+
+  std::vector<std::unique_ptr<LiveSegment>> live;  // oldest first; at most two
+  size_t next = 0;
+  for (int64_t f = first; f < stop; ++f) {
+    const auto ts = Clock::now();
+    if (next < plan.size() && plan[next].begin == f) {
+      auto seg = std::make_unique<LiveSegment>();
+      seg->index = static_cast<int64_t>(next);
+      seg->range = plan[next];
+      seg->session = predictor.begin(prior);
+      if (next == 0) {
+        seg->placed = true;  // the drive frame is segment 0's reference
+      } else if (prior == PriorMode::kFull) {
+        seg->placement.matrix = geometry::to_tensor(drive_from_world * world_from_cam0(scene, f, cameras[0]));
+        seg->placed = true;
+      }
+      live.push_back(std::move(seg));
+      ++next;
+    }
+    data::ClipRef ref;
+    ref.frames = {f};
+    ref.cameras = cameras;
+    const auto clip = data::load_clip(scene, ref, options.resize);
+
+    for (size_t i = 0; i < live.size(); ++i) {
+      auto& seg = *live[i];
+      const auto tp = Clock::now();
+      auto pred = seg.session->step(clip);
+      summary.predict_seconds += seconds_since(tp);
+      TRIG_CHECK(pred.depth.dim() == 4 && pred.depth.size(0) == 1, info.scene, "prediction", "frame ", f,
+                 ": expected [1,C,H,W] depth, got ", pred.depth.sizes());
+      if (!seg.placed && prior == PriorMode::kRig && i > 0 && f == seg.range.begin) {
+        // Chain the ego poses: the older segment's predicted (metric) pose of this segment's anchor.
+        seg.placement.matrix = live[i - 1]->overlap.at(f).world_from_cam[0].clone();
+        seg.placed = true;
+      }
+      if (!seg.placed) {
+        seg.pending.emplace_back(clip, std::move(pred));
+        const bool overlap_done = f + 1 == seg.range.emit_begin;
+        if (overlap_done) {
+          std::vector<at::Tensor> pts, conf;
+          for (const auto& [c, p] : seg.pending) {
+            pts.push_back(p.points[0]);
+            conf.push_back(p.points_conf.defined() ? p.points_conf[0] : at::Tensor());
+          }
+          SeamStats alignment;
+          fit_overlap(pts, conf, seg.range.begin, live[i - 1]->overlap, prior, options.align_iterations, info.scene,
+                      seg.index, seg.placement, alignment);
+          seg.placed = true;
+          for (const auto& [c, p] : seg.pending)
+            seg.overlap.emplace(c.frame_indices[0], place(c, p, 0, seg.placement, seg.index));
+          seg.pending.clear();
+          auto seam = seam_stats(live[i - 1]->overlap, seg.overlap, seg.index);
+          seam.align_inliers = alignment.align_inliers;
+          seam.align_rms = alignment.align_rms;
+          seam.align_scale = alignment.align_scale;
+          for (auto* s : sinks) s->seam(seam);
+          summary.seams.push_back(seam);
+        }
+        continue;
+      }
+      auto placed = place(clip, pred, 0, seg.placement, seg.index);
+      // Kept while a neighbour shares the timestamp: this segment's warm-up, or the newer one's.
+      const bool keep = (i > 0 && f < seg.range.emit_begin) || i + 1 < live.size();
+      const bool emits = f >= seg.range.emit_begin && (i + 1 == live.size() || f < live[i + 1]->range.emit_begin);
+      if (emits) {
+        for (auto* s : sinks) s->frame(placed);
+        ++summary.frames_emitted;
+      }
+      if (keep) seg.overlap.emplace(f, std::move(placed));
+      if (i > 0 && prior != PriorMode::kNone && f + 1 == seg.range.emit_begin) {
+        auto seam = seam_stats(live[i - 1]->overlap, seg.overlap, seg.index);
+        for (auto* s : sinks) s->seam(seam);
+        summary.seams.push_back(seam);
+      }
+    }
+    int64_t bytes = 0;
+    for (const auto& seg : live) bytes += seg->session->cache_bytes();
+    summary.cache_bytes = std::max(summary.cache_bytes, bytes);
+    // Retire the older segment after its last timestamp; the newer one forgets its warm-up frames.
+    if (!live.empty() && live.front()->range.end == f + 1) {
+      live.erase(live.begin());
+      if (!live.empty()) {
+        auto& o = live.front()->overlap;
+        for (auto it = o.begin(); it != o.end();) it = it->first < live.front()->range.emit_begin ? o.erase(it) : std::next(it);
+      }
+    }
+    summary.segment_seconds.push_back(seconds_since(ts));
+    if (progress) progress(f - first + 1, stop - first);
   }
   summary.seconds = seconds_since(t0);
   summary.peak_rss_mb = resident_peak_mb();

@@ -14,9 +14,20 @@
 //    timestamp) is known exactly from the odometry and the rig, drive_from_ref_k =
 //    (world_from_cam0(t_start))⁻¹ · world_from_cam0(t_k); the model's metric predictions inside the
 //    segment are placed through it. No alignment, no drift beyond the odometry's own.
+//  - rig mode (--prior rig): the model gets the rig calibration only and estimates the ego motion; its
+//    outputs stay metric (the rig's baselines fix the scale), so segment k is placed by an SE(3) fitted
+//    on its overlap views against segment k−1 as placed (a multi-camera visual odometry).
 //  - aligned mode (--no-prior): outputs are in each segment's normalised units, so segment k is placed
 //    by a Sim(3) fitted on its overlap views against segment k−1 as placed (confidence-weighted
 //    Umeyama, re-weighted robustly), and the chain starts at segment 0's units.
+//
+// The causal stream (run_causal_stream; model.causal): one timestamp at a time through the step path,
+// so a timestamp is emitted as soon as it is read (one timestamp of latency). Segments re-anchor the
+// stream every L − O timestamps (the prior's anchor-relative poses stay within what training saw); the
+// newer segment warms up on the O overlap timestamps while the older one still emits them, so every
+// timestamp is emitted once, by [a_k + O, a_k + L) for k > 0 (DESIGN §6; docs/streaming.md). Segment k is
+// placed by the odometry (prior), by chaining the older segment's predicted pose of its anchor (rig:
+// metric, no fit), or by a Sim(3) fitted on the overlap (aligned).
 // Per seam (segment k against k−1 on the overlap views, both as placed): the pose disagreement
 // (rotation deg, camera-centre distance in output units) and the relative depth disagreement.
 
@@ -31,6 +42,7 @@
 
 #include "trig/data/scene.h"
 #include "trig/geometry/umeyama.h"
+#include "trig/infer/predict.h"
 #include "trig/infer/prediction.h"
 #include "trig/model/trig_model.h"
 
@@ -41,7 +53,7 @@ struct StreamOptions {
   int64_t overlap = -1;      // O, timestamps shared by consecutive segments (1 <= O < L); -1 = max(1, L/4)
   int64_t start = 0;         // first scene frame streamed
   int64_t max_frames = 0;    // timestamps streamed from `start`; 0 = to the end of the drive
-  bool use_prior = true;     // prior mode (needs ego poses) or aligned mode
+  PriorMode prior = PriorMode::kFull;  // full: prior mode (needs ego poses); rig; none: aligned mode
   std::vector<std::string> cameras;  // subset by name, in this order; empty = all
   data::ResizeOptions resize;        // the model input size
   int64_t align_iterations = 8;      // robust re-weighting rounds of the seam alignment
@@ -63,10 +75,10 @@ std::vector<Segment> plan_segments(int64_t scene_frames, const StreamOptions& op
 class SegmentPredictor {
  public:
   virtual ~SegmentPredictor() = default;
-  virtual ClipPrediction predict(const data::Clip& segment, bool use_prior) = 0;
-  // Whether predictions given use_prior are in metres (else in a per-segment normalised unit).
-  virtual bool metric(bool use_prior) const = 0;
-  virtual bool has_prior() const = 0;  // whether the predictor can take the trajectory prior at all
+  virtual ClipPrediction predict(const data::Clip& segment, PriorMode prior) = 0;
+  // Whether predictions with this prior are in metres (else in a per-segment normalised unit).
+  virtual bool metric(PriorMode prior) const = 0;
+  virtual bool has_prior() const = 0;  // whether the predictor can take a prior at all
 };
 
 // Today's (non-causal) model through infer::predict_clip.
@@ -74,9 +86,45 @@ class ModelPredictor : public SegmentPredictor {
  public:
   // bf16: the forward under CUDA bf16 autocast (outputs are float32).
   ModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16 = false);
-  ClipPrediction predict(const data::Clip& segment, bool use_prior) override;
-  bool metric(bool use_prior) const override { return use_prior && has_prior(); }
+  ClipPrediction predict(const data::Clip& segment, PriorMode prior) override;
+  bool metric(PriorMode prior) const override { return prior != PriorMode::kNone && has_prior(); }
   bool has_prior() const override;
+
+ private:
+  model::TrigModel& net_;
+  std::string points_;
+  c10::Device device_;
+  bool bf16_;
+};
+
+// One causal segment: its timestamps in order, each predicted as it arrives.
+class StepSession {
+ public:
+  virtual ~StepSession() = default;
+  // One timestamp (a clip of T = 1) -> its prediction (T = 1) in the segment's reference frame, camera 0
+  // at the segment's first timestamp.
+  virtual ClipPrediction step(const data::Clip& timestamp) = 0;
+  virtual int64_t cache_bytes() const { return 0; }
+};
+
+class StepPredictor {
+ public:
+  virtual ~StepPredictor() = default;
+  virtual std::unique_ptr<StepSession> begin(PriorMode prior) = 0;
+  virtual bool metric(PriorMode prior) const = 0;
+  virtual bool has_prior() const = 0;
+  virtual int64_t window() const { return -1; }  // K, for the reports
+};
+
+// A causal model's step path (TrigModel::step). A model without model.causal.enabled is refused with
+// an error naming --stream-mode.
+class CausalModelPredictor : public StepPredictor {
+ public:
+  CausalModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16 = false);
+  std::unique_ptr<StepSession> begin(PriorMode prior) override;
+  bool metric(PriorMode prior) const override { return prior != PriorMode::kNone && has_prior(); }
+  bool has_prior() const override;
+  int64_t window() const override;
 
  private:
   model::TrigModel& net_;
@@ -132,7 +180,9 @@ struct DriveInfo {
   int64_t segments = 0;
   int64_t segment_length = 0, overlap = 0;
   int64_t height = 0, width = 0;  // the model input size
-  std::string mode;      // "prior" | "aligned"
+  std::string mode;      // "prior" | "rig" | "aligned"
+  std::string stream_mode = "chunked";  // "chunked" | "causal"
+  int64_t window = -1;   // causal: K
   bool metric = false;   // whether the output units are metres
   Eigen::Matrix4d world_from_drive = Eigen::Matrix4d::Identity();
 };
@@ -143,7 +193,10 @@ struct StreamSummary {
   double seconds = 0, predict_seconds = 0;
   double peak_rss_mb = 0;
   double device_peak_mb = -1;          // the accelerator's peak allocated memory (-1: CPU or unknown)
-  std::vector<double> segment_seconds;  // wall time of each segment, read + predict + place + write
+  // A timestamp's latency: chunked, the wall time of each segment (read + predict + place + write), as
+  // every timestamp of a segment waits for it; causal, the wall time of each timestamp.
+  std::vector<double> segment_seconds;
+  int64_t cache_bytes = 0;  // causal: the step path's caches, all live segments together (their peak)
   std::vector<SeamStats> seams;
 };
 
@@ -164,5 +217,14 @@ class StreamSink {
 StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, const StreamOptions& options,
                          const std::vector<StreamSink*>& sinks,
                          const std::function<void(int64_t, int64_t)>& progress = {});
+
+// The causal segments of a drive: a_k = start + k·(L − O), each [a_k, a_k + L) with the last one
+// running to the drive's end; emit_begin = a_k + O (a_0 for the first).
+std::vector<Segment> plan_causal_segments(int64_t scene_frames, const StreamOptions& options);
+
+// The causal stream (see the top of this file); `progress(done, total)` after each timestamp.
+StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predictor, const StreamOptions& options,
+                                const std::vector<StreamSink*>& sinks,
+                                const std::function<void(int64_t, int64_t)>& progress = {});
 
 }  // namespace trig::infer

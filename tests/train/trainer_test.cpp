@@ -310,7 +310,15 @@ TEST(TrainConfigs, EveryRecipeParsesAndThePaperMixIsThePapers) {
     EXPECT_FALSE(d.datasets.empty()) << e.path();
     parsed[e.path().stem().string()] = {m, t};
   }
-  ASSERT_EQ(parsed.size(), 9u);
+  ASSERT_EQ(parsed.size(), 10u);
+  // The causal fine-tune: the causal mode on, a window its clips evict from, the rig scale it needs.
+  const auto& causal = parsed.at("synthetic_causal").first;
+  EXPECT_TRUE(causal.causal.enabled);
+  const auto causal_data = read_options<data::DataOptions>(Config::load((dir / "synthetic_causal.yaml").string()), "data");
+  EXPECT_GE(causal_data.clip.frames, causal.causal.window + 3);  // timestamp K + 2 no longer sees timestamp 1
+  EXPECT_EQ(causal.prior.scale, "rig");
+  EXPECT_GT(causal.prior.traj_dropout, 0);
+  EXPECT_GT(parsed.at("synthetic_causal").second.distill.camera, 0);
   // Paper, appendix "Training Details" and the dataset table.
   const auto cfg = Config::load((dir / "paper_mix.yaml").string());
   const auto& [m, t] = parsed.at("paper_mix");

@@ -75,6 +75,8 @@ void TrainOptions::check() const {
   TRIG_CHECK(keep_checkpoints >= 1, "", "keep_checkpoints", "must be >= 1");
   TRIG_CHECK(max_nonfinite_steps >= 1, "", "max_nonfinite_steps", "must be >= 1");
   check_choice(init_from, {"native", "vggt", "dinov2", "omnivggt"}, "init_from");
+  TRIG_CHECK(distill.camera >= 0 && distill.depth >= 0 && distill.points >= 0, "", "distill",
+             "the weights camera / depth / points must be >= 0");
 }
 
 void Trainer::request_stop() { g_stop_requested.store(true); }
@@ -112,6 +114,20 @@ Trainer::Trainer(const Config& config, RunOptions run) : config_(config), run_(s
     }
   }
   model_->to(run_.device);
+  if (options_.distill.enabled()) {
+    TRIG_CHECK(model_options_.prior.dropout == 0, config_.origin("train.distill"), "train.distill",
+               "needs model.prior.dropout: 0 (a dropped prior changes the student's units, not the teacher's)");
+    auto teacher_options = model_options_;
+    teacher_options.causal.enabled = false;
+    teacher_options.prior.traj_dropout = 0;
+    teacher_ = model::TrigModel(teacher_options);
+    model::load_state_dict(*teacher_, model::read_weights(options_.distill.teacher), options_.distill.teacher);
+    teacher_->to(run_.device);
+    teacher_->eval();
+    for (auto& p : teacher_->parameters()) p.set_requires_grad(false);
+    spdlog::info("distillation from {} (camera x{}, depth x{}, points x{})", options_.distill.teacher, options_.distill.camera,
+                 options_.distill.depth, options_.distill.points);
+  }
   for (const auto& item : model_->named_parameters(true))
     if (item.value().requires_grad()) parameters_.push_back({item.key(), item.value()});
   if (options_.distributed.zero1) {
@@ -179,6 +195,7 @@ std::vector<std::string> Trainer::loss_term_names() const {
       names.insert(names.end(), {"pose_T", "pose_R", "pose_FL"});
     }
   }
+  if (options_.distill.enabled()) names.insert(names.end(), {"distill_camera", "distill_depth", "distill_points"});
   return names;
 }
 
@@ -192,7 +209,26 @@ at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string,
     out = model_->forward(targets.images, targets.frames, targets.prior);
   }
   const auto t1 = Clock::now();
-  const auto terms = compute_losses(out, targets, options_.loss);
+  auto terms = compute_losses(out, targets, options_.loss);
+  if (!teacher_.is_empty() && model_->is_training()) {
+    model::ModelOutputs teacher;
+    {
+      at::NoGradGuard no_grad;
+      const compat::CudaAutocastGuard autocast(run_.device.is_cuda() && options_.bf16);
+      teacher = teacher_->forward(targets.images, targets.frames, targets.prior);
+    }
+    const auto& d = options_.distill;
+    auto& loss = terms.at("loss");
+    const auto term = [&](const char* name, const at::Tensor& student, const at::Tensor& target, double weight) {
+      if (!student.defined() || !target.defined()) return;
+      const auto l1 = (student.to(at::kFloat) - target.to(at::kFloat)).abs().mean();
+      terms[name] = l1.detach();
+      loss = loss + weight * l1;
+    };
+    term("distill_camera", out.pose_enc, teacher.pose_enc, d.camera);
+    term("distill_depth", out.depth, teacher.depth, d.depth);
+    term("distill_points", out.world_points, teacher.world_points, d.points);
+  }
   for (const auto& [name, value] : terms) sums[name] += value.item<double>() / static_cast<double>(micro_batches);
   if (outputs) {
     *outputs = out;

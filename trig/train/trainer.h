@@ -43,6 +43,24 @@ struct DistributedOptions {
   void check() const;
 };
 
+// `train.distill`: a distillation term against a frozen teacher (StreamVGGT's recipe for its causal
+// model: camera ×20, depth ×20, points ×10, dust3r/losses.py DistillLoss). The teacher is this config's
+// model with the causal mode off (the non-causal checkpoint the student starts from), run on the same
+// clip with the same prior; the terms are the mean L1 between the student's and the teacher's last
+// pose encoding, depth and point map (normalised units: the same rig scale on both sides).
+struct DistillOptions {
+  std::string teacher;  // weights of the non-causal teacher; "" = no distillation
+  double camera = 20.0, depth = 20.0, points = 10.0;
+  template <class V>
+  void visit(V&& v) {
+    v("teacher", teacher);
+    v("camera", camera);
+    v("depth", depth);
+    v("points", points);
+  }
+  bool enabled() const { return !teacher.empty(); }
+};
+
 struct TrainOptions {
   int64_t steps = 1000;        // optimizer steps (the OneCycle length)
   int64_t batch_size = 1;      // clips per micro-batch (global: across all ranks)
@@ -61,6 +79,7 @@ struct TrainOptions {
   LossOptions loss;
   OptimOptions optim;
   DistributedOptions distributed;
+  DistillOptions distill;
   template <class V>
   void visit(V&& v) {
     v("steps", steps);
@@ -80,6 +99,7 @@ struct TrainOptions {
     v("loss", loss);
     v("optim", optim);
     v("distributed", distributed);
+    v("distill", distill);
   }
   void check() const;
 };
@@ -168,6 +188,7 @@ class Trainer {
   data::DataOptions data_options_;
   std::optional<data::DataOptions> val_options_;
   model::TrigModel model_{nullptr};
+  model::TrigModel teacher_{nullptr};  // train.distill
   std::vector<NamedParameter> parameters_;
   std::unique_ptr<AdamW> optimizer_;
   std::unique_ptr<LearningRateSchedule> schedule_;

@@ -50,17 +50,7 @@ for n in $SIZES; do
   echo "| $n | chunked (L=4, O=1) $(stats_of "$OUT/chunked_$n/synth-s11-0000/stream_stats.json") | $(rss_of "$OUT/chunked_$n.log") |"
   if [ "$n" -le "$BATCH_MAX" ]; then
     rm -rf "$OUT/batch_$n"
-    python3 - "$SCENE" "$OUT/scene_$n" "$n" <<'PY'
-import json, os, sys
-src, dst, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-os.makedirs(dst, exist_ok=True)
-s = json.load(open(os.path.join(src, "scene.json")))
-s["frames"] = s["frames"][:n]
-for k in ("images", "depth"):
-    if not os.path.exists(os.path.join(dst, k)):
-        os.symlink(os.path.abspath(os.path.join(src, k)), os.path.join(dst, k))
-json.dump(s, open(os.path.join(dst, "scene.json"), "w"))
-PY
+    python3 scripts/cut_scene.py "$SCENE" "$OUT/scene_$n" "$n"
     t0=$(date +%s.%N)
     /usr/bin/time -v "$T/trig_infer" --config "$CONFIG" --checkpoint "$CKPT" $PLAIN --scene "$OUT/scene_$n" --output "$OUT/batch_$n" \
       --height 98 --width 168 --frames "$n" --threads "$THREADS" --log-level warn > "$OUT/batch_$n.log" 2>&1

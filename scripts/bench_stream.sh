@@ -38,17 +38,7 @@ for n in 50 100 200 400; do
   if [ "$n" -le "$BATCH_MAX" ]; then
     rm -rf "$OUT/batch_$n"
     # One clip of the first N timestamps: a scene cut to N frames.
-    python3 - "$SCENE" "$OUT/scene_$n" "$n" <<'PY'
-import json, os, sys
-src, dst, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-os.makedirs(dst, exist_ok=True)
-s = json.load(open(os.path.join(src, "scene.json")))
-s["frames"] = s["frames"][:n]
-for k in ("images", "depth"):
-    if not os.path.exists(os.path.join(dst, k)):
-        os.symlink(os.path.abspath(os.path.join(src, k)), os.path.join(dst, k))
-json.dump(s, open(os.path.join(dst, "scene.json"), "w"))
-PY
+    python3 scripts/cut_scene.py "$SCENE" "$OUT/scene_$n" "$n"
     t0=$(date +%s.%N)
     if /usr/bin/time -v "$T/trig_infer" --config "$CONFIG" --checkpoint "$CKPT" --scene "$OUT/scene_$n" --output "$OUT/batch_$n" \
       --height 98 --width 168 --frames "$n" --threads "$THREADS" --log-level warn > "$OUT/batch_$n.log" 2>&1; then

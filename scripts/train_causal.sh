@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # The causal fine-tune (configs/train/synthetic_causal.yaml; docs/streaming.md "Causal TRIG"):
 #   bash scripts/train_causal.sh LEARN_OUT OUT       (BUILD_DIR=build by default; the build is not part of it)
-# LEARN_OUT is a finished scripts/learn_synthetic.sh run: its checkpoint is both the initialisation and
-# the distillation teacher, and its training / validation scenes are reused (the causal model sees no
-# new world). Leaves the causal checkpoint at OUT/checkpoint and its config at OUT/config.yaml, then
+# LEARN_OUT is a finished scripts/learn_synthetic.sh run: its checkpoint is the initialisation (and,
+# with TRIG_CAUSAL_DISTILL=1, the teacher), and its training / validation scenes are reused (the causal
+# model sees no new world). 9 minutes on 2 cores (300 steps at 1.6 s). Leaves the causal checkpoint at OUT/checkpoint and its config at OUT/config.yaml, then
 # scores LEARN_OUT's held-out scenes with the causal batch forward, full prior and rig only.
-# TRIG_CAUSAL_STEPS overrides train.steps; TRIG_CAUSAL_NO_DISTILL=1 trains without the teacher.
+# TRIG_CAUSAL_STEPS overrides train.steps; TRIG_CAUSAL_DISTILL=1 adds the distillation term against
+# the init checkpoint (train.distill; it hurt here, docs/streaming.md: the recipe's teacher was trained
+# on 2-timestamp clips and is weaker than the student on the causal clips of 5).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [[ $# -ne 2 ]]; then
@@ -26,8 +28,8 @@ for need in "$INIT" "$LEARN/scenes/train" "$LEARN/scenes/val" "$LEARN/heldout"; 
 done
 start=$SECONDS
 mkdir -p "$OUT"
-distill="train.distill.teacher=$INIT"
-[[ ${TRIG_CAUSAL_NO_DISTILL:-0} == 1 ]] && distill="train.distill.teacher="
+distill="train.distill.teacher=''"
+[[ ${TRIG_CAUSAL_DISTILL:-0} == 1 ]] && distill="train.distill.teacher=$INIT"
 echo "causal: fine-tuning $INIT ($CONFIG) -> $OUT/train"
 "$T/trig_train" --threads 2 --config "$CONFIG" --output "$OUT/train" \
   --set "train.init=$INIT" --set "$distill" \

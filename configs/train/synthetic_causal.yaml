@@ -6,8 +6,9 @@
 #  - model.prior.scale: rig (required in causal mode: the clip scale reads future views).
 #  - model.prior.traj_dropout 0.3: a clip keeps the rig but loses the ego trajectory with this
 #    probability, so the same weights run with the full prior and with the rig only (--prior rig).
-#  - train.distill: the non-causal checkpoint as teacher (StreamVGGT's weights, camera ×20, depth ×20,
-#    points ×10); the script sets the teacher to the init checkpoint.
+#  - train.distill: off by default; TRIG_CAUSAL_DISTILL=1 makes the script set the init checkpoint as
+#    the teacher (StreamVGGT's weights, camera ×20, depth ×20, points ×10). Measured here it hurts: the
+#    recipe's teacher saw only 2-timestamp clips and is weaker than the student on these (docs/streaming.md).
 #  - lr 5e-4 (a quarter of the recipe's peak: the weights start trained), 10 % warm-up as always.
 _base_: [synthetic_learn.yaml]
 model:

@@ -170,6 +170,24 @@ Eigen::Matrix4d world_from_cam0(const data::Scene& scene, int64_t frame, int64_t
   return scene.info().frames[frame].world_from_ego * scene.info().cameras[camera].ego_from_cam;
 }
 
+DriveInfo drive_info(const data::Scene& scene, const std::vector<int64_t>& cameras, const std::vector<Segment>& plan,
+                     const StreamOptions& options, PriorMode prior, bool metric) {
+  const auto& info = scene.info();
+  DriveInfo di;
+  di.scene = info.scene;
+  for (auto c : cameras) di.cameras.push_back(info.cameras[c].name);
+  di.frames = plan.back().end - plan.front().begin;
+  di.segments = static_cast<int64_t>(plan.size());
+  di.segment_length = options.segment;
+  di.overlap = options.overlap_or_default();
+  di.height = options.resize.height;
+  di.width = options.resize.width;
+  di.mode = mode_name(prior);
+  di.metric = metric;
+  di.world_from_drive = world_from_cam0(scene, plan.front().begin, cameras[0]);
+  return di;
+}
+
 }  // namespace
 
 void StreamOptions::check() const {
@@ -181,12 +199,20 @@ void StreamOptions::check() const {
   TRIG_CHECK(align_iterations >= 1, "", "align_iterations", "must be >= 1, got ", align_iterations);
 }
 
-std::vector<Segment> plan_segments(int64_t scene_frames, const StreamOptions& options) {
+namespace {
+
+// The end of the streamed part of a drive (the options checked).
+int64_t stream_stop(int64_t scene_frames, const StreamOptions& options) {
   options.check();
   TRIG_CHECK(options.start < scene_frames, "", "--start", "the drive has ", scene_frames, " timestamps; --start ",
              options.start, " is past its end");
-  int64_t stop = scene_frames;
-  if (options.max_frames > 0) stop = std::min(stop, options.start + options.max_frames);
+  return options.max_frames > 0 ? std::min(scene_frames, options.start + options.max_frames) : scene_frames;
+}
+
+}  // namespace
+
+std::vector<Segment> plan_segments(int64_t scene_frames, const StreamOptions& options) {
+  const int64_t stop = stream_stop(scene_frames, options);
   const int64_t n = stop - options.start, l = options.segment, stride = l - options.overlap_or_default();
   TRIG_CHECK(n >= l, "", "--segment", "the drive has ", n, " timestamps from --start ", options.start,
              " (--max-frames ", options.max_frames, "), fewer than one segment of ", l, "; give --segment <= ", n);
@@ -265,17 +291,7 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
 
   StreamSummary summary;
   auto& di = summary.info;
-  di.scene = info.scene;
-  for (auto c : cameras) di.cameras.push_back(info.cameras[c].name);
-  di.frames = plan.back().end - plan.front().begin;
-  di.segments = static_cast<int64_t>(plan.size());
-  di.segment_length = options.segment;
-  di.overlap = options.overlap_or_default();
-  di.height = options.resize.height;
-  di.width = options.resize.width;
-  di.mode = mode_name(prior);
-  di.metric = predictor.metric(prior);
-  di.world_from_drive = world_from_cam0(scene, plan.front().begin, cameras[0]);
+  di = drive_info(scene, cameras, plan, options, prior, predictor.metric(prior));
   const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(di.world_from_drive);
   for (auto* s : sinks) s->begin(di);
 
@@ -413,11 +429,7 @@ bool CausalModelPredictor::has_prior() const { return net_->options().prior.type
 int64_t CausalModelPredictor::window() const { return net_->options().causal.window; }
 
 std::vector<Segment> plan_causal_segments(int64_t scene_frames, const StreamOptions& options) {
-  options.check();
-  TRIG_CHECK(options.start < scene_frames, "", "--start", "the drive has ", scene_frames, " timestamps; --start ",
-             options.start, " is past its end");
-  int64_t stop = scene_frames;
-  if (options.max_frames > 0) stop = std::min(stop, options.start + options.max_frames);
+  const int64_t stop = stream_stop(scene_frames, options);
   const int64_t l = options.segment, o = options.overlap_or_default();
   std::vector<Segment> out;
   for (int64_t b = options.start;; b += l - o) {
@@ -443,20 +455,10 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
 
   StreamSummary summary;
   auto& di = summary.info;
-  di.scene = info.scene;
-  for (auto c : cameras) di.cameras.push_back(info.cameras[c].name);
-  const int64_t first = plan.front().begin, stop = plan.back().end;
-  di.frames = stop - first;
-  di.segments = static_cast<int64_t>(plan.size());
-  di.segment_length = options.segment;
-  di.overlap = options.overlap_or_default();
-  di.height = options.resize.height;
-  di.width = options.resize.width;
-  di.mode = mode_name(prior);
-  di.metric = predictor.metric(prior);
+  di = drive_info(scene, cameras, plan, options, prior, predictor.metric(prior));
   di.stream_mode = "causal";
   di.window = predictor.window();
-  di.world_from_drive = world_from_cam0(scene, first, cameras[0]);
+  const int64_t first = plan.front().begin, stop = plan.back().end;
   const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(di.world_from_drive);
   for (auto* s : sinks) s->begin(di);
 

@@ -242,14 +242,27 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
   } else {
     enc = at::Tensor();
   }
-  int64_t site = 0;
   auto camera = expand_special(camera_token, b, s).to(patches.scalar_type());  // [B·S,1,D]
-  if (num_sites_ > 0) camera = camera + injection(site++, z_geo, enc, b, s).unsqueeze(1);
+  if (num_sites_ > 0) camera = camera + injection(0, z_geo, enc, b, s).unsqueeze(1);
   const auto registers = expand_special(register_token, b, s).to(patches.scalar_type());
   auto tokens = at::cat({camera, registers, patches}, 1);  // [B·S, P', D]
-  const int64_t pp = tokens.size(1);
   const auto pos = patch_positions(b * s, hp, wp, 1 + options_.num_register_tokens, images.device());
 
+  const auto causal = options_.causal;
+  return run_layers(tokens, z_geo, enc, b, s, keep_layers, [&](size_t l, size_t, BlockKind kind, const at::Tensor& x) {
+    auto* blk = &block_at(l, kind);
+    if (options_.checkpoint_activations && is_training() && at::GradMode::is_enabled() && x.requires_grad()) {
+      return checkpoint([blk, kind, b, t, causal](const std::vector<at::Tensor>& in) {
+               return std::vector<at::Tensor>{run_block(*blk, kind, in[0], in[1], b, t, causal)};
+             }, {x, pos})[0];
+    }
+    return run_block(*blk, kind, x, pos, b, t, causal);
+  });
+}
+
+AggregatorOutput AggregatorImpl::run_layers(at::Tensor tokens, const at::Tensor& z_geo, const at::Tensor& enc, int64_t b,
+                                            int64_t views, const std::vector<int64_t>& keep_layers, const LayerRunner& run) {
+  const int64_t pp = tokens.size(1), d = options_.embed_dim;
   std::vector<bool> keep(schedule_.size(), keep_layers.empty());
   for (int64_t l : keep_layers) {
     TORCH_CHECK(l >= 0 && l < static_cast<int64_t>(keep.size()), "Aggregator: layer ", l, " does not exist");
@@ -258,28 +271,22 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
   AggregatorOutput out;
   out.patch_start_idx = 1 + options_.num_register_tokens;
   out.layers.resize(schedule_.size());
-  const auto causal = options_.causal;
+  int64_t site = 1;  // site 0 is the input camera token
   for (size_t l = 0; l < schedule_.size(); ++l) {
     at::Tensor first_frame;
-    for (auto kind : schedule_[l]) {
-      auto* blk = &block_at(l, kind);
-      if (options_.checkpoint_activations && is_training() && at::GradMode::is_enabled() && tokens.requires_grad()) {
-        tokens = checkpoint([blk, kind, b, t, causal](const std::vector<at::Tensor>& in) {
-                   return std::vector<at::Tensor>{run_block(*blk, kind, in[0], in[1], b, t, causal)};
-                 }, {tokens, pos})[0];
-      } else {
-        tokens = run_block(*blk, kind, tokens, pos, b, t, causal);
-      }
+    for (size_t i = 0; i < schedule_[l].size(); ++i) {
+      const auto kind = schedule_[l][i];
+      tokens = run(l, i, kind, tokens);
       if (kind == BlockKind::kFrame || kind == BlockKind::kRigFrame) {
         // OmniVGGT's injection after every frame-attention block, into the camera token only.
         if (num_sites_ > 0) {
-          const auto inj = injection(site++, z_geo, enc, b, s);
+          const auto inj = injection(site++, z_geo, enc, b, views);
           tokens = at::cat({tokens.narrow(1, 0, 1) + inj.unsqueeze(1), tokens.narrow(1, 1, pp - 1)}, 1);
         }
         if (!first_frame.defined()) first_frame = tokens;
       }
     }
-    if (keep[l]) out.layers[l] = at::cat({first_frame, tokens}, -1).view({b, s, pp, 2 * d});
+    if (keep[l]) out.layers[l] = at::cat({first_frame, tokens}, -1).view({b, views, pp, 2 * d});
   }
   return out;
 }
@@ -350,46 +357,22 @@ AggregatorOutput AggregatorImpl::step(const at::Tensor& images, AggregatorStream
     const auto x = t == 0 ? expand_special(token, b, c) : token.narrow(1, 1, 1).expand({b, c, n, d}).reshape({b * c, n, d});
     return x.to(patches.scalar_type());
   };
-  int64_t site = 0;
   auto camera = special(camera_token);
-  if (num_sites_ > 0) camera = camera + injection(site++, z_geo, enc, b, c).unsqueeze(1);
+  if (num_sites_ > 0) camera = camera + injection(0, z_geo, enc, b, c).unsqueeze(1);
   auto tokens = at::cat({camera, special(register_token), patches}, 1);  // [B·C, P', D]
   const int64_t pp = tokens.size(1);
   const auto pos = patch_positions(b * c, hp, wp, 1 + options_.num_register_tokens, images.device());
   const auto pos_rig = pos.reshape({b, c * pp, 2});
-
-  std::vector<bool> keep(schedule_.size(), keep_layers.empty());
-  for (int64_t l : keep_layers) {
-    TORCH_CHECK(l >= 0 && l < static_cast<int64_t>(keep.size()), "Aggregator: layer ", l, " does not exist");
-    keep[l] = true;
-  }
-  AggregatorOutput out;
-  out.patch_start_idx = 1 + options_.num_register_tokens;
-  out.layers.resize(schedule_.size());
-  for (size_t l = 0; l < schedule_.size(); ++l) {
-    at::Tensor first_frame;
-    for (size_t i = 0; i < schedule_[l].size(); ++i) {
-      const auto kind = schedule_[l][i];
-      auto& blk = block_at(l, kind);
-      auto& ring = state.rings[l][i];
-      if (kind == BlockKind::kTemporal) {
-        tokens = blk.step(tokens, pos, ring, t);  // [B·C, P', D] is already one sequence per camera
-      } else if (kind == BlockKind::kGlobal) {
-        const auto x = tokens.reshape({b, c * pp, d});
-        tokens = (ring.defined() ? blk.step(x, pos_rig, ring, t) : blk.forward(x, pos_rig)).reshape({b * c, pp, d});
-      } else {
-        tokens = blk.forward(tokens, pos);
-      }
-      if (kind == BlockKind::kFrame || kind == BlockKind::kRigFrame) {
-        if (num_sites_ > 0) {
-          const auto inj = injection(site++, z_geo, enc, b, c);
-          tokens = at::cat({tokens.narrow(1, 0, 1) + inj.unsqueeze(1), tokens.narrow(1, 1, pp - 1)}, 1);
-        }
-        if (!first_frame.defined()) first_frame = tokens;
-      }
+  auto out = run_layers(tokens, z_geo, enc, b, c, keep_layers, [&](size_t l, size_t i, BlockKind kind, const at::Tensor& x) {
+    auto& blk = block_at(l, kind);
+    auto& ring = state.rings[l][i];
+    if (kind == BlockKind::kTemporal) return blk.step(x, pos, ring, t);  // [B·C, P', D]: one sequence per camera
+    if (kind == BlockKind::kGlobal) {
+      const auto y = x.reshape({b, c * pp, d});
+      return (ring.defined() ? blk.step(y, pos_rig, ring, t) : blk.forward(y, pos_rig)).reshape({b * c, pp, d});
     }
-    if (keep[l]) out.layers[l] = at::cat({first_frame, tokens}, -1).view({b, c, pp, 2 * d});
-  }
+    return blk.forward(x, pos);
+  });
   ++state.timestamps;
   return out;
 }

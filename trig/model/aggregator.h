@@ -26,6 +26,7 @@
 #include <torch/nn/modules/container/modulelist.h>
 #include <torch/nn/modules/linear.h>
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -122,6 +123,12 @@ class AggregatorImpl : public torch::nn::Module {
   at::Tensor injection(int64_t site, const at::Tensor& z_geo, const at::Tensor& pose_encoding, int64_t batch,
                        int64_t views);
   BlockImpl& block_at(size_t layer, BlockKind kind);
+  // The layers over tokens [B·views, P', D] (camera tokens already injected at site 0): run(l, i,
+  // kind, x) is block i of layer l; the prior is injected after every frame block, and the kept
+  // layers' [first frame ‖ output] returned.
+  using LayerRunner = std::function<at::Tensor(size_t, size_t, BlockKind, const at::Tensor&)>;
+  AggregatorOutput run_layers(at::Tensor tokens, const at::Tensor& z_geo, const at::Tensor& enc, int64_t batch, int64_t views,
+                              const std::vector<int64_t>& keep_layers, const LayerRunner& run);
   at::Tensor patch_tokens(const at::Tensor& images);  // normalisation + DINOv2 -> [B·S, P, D]
 
   AggregatorOptions options_;

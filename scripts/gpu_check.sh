@@ -18,11 +18,14 @@
 #   1. trig_info: LibTorch version, CUDA build, visible GPUs, attention kernel
 #   2. golden parity (official VGGT outputs, ../shared/golden/vggt_small) in float32 and under bf16 autocast
 #   3. a `tiny` training step under bf16 autocast and its loss against the same step in float32 on the CPU
-#   4. a one-rank NCCL all-reduce through the project's communicator (trig_bench allreduce)
+#   4. the NCCL header version equals the loaded libnccl's (trig_info), and a one-rank NCCL all-reduce
+#      through the project's communicator (trig_bench allreduce)
 #   5. CUDA TorchScript export, reload and comparison (trig_export --check), then torch.jit.load in Python
 #   6. trig_large forward time at 6x2 and 6x21 views, SDPA vs the chunked kernel
 #   7. the chunked stream (trig_infer --stream, bf16) of trig_large over a 6-camera drive of 64
 #      timestamps at 518x294: timestamps/s, p50 / p95 latency per timestamp, peak allocated memory
+#   8. the causal stream (--stream-mode causal, bf16) of trig_large over the same drive, K = 8 and 16:
+#      the same figures and the cache size
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -149,6 +152,13 @@ print(f'step-1 loss: cpu {cpu:.6f}, $dev {dev:.6f}, relative difference {rel:.2e
 sys.exit(0 if rel < 0.05 else 1)"
 
   if [ "$dev" = cuda ]; then
+    # The nccl.h this build was compiled against must be the libnccl LibTorch loaded (docs/distributed.md, "NCCL").
+    step "4a. NCCL header = loaded libnccl" 60 "$py" -c "
+import re, subprocess, sys
+out = subprocess.run(['$bin/trig_info', '--no-blas-check'], capture_output=True, text=True).stdout
+m = re.search(r'^NCCL header ([0-9.]+), runtime ([0-9.]+)$', out, re.M)
+print(m.group(0) if m else out)
+sys.exit(0 if m and m.group(1) == m.group(2) else 1)"
     step "4. NCCL all-reduce, one rank" 180 env MASTER_ADDR=127.0.0.1 MASTER_PORT=29531 "$bin/trig_bench" --device cuda \
       allreduce --mb 256 --reps 20
   else
@@ -193,6 +203,19 @@ s = json.load(open('$work/stream/$(basename "$sdir")/stream_stats.json'))
 print('timestamps/s %.2f, latency p50 %.3f s p95 %.3f s, peak allocated %s MB, peak RSS %.0f MB, %d segments' % (
     s['timestamps_per_s'], s['latency_s']['p50'], s['latency_s']['p95'], s.get('device_peak_allocated_mb', 'n/a'),
     s['peak_rss_mb'], s['segments']))"
+  # 8. The causal stream (docs/streaming.md "Causal TRIG"): random weights, the causal mode on.
+  for k in 8 16; do
+    step "8a. causal stream $(basename "$scfg" .yaml), 6x$sframes timestamps, K $k, L 32 O 4 ${sbf16[*]}" 500 "$bin/trig_infer" \
+      --device "$dev" --config "$scfg" --checkpoint "$work/stream_weights.safetensors" --set model.causal.enabled=true \
+      --set model.causal.window=$k --set model.prior.scale=rig --scene "$sdir" --output "$work/causal_$k" "${ssize[@]}" \
+      --stream --stream-mode causal --segment 32 --overlap 4 --no-maps "${sbf16[@]}"
+    step "8b. causal stream statistics, K $k" 60 "$py" -c "
+import json
+s = json.load(open('$work/causal_$k/$(basename "$sdir")/stream_stats.json'))
+print('K $k: timestamps/s %.2f, latency p50 %.3f s p95 %.3f s, cache %.0f MB, peak allocated %s MB, peak RSS %.0f MB' % (
+    s['timestamps_per_s'], s['latency_s']['p50'], s['latency_s']['p95'], s.get('cache_mb', 0),
+    s.get('device_peak_allocated_mb', 'n/a'), s['peak_rss_mb']))"
+  done
   say ""
   say "failed steps: $failures"
   rm -rf "$work"

@@ -5,8 +5,8 @@
 #   scripts/launch_local.sh 2 --config configs/train/synthetic_tiny.yaml --output runs/tiny2
 #
 # Threads: each rank gets cores / N unless --threads is given. Ranks other than 0 log warnings only;
-# their output goes to <output>/rank<r>.log. If any rank fails, the others are stopped and the script
-# exits with that rank's status.
+# their output goes to <output>/rank<r>.log. As soon as any rank fails, the others are stopped and the
+# script exits with that rank's status.
 set -euo pipefail
 if [[ $# -lt 2 || ! "$1" =~ ^[0-9]+$ || "$1" -lt 1 ]]; then
   echo "usage: $0 N trig_train-arguments..." >&2
@@ -43,16 +43,29 @@ for ((r = 0; r < N; r++)); do
   pids+=($!)
 done
 trap 'kill -INT "${pids[@]}" 2>/dev/null || true' INT TERM
+# As torchrun: the first rank to fail, whichever it is, stops the others (SIGTERM, then SIGKILL after
+# TRIG_KILL_GRACE_S seconds), and the launcher exits with that rank's status.
+rank_of() { for ((r = 0; r < N; r++)); do [[ "${pids[r]}" == "$1" ]] && echo "$r"; done; }
 status=0
-for ((r = 0; r < N; r++)); do
+left=$N
+while (( left > 0 )); do
   s=0
-  wait "${pids[r]}" || s=$?
+  wait -n -p done_pid "${pids[@]}" || s=$?
+  [[ -n "${done_pid:-}" ]] || break  # nothing left to wait for
+  left=$((left - 1))
   if (( s != 0 )); then
-    if (( status == 0 )); then
-      status=$s
-      echo "$0: rank $r exited with status $s" >&2
-    fi
-    kill "${pids[@]}" 2>/dev/null || true
+    status=$s
+    echo "$0: rank $(rank_of "$done_pid") exited with status $s; stopping the other ranks" >&2
+    kill -TERM "${pids[@]}" 2>/dev/null || true
+    for ((i = 0; i < ${TRIG_KILL_GRACE_S:-5} * 10; i++)); do
+      alive=0
+      for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
+      (( alive )) || break
+      sleep 0.1
+    done
+    kill -KILL "${pids[@]}" 2>/dev/null || true
+    wait 2>/dev/null || true
+    break
   fi
 done
 exit $status

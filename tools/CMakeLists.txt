@@ -8,7 +8,7 @@ function(trig_tool name)
   target_compile_definitions(${name} PRIVATE TRIG_VERSION="${PROJECT_VERSION}")
 endfunction()
 
-trig_tool(trig_info trig_model)
+trig_tool(trig_info trig_model trig_train_dist)
 trig_tool(trig_convert trig_model)
 trig_tool(trig_bench trig_data trig_train_dist)
 trig_tool(trig_synth trig_data)

@@ -29,6 +29,7 @@
 #include "tools/common/cli.h"
 #include "trig/core/config.h"
 #include "trig/core/error.h"
+#include "trig/core/runtime.h"
 #include "trig/core/stage_timer.h"
 #include "trig/data/loader.h"
 #include "trig/data/sampler.h"
@@ -146,26 +147,40 @@ int main(int argc, char** argv) {
   auto* allreduce = app.add_subcommand("allreduce", "All-reduce through the project's communicator: one rank (NCCL on CUDA) "
                                                     "or the ranks of a torchrun-style launch; checks the sum and prints GB/s");
   int64_t allreduce_mb = 64;
+  std::string collective = "all_reduce";
   allreduce->add_option("--mb", allreduce_mb, "Buffer size (MiB, float32)");
   allreduce->add_option("--reps", reps, "Timed repetitions");
+  allreduce->add_option("--collective", collective, "all_reduce (data parallel) or reduce_scatter (ZeRO-1, 25 MiB rounds)")
+      ->check(CLI::IsMember({"all_reduce", "reduce_scatter"}));
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
     if (allreduce->parsed()) {
       auto env = trig::train::DistributedEnv::from_environment();
       const auto comm = trig::train::Communicator::create(env, device, std::chrono::milliseconds(60000),
                                                           /*backend_for_one_rank=*/true);
-      const int64_t n = allreduce_mb * (1 << 20) / 4;
+      const int64_t n = allreduce_mb * (1 << 20) / 4 / env.world_size * env.world_size;
       auto buffer = at::full({n}, static_cast<double>(env.rank + 1), at::TensorOptions().device(device));
-      comm->all_reduce_sum(buffer);
       const double expected = env.world_size * (env.world_size + 1) / 2.0;
-      const double error = (buffer - expected).abs().max().item<double>();
+      const auto once = [&] {
+        if (collective == "all_reduce") {
+          comm->all_reduce_sum(buffer);
+          return buffer;
+        }
+        return comm->reduce_scatter_mean(buffer) * static_cast<double>(env.world_size);
+      };
+      const double error = (once() - expected).abs().max().item<double>();
       TRIG_CHECK(error == 0, "", "allreduce", "sum is off by ", error, " (expected ", expected, ")");
       const auto t0 = std::chrono::steady_clock::now();
-      for (int64_t r = 0; r < reps; ++r) comm->all_reduce_sum(buffer);
-      sync(buffer);
+      for (int64_t r = 0; r < reps; ++r) {
+        if (collective == "all_reduce") buffer.fill_(static_cast<double>(env.rank + 1));
+        sync(once());
+      }
       const double secs = seconds_since(t0) / std::max<int64_t>(reps, 1);
-      std::printf("case=allreduce backend=%s rank=%ld world=%ld device=%s mb=%ld sum_ok=1 seconds=%.5f gb_per_s=%.2f\n",
-                  comm->backend_name().c_str(), env.rank, env.world_size, device.str().c_str(), allreduce_mb, secs,
-                  n * 4.0 / secs / 1e9);
+      // Peak RSS: on the store backend rank 0 also serves the store, so rank 0 minus another rank is
+      // what the server held at its peak.
+      std::printf("case=allreduce collective=%s backend=%s rank=%ld world=%ld device=%s mb=%ld sum_ok=1 seconds=%.5f "
+                  "gb_per_s=%.2f peak_rss_mb=%.0f\n",
+                  collective.c_str(), comm->backend_name().c_str(), env.rank, env.world_size, device.str().c_str(),
+                  allreduce_mb, secs, n * 4.0 / secs / 1e9, trig::resident_peak_mb());
       return 0;
     }
     c10::optional<at::NoGradGuard> no_grad;

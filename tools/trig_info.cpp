@@ -17,6 +17,7 @@
 #include "trig/io/safetensors.h"
 #include "trig/io/torch_checkpoint.h"
 #include "trig/model/layers.h"
+#include "trig/train/distributed.h"
 
 namespace {
 
@@ -79,6 +80,16 @@ int main(int argc, char** argv) {
               << " (auto)\n"
               << "OpenCV " << CV_VERSION << "\n"
               << "device " << device.str() << "\n";
+    // The NCCL this build was compiled against and the one LibTorch loaded: they must agree.
+    const auto nccl = trig::train::nccl_versions();
+    if (!nccl.header.empty() || !nccl.runtime.empty()) {
+      std::cout << "NCCL header " << (nccl.header.empty() ? "none (no ProcessGroupNCCL)" : nccl.header) << ", runtime "
+                << (nccl.runtime.empty() ? "not loaded" : nccl.runtime) << "\n";
+      if (!nccl.header.empty() && !nccl.runtime.empty() && nccl.header != nccl.runtime) {
+        std::cout << "warning: nccl.h and the loaded libnccl differ; reconfigure so that CMake finds the wheel's "
+                     "nvidia/nccl/include\n";
+      }
+    }
     if (!skip_blas) {
       const double gflops = measure_sgemm_gflops(1024, 10);
       std::cout << "sgemm 1024x1024: " << gflops << " GFLOP/s\n";

@@ -45,8 +45,9 @@ int main(int argc, char** argv) {
     if (env.distributed()) {
       // One GPU per local rank; CPU ranks share the machine.
       if (device.is_cuda()) device = c10::Device(c10::kCUDA, static_cast<c10::DeviceIndex>(env.local_rank));
-      const auto timeout = trig::read_options<trig::train::TrainOptions>(config, "train").distributed.timeout_s;
-      run.communicator = trig::train::Communicator::create(env, device, std::chrono::milliseconds(static_cast<int64_t>(timeout * 1000)));
+      const auto dist = trig::read_options<trig::train::TrainOptions>(config, "train").distributed;
+      const auto ms = [](double s) { return std::chrono::milliseconds(static_cast<int64_t>(s * 1000)); };
+      run.communicator = trig::train::Communicator::create(env, device, ms(dist.timeout_s), false, ms(dist.liveness_s));
       spdlog::info("rank {} of {} ({}), {} at {}:{}", env.rank, env.world_size, run.communicator->backend_name(), device.str(),
                    env.master_addr, env.master_port);
     }

@@ -19,7 +19,7 @@ trig_library(trig_geometry
 
 trig_library(trig_io
   SOURCES io/file.cpp io/json.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/resample.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp io/stream_files.cpp
-  PUBLIC_LIBS trig_geometry nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+  PUBLIC_LIBS trig_geometry nlohmann_json::nlohmann_json ${OpenCV_LIBS} PRIVATE_LIBS PkgConfig::LIBZIP)
 target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 trig_library(trig_model
@@ -70,8 +70,9 @@ trig_library(trig_train_log
   SOURCES train/scalar_log.cpp
   PUBLIC_LIBS trig_io)
 
-# Distributed training on c10d. ProcessGroupGloo needs gloo's headers (libgloo-dev); ProcessGroupNCCL
-# needs a CUDA LibTorch and nccl.h. Without either, a multi-process run fails with a clear error.
+# Distributed training on c10d. ProcessGroupGloo needs gloo's headers (libgloo-dev; CPU ranks use the
+# store backend without them); ProcessGroupNCCL needs a CUDA LibTorch and the matching nccl.h. Without
+# NCCL, a multi-process CUDA run fails with a clear error (never a fall-back through the CPU).
 trig_library(trig_train_dist
   SOURCES train/distributed.cpp
   PUBLIC_LIBS trig_core)
@@ -90,15 +91,24 @@ if(TRIG_C10D_INCLUDE_DIR AND TRIG_GLOO_INCLUDE_DIR)
   message(STATUS "trig: distributed training with ProcessGroupGloo")
 endif()
 if(TORCH_CUDA_LIBRARIES AND TRIG_C10D_INCLUDE_DIR)
-  find_path(TRIG_NCCL_INCLUDE_DIR nccl.h HINTS ${TORCH_INCLUDE_DIRS} ${CUDAToolkit_INCLUDE_DIRS} ENV NCCL_ROOT
-            PATH_SUFFIXES include)
+  # nccl.h must be the header of the libnccl that libtorch_cuda loads: for the PyPI wheel that is its
+  # own nvidia-nccl package (site-packages/nvidia/nccl), so it is searched first and alone; the CUDA
+  # toolkit's or $NCCL_ROOT's header only for a LibTorch without one (trig_info prints both versions).
+  get_filename_component(_trig_site_packages "${Torch_DIR}/../../../.." ABSOLUTE)
+  find_path(TRIG_NCCL_INCLUDE_DIR nccl.h PATHS "${_trig_site_packages}/nvidia/nccl/include" NO_DEFAULT_PATH)
+  if(NOT TRIG_NCCL_INCLUDE_DIR AND NOT EXISTS "${_trig_site_packages}/nvidia/nccl")
+    find_path(TRIG_NCCL_INCLUDE_DIR nccl.h HINTS ${TORCH_INCLUDE_DIRS} ${CUDAToolkit_INCLUDE_DIRS} ENV NCCL_ROOT
+              PATH_SUFFIXES include)
+  endif()
   if(TRIG_NCCL_INCLUDE_DIR)
     target_compile_definitions(trig_train_dist PRIVATE USE_C10D_NCCL TRIG_WITH_C10D_NCCL)
     target_include_directories(trig_train_dist PRIVATE ${TRIG_NCCL_INCLUDE_DIR})
-    message(STATUS "trig: distributed training with ProcessGroupNCCL")
+    message(STATUS "trig: distributed training with ProcessGroupNCCL (nccl.h from ${TRIG_NCCL_INCLUDE_DIR})")
+  else()
+    message(WARNING "trig: a CUDA LibTorch without nccl.h: multi-process CUDA training will refuse to start "
+                    "(install the nvidia-nccl package LibTorch was built with, or set NCCL_ROOT)")
   endif()
 endif()
-
 trig_library(trig_train
   SOURCES train/losses.cpp train/optim.cpp train/checkpoint.cpp train/trainer.cpp
   PUBLIC_LIBS trig_eval trig_train_log trig_train_dist)

@@ -155,6 +155,12 @@ TEST(Sampler, LoadClipResizesEveryViewAndKeepsPoses) {
   const auto batch = collate({clip, clip});
   EXPECT_EQ(batch.images.sizes(), (at::IntArrayRef{2, 3, 2, 3, 56, 112}));
   EXPECT_EQ(batch.cam_from_ref.sizes(), (at::IntArrayRef{2, 3, 2, 4, 4}));
+  // Its rig has a baseline: it passes the rig check; the same clip with both cameras at one centre
+  // (invalid poses replaced by the identity) is refused, naming the scene.
+  EXPECT_NO_THROW(check_rig(clip));
+  auto degenerate = clip;
+  degenerate.ego_from_cam = at::eye(4, clip.ego_from_cam.options()).expand_as(clip.ego_from_cam).clone();
+  test::expect_error([&] { check_rig(degenerate); }, "degenerate rig", "unit/s");
   // A broken file names the view it belongs to.
   std::filesystem::remove(dir / "s" / "images/CAM_BACK/000004.png");
   test::expect_error([&] { load_clip(*scene, ref, r); }, "000004.png", "unit/s/frame 4/CAM_BACK");

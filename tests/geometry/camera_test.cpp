@@ -112,6 +112,15 @@ TEST(Camera, RigScaleDependsOnTheRigOnly) {
   EXPECT_TRUE(at::equal(rig_scale(mono, 1), clip_scale(mono)));
   EXPECT_THROW(rig_scale(driving_clip(2, 1.0), 4), c10::Error);  // 6 views are not frames of 4
   EXPECT_THROW(scale_of(mono, 1, "trajectory"), Error);
+  // A degenerate rig (every camera at camera 0's centre, as invalid frame-0 poses replaced by the
+  // identity give) is an error that says so, not a scale clamped to 1e-3.
+  const auto coincident = at::eye(4, at::kDouble).expand({6, 4, 4}).clone();
+  try {
+    (void)rig_scale(coincident, 3);
+    ADD_FAILURE() << "a rig of coincident cameras got a scale";
+  } catch (const c10::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("degenerate rig"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace trig::geometry

@@ -13,6 +13,8 @@
 #include "tests/support/synth_scene.h"
 #include "trig/core/config.h"
 #include "trig/data/prepared.h"
+#include "trig/data/sampler.h"
+#include "trig/infer/predict.h"
 #include "trig/data/synth.h"
 #include "trig/infer/drive_writer.h"
 #include "trig/io/geometry_files.h"
@@ -49,6 +51,29 @@ struct TinyDrive {
 };
 
 }  // namespace
+
+// predict_clip runs the model in eval mode whatever mode the caller left it in (prior dropout 1 in
+// training mode would drop the prior on every call), and hands it back in that mode.
+TEST(Predict, RunsTheModelInEvalModeAndRestoresTheCallersMode) {
+  test::ScratchDir dir;
+  const auto scene_dir = data::write_synthetic_scenes(dir / "drive", test::one_scene(2), 1).at(0);
+  const data::ScenePtr scene = data::PreparedScene::open(scene_dir);
+  data::ClipOptions co;
+  co.frames = 2;
+  data::ResizeOptions ro;
+  ro.width = 112;
+  ro.height = 56;
+  const auto clip = data::load_clip(*scene, data::enumerate_clips({scene}, co).at(0), ro);
+  const std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
+  model::TrigModel net(read_options<model::ModelOptions>(Config::load(config, {"model.prior.dropout=1"}), "model"));
+  net->eval();
+  const auto reference = predict_clip(net, clip, PriorMode::kFull, "depth", c10::Device(c10::kCPU));
+  net->train();
+  const auto again = predict_clip(net, clip, PriorMode::kFull, "depth", c10::Device(c10::kCPU));
+  EXPECT_TRUE(net->is_training()) << "the caller's mode must be restored";
+  EXPECT_TRUE(at::equal(again.depth, reference.depth)) << "prior dropout ran: the model was not in eval mode";
+  EXPECT_TRUE(at::equal(again.cam_from_ref, reference.cam_from_ref));
+}
 
 TEST(StreamCli, OneSegmentCoveringTheDriveEqualsTheClipPath) {
   TinyDrive d(4);

@@ -178,6 +178,16 @@ TEST(Image, HeadersBeyondThePixelLimitAreErrors) {
   write_bytes(pj, bigj);
   expect_error([&] { read_image_rgb(pj); }, pj, "65535x65535 pixels");
   expect_error([&] { read_image_rgb_resized(pj, 16, 16, 8, 8); }, pj, "more than");
+  // The frame header after 128 KiB of APP segments (a large EXIF block) is still found: the check
+  // walks the whole buffer (a reader that passed only its first 64 KiB let this header through).
+  std::string padded = bigj.substr(0, 2);
+  for (int k = 0; k < 2; ++k) {
+    padded += std::string("\xFF\xE1\xFF\xFF", 4);  // APP1 of 65535 bytes (65533 of payload)
+    padded += std::string(65533, '\0');
+  }
+  padded += bigj.substr(2);
+  ASSERT_GT(padded.find("\xFF\xC0"), size_t{64 * 1024});
+  expect_error([&] { check_image_header(padded, "exif.jpg"); }, "exif.jpg", "65535x65535 pixels");
 }
 
 // The reference for io::resample_bicubic_aa: at::_upsample_bicubic2d_aa of the widened image.

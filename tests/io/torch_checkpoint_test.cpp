@@ -278,6 +278,43 @@ TEST(TorchCheckpoint, CorruptZip) {
     write_bytes(p, stored);
     expect_error([&] { TorchCheckpoint::open(p); }, f, "stored zip member declares");
   }
+  // Zip64: the same member with its 32-bit sizes set to 0xFFFFFFFF and the real ones in a Zip64
+  // extra field — here 2^40 bytes, stored, more than the file holds: refused before the reader
+  // allocates them (the directory walk used to skip such entries).
+  {
+    const auto entry = raw.find("PK\x01\x02");
+    const auto eocd = raw.rfind("PK\x05\x06"), eocd64 = raw.rfind("PK\x06\x06"), locator = raw.rfind("PK\x06\x07");
+    ASSERT_NE(entry, std::string::npos);
+    ASSERT_NE(eocd64, std::string::npos) << "torch.save archives carry a Zip64 end record";
+    ASSERT_NE(locator, std::string::npos);
+    const auto put = [](std::string& b, size_t at, uint64_t v, int bytes) {
+      for (int i = 0; i < bytes; ++i) b[at + i] = static_cast<char>((v >> (8 * i)) & 0xFF);
+    };
+    const auto get = [&](size_t at, int bytes) {
+      uint64_t v = 0;
+      for (int i = bytes - 1; i >= 0; --i) v = v << 8 | static_cast<unsigned char>(raw[at + i]);
+      return v;
+    };
+    const uint64_t name_len = get(entry + 28, 2), extra_len = get(entry + 30, 2);
+    ASSERT_EQ(extra_len, 0u);
+    std::string extra(20, '\0');
+    put(extra, 0, 0x0001, 2);                // Zip64 extended information
+    put(extra, 2, 16, 2);                    // its size: uncompressed + compressed
+    put(extra, 4, uint64_t{1} << 40, 8);     // uncompressed size
+    put(extra, 12, uint64_t{1} << 40, 8);    // compressed size
+    std::string big = raw;
+    put(big, entry + 20, 0xFFFFFFFFu, 4);
+    put(big, entry + 24, 0xFFFFFFFFu, 4);
+    put(big, entry + 30, extra.size(), 2);
+    big.insert(entry + 46 + name_len, extra);
+    // Everything after the insertion moved by 20 bytes; the directory grew by 20.
+    const size_t shift = extra.size();
+    put(big, eocd + shift + 12, get(eocd + 12, 4) + shift, 4);          // central directory size
+    put(big, eocd64 + shift + 40, get(eocd64 + 40, 8) + shift, 8);      // ... in the Zip64 end record
+    put(big, locator + shift + 8, get(locator + 8, 8) + shift, 8);      // where the Zip64 end record is
+    write_bytes(p, big);
+    expect_error([&] { TorchCheckpoint::open(p); }, f, "declares 1099511627776 stored bytes");
+  }
   // Legacy (pre-1.6) format: a raw pickle stream.
   write_bytes(p, std::string("\x80\x02\x8a\x0al\xfc\x9c\x46\xf9\x20\x6a\xa8\x50\x19.", 15));
   expect_error([&] { TorchCheckpoint::open(p); }, f, "legacy");

@@ -637,6 +637,32 @@ TEST(DptHead, WinogradConvolutionsMatchTheDirectPathAndItsGradients) {
   }
 }
 
+// The Winograd kernel computes stride 1, zero padding 1, dilation 1, one group: any other 3×3 module
+// must take its own forward even with winograd on (values, not only shapes).
+TEST(DptHead, Conv3x3TakesTheWinogradPathOnlyForThePlainConvolution) {
+  torch::manual_seed(3);
+  const auto x = at::randn({1, 64, 13, 17});
+  using torch::nn::Conv2dOptions;
+  std::vector<std::pair<std::string, Conv2dOptions>> cases = {
+      {"stride 2", Conv2dOptions(64, 32, 3).stride(2).padding(1)},
+      {"dilation 2", Conv2dOptions(64, 32, 3).dilation(2).padding(2)},
+      {"padding 0", Conv2dOptions(64, 32, 3).padding(0)},
+      {"groups 2", Conv2dOptions(64, 32, 3).padding(1).groups(2)},
+      {"reflect padding", Conv2dOptions(64, 32, 3).padding(1).padding_mode(torch::kReflect)},
+  };
+  for (auto& [name, options] : cases) {
+    torch::nn::Conv2d conv(options);
+    EXPECT_FALSE(is_plain_3x3(conv)) << name;
+    const auto direct = conv->forward(x);
+    const auto y = conv3x3(conv, x, /*winograd=*/true);
+    ASSERT_EQ(y.sizes(), direct.sizes()) << name;
+    EXPECT_TRUE(at::equal(y, direct)) << name;
+  }
+  torch::nn::Conv2d plain(Conv2dOptions(64, 32, 3).padding(1));
+  EXPECT_TRUE(is_plain_3x3(plain));
+  EXPECT_TRUE(at::allclose(conv3x3(plain, x, true), plain->forward(x), 1e-4, 1e-4));
+}
+
 TEST(DptHead, RejectsBadInput) {
   DptHead head(tiny_dpt(2, HeadActivation::kExp));
   auto tokens = tiny_tokens(1, 1, 2, 3);

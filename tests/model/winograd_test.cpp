@@ -119,8 +119,9 @@ TEST(Winograd, RejectsWhatItCannotCompute) {
 }
 
 TEST(Winograd, LeavesOpenBlasThreadSettingAsItFoundIt) {
-  // Under OpenBLAS (LibTorch 1.13 on Debian) the kernel turns OpenBLAS's own threads off while it
-  // runs; they must be back afterwards, or every later GEMM of the process would run on one thread.
+  // Under OpenBLAS (LibTorch 1.13 on Debian) the kernel runs its products from the calling thread in
+  // waves instead of changing OpenBLAS's process-wide thread count (unsafe while other threads are
+  // inside BLAS); the count must be what it was, or every later GEMM of the process would change.
   const auto get = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
   if (get == nullptr) GTEST_SKIP() << "OpenBLAS is not loaded (LibTorch with MKL)";
   const int before = get();

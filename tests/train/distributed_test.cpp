@@ -3,6 +3,7 @@
 // threaded process) running only DistWorker.Run, which does nothing unless TRIG_DIST_WORKER=1.
 
 #include <ATen/ATen.h>
+#include <ATen/CPUGeneratorImpl.h>
 #include <ATen/Parallel.h>
 #include <arpa/inet.h>
 #include <fcntl.h>
@@ -350,6 +351,44 @@ TEST(CommunicatorTwoRanks, KilledPeerFailsTheSurvivorNotHangs) { expect_survivor
 
 TEST(CommunicatorTwoRanks, KilledStoreServerFailsTheSurvivorNotHangs) { expect_survivor_fails(0); }
 
+// A killed rank with the default 300 s timeout: the survivors notice by liveness (their waits check
+// the peers' heartbeats), not by the timeout, and the error names the dead rank. (Gloo, on 1.13, sees
+// the closed connection at once.)
+TEST(CommunicatorRanks, KilledPeerIsNoticedWithinSecondsNotAtTheTimeout) {
+  test::ScratchDir dir;
+  const auto out = run_workers("liveness", 3, dir.path(), std::chrono::seconds(60));
+  EXPECT_TRUE(out[2].killed_by(SIGKILL)) << describe(out);
+  for (int r : {0, 1}) {
+    ASSERT_TRUE(out[r].exited_ok()) << describe(out);
+    ASSERT_EQ(out[r].result.count("ok"), 1u) << describe(out);
+    const std::string message = out[r].result.at("message");
+    const double seconds = std::stod(out[r].result.at("seconds"));
+    std::cout << "[ info ] rank " << r << " failed after " << seconds << " s: " << message << "\n";
+    EXPECT_LT(seconds, 10.0) << message;  // liveness 5 s; the timeout is 300 s
+    // Rank 0 serves the store, so it sees the heartbeat stop; rank 1 may instead see rank 0's server
+    // close once rank 0 has failed and exited, which is as fast.
+    if (r == 0 && message.find("(store") != std::string::npos) {
+      EXPECT_NE(message.find("rank 2 has died"), std::string::npos) << message;
+    }
+  }
+}
+
+// 3 and 4 ranks: all-reduce of lengths that do not split evenly, a bucketed reduce-scatter (many
+// rounds) and all-gather. Every rank checks its result against the sum in rank order it computes
+// itself from every rank's seeded data: bit-identical on the store backend (each element is summed
+// once, by its owner, in rank order) and across ranks on any backend.
+TEST(CommunicatorRanks, ThreeAndFourRanksAgreeBitForBit) {
+  for (int world : {3, 4}) {
+    test::ScratchDir dir;
+    const auto out = run_workers("ring", world, dir.path(), std::chrono::seconds(90));
+    for (int r = 0; r < world; ++r) {
+      ASSERT_TRUE(out[r].exited_ok()) << "world " << world << "\n" << describe(out);
+      ASSERT_EQ(out[r].result.count("ok"), 1u) << "world " << world << ", rank " << r << "\n" << describe(out);
+      EXPECT_EQ(out[r].result.at("all_reduce_hash"), out[0].result.at("all_reduce_hash")) << "world " << world << ", rank " << r;
+    }
+  }
+}
+
 // A rank that stays alive but never joins the collective: rank 0 gives up after its timeout.
 TEST(CommunicatorTwoRanks, SilentPeerTimesOut) {
   test::ScratchDir dir;
@@ -494,6 +533,55 @@ void expect_failure(Fn&& collective) {
   }
 }
 
+// Rank r's data for the ring scenario: seeded normals, so the sums round (the order matters).
+at::Tensor ring_data(int64_t n, int64_t rank, int64_t salt) {
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(static_cast<uint64_t>(1000 * salt + rank));
+  return at::randn({n}, gen, at::TensorOptions().dtype(at::kFloat));
+}
+
+// FNV-1a over the bytes: equal hashes = bit-identical results across ranks.
+std::string hash_of(const at::Tensor& t) {
+  const at::Tensor c = t.contiguous();
+  const auto* p = static_cast<const uint8_t*>(c.data_ptr());
+  uint64_t h = 1469598103934665603ull;
+  for (size_t i = 0; i < c.nbytes(); ++i) h = (h ^ p[i]) * 1099511628211ull;
+  return std::to_string(h);
+}
+
+void ring_scenario(Communicator& comm) {
+  const int64_t r = comm.rank(), world = comm.world_size();
+  const bool exact = comm.backend_name() == "store";  // Gloo's own reduction order is its own
+  std::string hashes;
+  for (const int64_t n : {int64_t{1}, world + 1, int64_t{1000003}}) {
+    std::vector<at::Tensor> x{ring_data(n, r, n)};
+    at::Tensor expected = ring_data(n, 0, n);
+    for (int64_t src = 1; src < world; ++src) expected = expected + ring_data(n, src, n);
+    comm.all_reduce_sum(x[0]);
+    if (exact) {
+      EXPECT_TRUE(at::equal(x[0], expected)) << "all_reduce_sum of " << n << ", rank " << r;
+    } else {
+      EXPECT_TRUE(at::allclose(x[0], expected, 1e-5, 1e-5)) << n;
+    }
+    hashes += hash_of(x[0]) + ",";
+  }
+  // ZeRO-1's reduce-scatter in 1 KiB rounds: 24000 floats per rank's chunk = many rounds.
+  const int64_t chunk = 24000;
+  const at::Tensor flat = ring_data(chunk * world, r, 7);
+  at::Tensor expected = ring_data(chunk * world, 0, 7);
+  for (int64_t src = 1; src < world; ++src) expected = expected + ring_data(chunk * world, src, 7);
+  const at::Tensor shard = comm.reduce_scatter_mean(flat, 1024);
+  const at::Tensor want = expected.narrow(0, r * chunk, chunk) / static_cast<double>(world);
+  if (exact) {
+    EXPECT_TRUE(at::equal(shard, want)) << "reduce_scatter_mean, rank " << r;
+  } else {
+    EXPECT_TRUE(at::allclose(shard, want, 1e-5, 1e-5));
+  }
+  const at::Tensor gathered = comm.all_gather(shard);
+  hashes += hash_of(gathered);
+  comm.barrier();
+  if (!::testing::Test::HasFailure()) write_result({{"all_reduce_hash", hashes}});
+}
+
 TEST(DistWorker, Run) {
   if (std::getenv("TRIG_DIST_WORKER") == nullptr) GTEST_SKIP() << "helper process of the CommunicatorTwoRanks tests";
   at::set_num_threads(1);
@@ -501,12 +589,19 @@ TEST(DistWorker, Run) {
   ASSERT_NE(scenario_var, nullptr) << "TRIG_DIST_SCENARIO is unset";
   const std::string scenario = scenario_var;
   const auto env = DistributedEnv::from_environment();
-  const milliseconds timeout(scenario == "silent_peer" ? 1500 : 5000);
+  const milliseconds timeout(scenario == "silent_peer" ? 1500 : scenario == "liveness" ? 300000 : 5000);
   auto comm = Communicator::create(env, c10::Device(c10::kCPU), timeout);
   ASSERT_EQ(comm->rank(), env.rank);
 
   if (scenario == "collectives") {
     collectives_scenario(*comm);
+  } else if (scenario == "ring") {
+    ring_scenario(*comm);
+  } else if (scenario == "liveness") {
+    comm->barrier();
+    if (comm->rank() == 2) raise(SIGKILL);
+    std::vector<at::Tensor> grads{at::ones({1000})};
+    expect_failure([&] { comm->all_reduce_mean(grads); });
   } else if (scenario.rfind("peer_killed_", 0) == 0) {
     const int victim = std::stoi(scenario.substr(std::string("peer_killed_").size()));
     comm->barrier();

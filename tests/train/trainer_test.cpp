@@ -152,8 +152,11 @@ TEST(Trainer, ValidationLogsLossesAndThePapersMetrics) {
   EXPECT_LE(delta, 1.0);
   EXPECT_GE(auc, 0.0);
   EXPECT_LE(auc, 100.0);
-  // 2 clips of 2 frames × 2 cameras: one frame pair per camera stream and clip.
-  EXPECT_EQ(cols.at("val_pose_pairs")[1], 4.0);
+  // 2 clips of 2 frames × 2 cameras: val_auc30 is trig_eval's number, over camera 0's ego poses (one
+  // pair per clip); the pooled one has a pair per camera stream and clip, under its own name.
+  EXPECT_EQ(cols.at("val_pose_pairs")[1], 2.0);
+  EXPECT_EQ(cols.at("val_pose_pairs_all_cameras")[1], 4.0);
+  EXPECT_GE(cols.at("val_auc30_all_cameras")[1], 0.0);
   EXPECT_GE(cols.at("val_pose_median_deg")[1], 0.0);
   EXPECT_TRUE(std::isfinite(cols.at("val_pose_traj")[1]));
 }
@@ -650,10 +653,40 @@ TEST(TrainerDistributed, LaunchLocalScriptStartsTheRanks) {
   EXPECT_NE(run_command(launch + "--output " + (tmp.path() / "bad").string() + " --set train.batch_size=3 > /dev/null 2>&1"), 0);
 }
 
+// torchrun's rule: the first rank to die, whichever it is, ends the job. Rank 1 is SIGKILLed a few
+// seconds into a long run; the launcher must stop rank 0 and return non-zero within 10 s.
+TEST(TrainerDistributed, LaunchLocalStopsTheJobWhenAnyRankDies) {
+  test::ScratchDir tmp;
+  const auto cfg = tmp.path() / "train.yaml";
+  io::write_file_atomic(cfg, config_text(200, ""));
+  const auto killed_at = tmp.path() / "killed_at";
+  const auto wrapper = tmp.path() / "train_wrapper.sh";
+  io::write_file_atomic(wrapper, "#!/usr/bin/env bash\n"
+                                 "if [[ $RANK == 1 ]]; then (sleep 4; date +%s.%N > " + killed_at.string() + "; kill -9 $$) & fi\n"
+                                 "exec " + std::string(TRIG_TOOLS_DIR) + "/trig_train \"$@\"\n");
+  fs::permissions(wrapper, fs::perms::owner_all);
+  const std::string launch = "TRIG_TRAIN=" + wrapper.string() + " MASTER_PORT=" + std::to_string(test::free_port()) + " bash " +
+                             (test::source_dir() / "scripts/launch_local.sh").string() + " 2 --config " + cfg.string() +
+                             " --no-progress --threads 1 --set train.batch_size=2 --set train.accumulation=1 --output " +
+                             (tmp.path() / "run").string() + " > " + (tmp.path() / "launch.log").string() + " 2>&1";
+  const int status = run_command(launch);
+  const auto done = std::chrono::system_clock::now();
+  const auto log = test::read_text(tmp.path() / "launch.log");
+  ASSERT_TRUE(fs::exists(killed_at)) << "rank 1 was not killed (the job ended first?)\n" << log;
+  const double killed = std::stod(test::read_text(killed_at));
+  const double waited = std::chrono::duration<double>(done.time_since_epoch()).count() - killed;
+  std::printf("rank 1 killed: the launcher returned status %d after %.1f s\n", status, waited);
+  EXPECT_NE(status, 0) << log;
+  EXPECT_LT(waited, 10.0) << log;
+  EXPECT_NE(log.find("rank 1 exited with status"), std::string::npos) << log;
+}
+
+// The default collective timeout (300 s) stays: the survivor must notice the dead rank by itself
+// (liveness on the store backend, the closed connection on Gloo) within 10 s.
 TEST(TrainerDistributed, KilledRankMakesTheOtherFailNotHang) {
   test::ScratchDir tmp;
   const auto cfg = tmp.path() / "train.yaml";
-  io::write_file_atomic(cfg, config_text(200, "  distributed: {timeout_s: 10}\n"));
+  io::write_file_atomic(cfg, config_text(200, ""));
   const auto out = tmp.path() / "run";
   const auto pids = start_ranks(2, {"--config", cfg.string(), "--output", out.string(), "--no-progress", "--threads", "1", "--set",
                                     "train.batch_size=2", "--set", "train.accumulation=1", "--set", "train.checkpoint_every=1000"},
@@ -669,8 +702,8 @@ TEST(TrainerDistributed, KilledRankMakesTheOtherFailNotHang) {
   ::waitpid(pids[1], nullptr, 0);
   const auto log = test::read_text(out / "logs" / "rank0.log");
   EXPECT_GT(codes[0], 0) << "rank 0 must exit with an error, not hang or be killed\n" << log;
-  std::printf("rank 1 killed: rank 0 exited with status %d after %.1f s (timeout 10 s)\n", codes[0], waited);
-  EXPECT_LT(waited, 30.0);
+  std::printf("rank 1 killed: rank 0 exited with status %d after %.1f s (timeout 300 s)\n", codes[0], waited);
+  EXPECT_LT(waited, 10.0);
   EXPECT_NE(log.find("rank 0 of 2"), std::string::npos) << log;
 }
 #endif

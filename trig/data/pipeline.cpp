@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include "trig/core/error.h"
+#include "trig/geometry/camera.h"
 
 namespace trig::data {
 
@@ -48,12 +49,24 @@ std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int
     const int64_t k = j * world_size + rank;
     const auto ref = sampler->sample(k);
     auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, resize);
+    check_rig(clip);
     if (jitter.probability > 0) {
       clip.images = color_jitter(clip.images, jitter, at::make_generator<at::CPUGeneratorImpl>(mix_seed(seed, k, 3)));
     }
     return clip;
   };
   return std::make_unique<ClipLoader>(produce, -1, options.loader, first);
+}
+
+void check_rig(const Clip& clip) {
+  if (clip.cameras() < 2) return;
+  try {
+    (void)geometry::rig_scale(cam_from_ref(clip), clip.cameras());
+  } catch (const c10::Error& e) {
+    TRIG_FAIL(clip.dataset + "/" + clip.scene, "ego_from_cam", e.what_without_backtrace(),
+              " (frames ", clip.frame_indices.empty() ? -1 : clip.frame_indices.front(), "...; loader.skip_bad_samples "
+              "drops such clips with a warning)");
+  }
 }
 
 std::unique_ptr<ClipLoader> make_evaluation_loader(const DataOptions& options) {

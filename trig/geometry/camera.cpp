@@ -58,7 +58,14 @@ at::Tensor rig_scale(const at::Tensor& cam_from_ref, int64_t cameras) {
               " views are not whole frames of ", cameras, " cameras");
   if (cameras == 1) return clip_scale(cam_from_ref);
   const auto centres = camera_centers(cam_from_ref.narrow(-3, 1, cameras - 1));  // frame 0, cameras 1..C-1
-  return centres.norm(2, -1).mean(-1).clamp_min(kMinClipScale);
+  const auto scale = centres.norm(2, -1).mean(-1);
+  // A clamp here would multiply the targets by ~1000 without a word (coincident centres, or invalid
+  // frame-0 poses replaced by the identity): such a clip has no metric scale.
+  const double smallest = scale.numel() > 0 ? scale.min().item<double>() : kMinClipScale;
+  TORCH_CHECK(!(smallest < kMinClipScale), "rig_scale: degenerate rig: cameras 1..", cameras - 1,
+              " at frame 0 are on average ", smallest, " from camera 0 (below ", kMinClipScale,
+              "): coincident centres or invalid poses give no metric scale");
+  return scale;
 }
 
 at::Tensor scale_of(const at::Tensor& cam_from_ref, int64_t cameras, const std::string& reference) {

@@ -32,6 +32,7 @@ constexpr double kMinClipScale = 1e-3;
 // The rig scale (docs/learning.md): the mean ‖centre‖ of cameras c = 1..C−1 at frame 0, views
 // time-major (s = t·C + c). It depends on the rig only, not on the clip length or the ego speed, so
 // normalised depth keeps one distribution across clips; clip_scale when C = 1. Returns [...].
+// A rig whose mean baseline is below kMinClipScale (or NaN) is an error, not clamped.
 at::Tensor rig_scale(const at::Tensor& cam_from_ref, int64_t cameras);
 
 // "clip" (DESIGN §4.3) or "rig"; anything else is a trig::Error naming the config key.

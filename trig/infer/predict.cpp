@@ -92,7 +92,18 @@ ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, Prior
   const int64_t T = clip.frames(), C = clip.cameras(), H = clip.images.size(3), W = clip.images.size(4);
   const auto images = clip.images.reshape({1, T * C, 3, H, W}).to(device);
   at::NoGradGuard no_grad;
-  const auto out = net->forward(images, T, prior_inputs(net, clip, prior, device));
+  // Eval mode for this call (no prior dropout), and the caller's mode back afterwards (the trainer's
+  // validation calls it between training steps).
+  const bool was_training = net->is_training();
+  net->eval();
+  model::ModelOutputs out;
+  try {
+    out = net->forward(images, T, prior_inputs(net, clip, prior, device));
+  } catch (...) {
+    net->train(was_training);
+    throw;
+  }
+  net->train(was_training);
   return prediction_from_outputs(out, T, H, W, at::tensor(clip.frame_indices, at::kLong), points);
 }
 

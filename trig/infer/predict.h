@@ -48,7 +48,7 @@ ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t f
                                        const at::Tensor& frame_index, const std::string& points,
                                        at::Tensor* gauge = nullptr);
 
-// Runs `net` (in eval mode, under no-grad) on the clip, with the clip's ground-truth rig (and
+// Runs `net` in eval mode (its own mode restored afterwards), under no-grad, on the clip, with the clip's ground-truth rig (and
 // trajectory, kFull) as the pose prior when the model has one.
 ClipPrediction predict_clip(model::TrigModel& net, const data::Clip& clip, PriorMode prior, const std::string& points,
                             c10::Device device);

@@ -31,7 +31,7 @@ std::string depth_name(int cv_depth) {
   }
 }
 
-uint32_t big_endian(const std::string& b, size_t at, int bytes) {
+uint32_t big_endian(std::string_view b, size_t at, int bytes) {
   uint32_t v = 0;
   for (int i = 0; i < bytes; ++i) v = v << 8 | static_cast<unsigned char>(b[at + i]);
   return v;
@@ -39,7 +39,7 @@ uint32_t big_endian(const std::string& b, size_t at, int bytes) {
 
 // Width and height from a PNG's IHDR or a JPEG's SOF marker; {0, 0} for other formats or when the
 // header is not found (the decoder then reports it).
-std::pair<int64_t, int64_t> header_size(const std::string& b) {
+std::pair<int64_t, int64_t> header_size(std::string_view b) {
   if (b.size() >= 24 && std::memcmp(b.data(), "\x89PNG\r\n\x1a\n", 8) == 0 && std::memcmp(b.data() + 12, "IHDR", 4) == 0) {
     return {big_endian(b, 16, 4), big_endian(b, 20, 4)};
   }
@@ -75,7 +75,7 @@ void check_image_size(int64_t width, int64_t height, const std::string& file, co
              "image size ", width, "x", height, " is more than the ", kMaxImagePixels, " pixels accepted (2^25)");
 }
 
-void check_image_header(const std::string& bytes, const std::string& name) {
+void check_image_header(std::string_view bytes, const std::string& name) {
   const auto [w, h] = header_size(bytes);
   // Each side first: w · h of two 32-bit sides can exceed int64.
   if (w > kMaxImagePixels || h > kMaxImagePixels || w * h > kMaxImagePixels) {

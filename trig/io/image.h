@@ -11,6 +11,7 @@
 
 #include <filesystem>
 #include <string>
+#include <string_view>
 
 namespace trig::io {
 
@@ -58,8 +59,9 @@ void check_image_size(int64_t width, int64_t height, const std::string& file, co
 
 // A PNG (IHDR) or JPEG (SOF) header declaring more than 2^25 pixels is a trig::Error naming `what`;
 // other formats and headers that are not found pass (the decoder reports them). Every decode in the
-// project checks this before allocating (docs/reliability.md).
-void check_image_header(const std::string& bytes, const std::string& what);
+// project checks this before allocating (docs/reliability.md). The whole buffer is walked segment by
+// segment (a JPEG's frame header may follow APP segments of any size, e.g. an EXIF thumbnail).
+void check_image_header(std::string_view bytes, const std::string& what);
 
 // The DCT scale denominator (1, 2, 4 or 8) read_image_rgb_resized decodes a JPEG of the native size
 // at for a width × height output.

@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 #include <caffe2/serialize/inline_container.h>
 #include <caffe2/serialize/read_adapter_interface.h>
+#include <zip.h>
 
 #include <cstring>
 #include <map>
@@ -187,46 +188,46 @@ GlobalTable checkpoint_globals() {
   return g;
 }
 
-uint64_t little_endian(const uint8_t* p, int bytes) {
-  uint64_t v = 0;
-  for (int i = bytes - 1; i >= 0; --i) v = v << 8 | p[i];
-  return v;
-}
-
 // LibTorch's zip reader allocates a member's declared uncompressed size before inflating it. Before it
 // runs, every central-directory entry must be stored with equal sizes (torch.save's layout) or, if
-// compressed, declare at most kMaxReadFileBytes and no more than deflate's 1032:1 ratio. Entries
-// with 64-bit sizes (0xFFFFFFFF here) are left to the reader, which checks them against the file.
+// compressed, declare at most kMaxReadFileBytes and no more than deflate's 1032:1 ratio, and no
+// member may declare more stored bytes than the file has. libzip reads the directory, Zip64 sizes
+// included (large checkpoints use them).
 void check_zip_members(const MappedFile& map, const std::string& file) {
-  const uint8_t* d = map.data();
-  const size_t n = map.size();
-  constexpr size_t kEocd = 22;
-  if (n < kEocd) return;  // the reader reports it
-  // The end-of-central-directory record: in the last 22 + 65535 bytes (its comment is at most 64 KiB).
-  size_t eocd = n - kEocd;
-  const size_t lowest = n > kEocd + 65535 ? n - kEocd - 65535 : 0;
-  while (little_endian(d + eocd, 4) != 0x06054b50) {
-    if (eocd == lowest) return;
-    --eocd;
+  zip_error_t error;
+  zip_error_init(&error);
+  const auto fail = [&](const char* what) {
+    const std::string reason = zip_error_strerror(&error);
+    zip_error_fini(&error);
+    TRIG_FAIL(file, "", "invalid or corrupt zip archive: ", what, ": ", reason);
+  };
+  zip_source_t* source = zip_source_buffer_create(map.data(), map.size(), /*freep=*/0, &error);
+  if (source == nullptr) fail("cannot read it");
+  zip_t* archive = zip_open_from_source(source, ZIP_RDONLY, &error);
+  if (archive == nullptr) {
+    zip_source_free(source);
+    fail("its central directory");
   }
-  const uint64_t entries = little_endian(d + eocd + 10, 2);
-  uint64_t at = little_endian(d + eocd + 16, 4);
-  for (uint64_t e = 0; e < entries; ++e) {
-    if (at > n || n - at < 46 || little_endian(d + at, 4) != 0x02014b50) return;  // the reader reports it
-    const uint64_t method = little_endian(d + at + 10, 2), packed = little_endian(d + at + 20, 4);
-    const uint64_t unpacked = little_endian(d + at + 24, 4), name_len = little_endian(d + at + 28, 2);
-    if (n - at - 46 < name_len) return;
-    const std::string name(reinterpret_cast<const char*>(d + at + 46), name_len);
-    if (packed != 0xFFFFFFFFu && unpacked != 0xFFFFFFFFu) {
-      if (method == 0) {
-        TRIG_CHECK(packed == unpacked, file, name, "stored zip member declares ", unpacked, " bytes but holds ", packed);
-      } else {
-        TRIG_CHECK(unpacked <= kMaxReadFileBytes && unpacked <= 1032 * packed + 1024, file, name,
-                   "compressed zip member declares ", unpacked, " bytes from ", packed, " (more than ",
-                   kMaxReadFileBytes >> 20, " MiB or deflate's 1032:1 ratio)");
-      }
+  zip_error_fini(&error);
+  const std::unique_ptr<zip_t, int (*)(zip_t*)> closer(archive, zip_close);  // frees the source too
+  const zip_int64_t entries = zip_get_num_entries(archive, 0);
+  for (zip_int64_t e = 0; e < entries; ++e) {
+    zip_stat_t st;
+    zip_stat_init(&st);
+    if (zip_stat_index(archive, static_cast<zip_uint64_t>(e), 0, &st) != 0) continue;
+    constexpr zip_uint64_t kNeed = ZIP_STAT_SIZE | ZIP_STAT_COMP_SIZE | ZIP_STAT_COMP_METHOD;
+    if ((st.valid & kNeed) != kNeed) continue;
+    const std::string name = (st.valid & ZIP_STAT_NAME) && st.name != nullptr ? st.name : "entry " + std::to_string(e);
+    const uint64_t packed = st.comp_size, unpacked = st.size;
+    if (st.comp_method == ZIP_CM_STORE) {
+      TRIG_CHECK(packed == unpacked, file, name, "stored zip member declares ", unpacked, " bytes but holds ", packed);
+    } else {
+      TRIG_CHECK(unpacked <= kMaxReadFileBytes && unpacked <= 1032 * packed + 1024, file, name,
+                 "compressed zip member declares ", unpacked, " bytes from ", packed, " (more than ",
+                 kMaxReadFileBytes >> 20, " MiB or deflate's 1032:1 ratio)");
     }
-    at += 46 + name_len + little_endian(d + at + 30, 2) + little_endian(d + at + 32, 2);
+    TRIG_CHECK(packed <= map.size(), file, name, "zip member declares ", packed, " stored bytes, more than the file's ",
+               map.size());
   }
 }
 

@@ -111,9 +111,19 @@ at::Tensor add_uv_position_embedding(const at::Tensor& x, int64_t image_width, i
   return out;
 }
 
+// Whether `conv` is the convolution winograd_conv3x3 computes: stride 1, zero padding 1, dilation 1,
+// one group (the DPT heads' 3×3 convolutions; any other module takes its own forward).
+bool is_plain_3x3(const torch::nn::Conv2d& conv) {
+  const auto& o = conv->options;
+  const auto* padding = std::get_if<torch::ExpandingArray<2>>(&o.padding());
+  const auto ones = [](const torch::ExpandingArray<2>& a) { return (*a)[0] == 1 && (*a)[1] == 1; };
+  return ones(o.stride()) && ones(o.dilation()) && padding != nullptr && ones(*padding) && o.groups() == 1 &&
+         std::holds_alternative<torch::enumtype::kZeros>(o.padding_mode());
+}
+
 at::Tensor conv3x3(torch::nn::Conv2d conv, const at::Tensor& x, bool winograd) {
   const auto& w = conv->weight;
-  if (winograd && !torch::jit::tracer::isTracing() && winograd_conv3x3_applies(x, w) &&
+  if (winograd && !torch::jit::tracer::isTracing() && is_plain_3x3(conv) && winograd_conv3x3_applies(x, w) &&
       winograd_conv3x3_pays_off(w.size(1), w.size(0))) {
     return winograd_conv3x3(x, w, conv->options.bias() ? conv->bias : at::Tensor());
   }

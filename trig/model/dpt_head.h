@@ -56,6 +56,8 @@ void add_uv_position_embedding_(at::Tensor& x, int64_t image_width, int64_t imag
 // counts are those where it pays off (winograd_conv3x3_pays_off: from 64 in and 32 out) and no
 // TorchScript trace is being recorded; otherwise by the module itself.
 at::Tensor conv3x3(torch::nn::Conv2d conv, const at::Tensor& x, bool winograd);
+// Whether conv has stride 1, zero padding 1, dilation 1 and one group (checked before the Winograd path).
+bool is_plain_3x3(const torch::nn::Conv2d& conv);
 
 // Residual conv unit, with the effect of VGGT's in-place ReLU (vggt.md §7.4):
 // relu(x) + conv2(relu(conv1(relu(x)))). The input is not modified. x [N, F, h, w].

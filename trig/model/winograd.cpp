@@ -6,7 +6,6 @@
 #include <ATen/record_function.h>
 #include <torch/csrc/autograd/custom_function.h>
 
-#include <dlfcn.h>
 
 #include <algorithm>
 #include <cstring>
@@ -91,36 +90,15 @@ at::Tensor transform_weight(const at::Tensor& weight) {
   return u.view({kPoints, k, c}).transpose(1, 2).to(at::kFloat).contiguous();
 }
 
-// Each thread below multiplies its own blocks with single-threaded BLAS calls. MKL runs single-
-// threaded inside an OpenMP region by itself; OpenBLAS's pthreads build (Debian's, under LibTorch
-// 1.13) does not, and serialises calls made from several threads at once, which halved the
-// kernel's speed there (trig_bench conv3x3: 0.142 s against 0.083 s with OPENBLAS_NUM_THREADS=1).
-// So, where OpenBLAS is loaded, its threads are turned off for the duration of the kernel.
-class SingleThreadedBlas {
- public:
-  SingleThreadedBlas() {
-#if !AT_MKL_ENABLED()
-    static const auto get = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
-    static const auto set = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
-    if (get != nullptr && set != nullptr && at::get_num_threads() > 1) {
-      saved_ = get();
-      if (saved_ > 1) {
-        set(1);
-        restore_ = set;
-      }
-    }
-#endif
-  }
-  ~SingleThreadedBlas() {
-    if (restore_ != nullptr) restore_(saved_);
-  }
-  SingleThreadedBlas(const SingleThreadedBlas&) = delete;
-  SingleThreadedBlas& operator=(const SingleThreadedBlas&) = delete;
-
- private:
-  int saved_ = 1;
-  void (*restore_)(int) = nullptr;
-};
+// Where the products run. MKL runs single-threaded inside an OpenMP region by itself, so each thread
+// multiplies its own blocks (transform, multiply, transform back: the data stays in its cache).
+// OpenBLAS's pthreads build (Debian's, under LibTorch 1.13) serialises calls made from several threads
+// at once, which halved the kernel's speed there (trig_bench conv3x3: 0.142 s against 0.083 s with
+// OPENBLAS_NUM_THREADS=1); its thread count is process-wide and not safe to change while another thread
+// may be inside BLAS (the loader's threads), so it is never touched. Instead, without MKL the tiles go
+// in waves of one block per thread: the threads transform a wave's input tiles, the calling thread
+// runs its 36 products once (threaded by the BLAS itself), and the threads transform the results back.
+constexpr bool kProductsPerThread = AT_MKL_ENABLED();
 
 // Tiles per block: enough for the 36 products to run near the machine's matrix rate (M >= 128 rows;
 // docs/benchmarks.md), and the same number of blocks for every thread.
@@ -213,75 +191,114 @@ at::Tensor winograd_conv3x3_forward(const at::Tensor& input, const at::Tensor& w
   const float* bp = bias.defined() ? b.data_ptr<float>() : zeros.data();
   float* yp = y.data_ptr<float>();
 
-  // Each thread takes whole blocks: transform a block's input tiles, multiply, transform back.
-  const SingleThreadedBlas single_threaded_blas;
-  at::parallel_for(0, blocks, 1, [&](int64_t first, int64_t last) {
-    // The products below are part of this call: the profiler must not see them as calls of their own.
-    at::RecordFunctionGuard no_record(false);
-    at::NoGradGuard no_grad_here;
-    // Tile-major V [block, 36, C] and M [block, 36, K]: a tile's transform reads or writes one
-    // contiguous run, and the 36 products see them as [36, block, ·] with row stride 36·C (36·K).
-    auto v = at::empty({block, kPoints, c}, x.options().memory_format(at::MemoryFormat::Contiguous));
-    auto m = at::empty({block, kPoints, k}, v.options());
-    std::vector<float> tile(kPoints * c), rows(kPoints * c), out(kOut * kTile * k), pixels(kOut * kOut * k);
-    float* vp = v.data_ptr<float>();
-    const float* mp = m.data_ptr<float>();
-    for (int64_t blk = first; blk < last; ++blk) {
-      const int64_t t0 = blk * block, count = std::min(block, tiles - t0);
-      // Input tiles -> V[t][ij] = (Bᵀ d B)_ij.
-      for (int64_t t = 0; t < count; ++t) {
-        const int64_t id = t0 + t, img = id / (tiles_h * tiles_w), ty = (id / tiles_w) % tiles_h, tx = id % tiles_w;
-        const int64_t y0 = ty * kOut - 1, x0 = tx * kOut - 1;
-        const float* d = nullptr;
-        int64_t row_stride = kTile * c;
-        if (y0 >= 0 && x0 >= 0 && y0 + kTile <= h && x0 + kTile <= w) {
-          d = xp + ((img * h + y0) * w + x0) * c;  // inside the image: read it in place
-          row_stride = w * c;
-        } else {  // on the border: a zero-padded copy
-          for (int r = 0; r < kTile; ++r) {
-            float* dst = tile.data() + r * kTile * c;
-            const int64_t yy = y0 + r;
-            const int64_t lo = std::max<int64_t>(0, -x0), hi = std::min<int64_t>(kTile, w - x0);
-            if (yy < 0 || yy >= h || hi <= lo) {
-              std::memset(dst, 0, sizeof(float) * kTile * c);
-              continue;
-            }
-            std::memset(dst, 0, sizeof(float) * lo * c);
-            std::memcpy(dst + lo * c, xp + ((img * h + yy) * w + x0 + lo) * c, sizeof(float) * (hi - lo) * c);
-            std::memset(dst + hi * c, 0, sizeof(float) * (kTile - hi) * c);
+  // Input tiles [t0, t0 + count) -> V[t][ij] = (Bᵀ d B)_ij, tile-major V [count, 36, C] at vp: a tile's
+  // transform reads or writes one contiguous run, and the 36 products see V as [36, count, C] with row
+  // stride 36·C. `tile` and `rows` are scratch of 36·C floats.
+  const auto input_tiles = [&](int64_t t0, int64_t count, float* vp, float* tile, float* rows) {
+    for (int64_t t = 0; t < count; ++t) {
+      const int64_t id = t0 + t, img = id / (tiles_h * tiles_w), ty = (id / tiles_w) % tiles_h, tx = id % tiles_w;
+      const int64_t y0 = ty * kOut - 1, x0 = tx * kOut - 1;
+      const float* d = nullptr;
+      int64_t row_stride = kTile * c;
+      if (y0 >= 0 && x0 >= 0 && y0 + kTile <= h && x0 + kTile <= w) {
+        d = xp + ((img * h + y0) * w + x0) * c;  // inside the image: read it in place
+        row_stride = w * c;
+      } else {  // on the border: a zero-padded copy
+        for (int r = 0; r < kTile; ++r) {
+          float* dst = tile + r * kTile * c;
+          const int64_t yy = y0 + r;
+          const int64_t lo = std::max<int64_t>(0, -x0), hi = std::min<int64_t>(kTile, w - x0);
+          if (yy < 0 || yy >= h || hi <= lo) {
+            std::memset(dst, 0, sizeof(float) * kTile * c);
+            continue;
           }
-          d = tile.data();
+          std::memset(dst, 0, sizeof(float) * lo * c);
+          std::memcpy(dst + lo * c, xp + ((img * h + yy) * w + x0 + lo) * c, sizeof(float) * (hi - lo) * c);
+          std::memset(dst + hi * c, 0, sizeof(float) * (kTile - hi) * c);
         }
-        for (int col = 0; col < kTile; ++col)  // along the rows of the tile
-          input_transform_1d(d + col * c, row_stride, rows.data() + col * c, kTile * c, c);
-        float* vt = vp + t * kPoints * c;
-        for (int r = 0; r < kTile; ++r)  // along its columns, straight into V
-          input_transform_1d(rows.data() + r * kTile * c, c, vt + r * kTile * c, c, c);
+        d = tile;
       }
-      // M[·][ij] = V[·][ij] · U[ij]: 36 products [count, C] × [C, K].
-      auto products = m.narrow(0, 0, count).transpose(0, 1);
-      at::bmm_out(products, v.narrow(0, 0, count).transpose(0, 1), u);
-      // M -> output tiles Aᵀ M A + bias.
-      for (int64_t t = 0; t < count; ++t) {
-        const int64_t id = t0 + t, img = id / (tiles_h * tiles_w), ty = (id / tiles_w) % tiles_h, tx = id % tiles_w;
-        const float* mt = mp + t * kPoints * k;
-        for (int col = 0; col < kTile; ++col)
-          output_transform_1d(mt + col * k, kTile * k, out.data() + col * k, kTile * k, k, zeros.data());
-        const int64_t oy = ty * kOut, ox = tx * kOut;
-        if (oy + kOut <= h && ox + kOut <= w) {  // a whole tile: straight into the output
-          for (int r = 0; r < kOut; ++r)
-            output_transform_1d(out.data() + r * kTile * k, k, yp + ((img * h + oy + r) * w + ox) * k, k, k, bp);
-          continue;
-        }
+      for (int col = 0; col < kTile; ++col)  // along the rows of the tile
+        input_transform_1d(d + col * c, row_stride, rows + col * c, kTile * c, c);
+      float* vt = vp + t * kPoints * c;
+      for (int r = 0; r < kTile; ++r)  // along its columns, straight into V
+        input_transform_1d(rows + r * kTile * c, c, vt + r * kTile * c, c, c);
+    }
+  };
+  // M [count, 36, K] at mp -> output tiles Aᵀ M A + bias. `out` and `pixels` are scratch of 24·K and
+  // 16·K floats.
+  const auto output_tiles = [&](int64_t t0, int64_t count, const float* mp, float* out, float* pixels) {
+    for (int64_t t = 0; t < count; ++t) {
+      const int64_t id = t0 + t, img = id / (tiles_h * tiles_w), ty = (id / tiles_w) % tiles_h, tx = id % tiles_w;
+      const float* mt = mp + t * kPoints * k;
+      for (int col = 0; col < kTile; ++col)
+        output_transform_1d(mt + col * k, kTile * k, out + col * k, kTile * k, k, zeros.data());
+      const int64_t oy = ty * kOut, ox = tx * kOut;
+      if (oy + kOut <= h && ox + kOut <= w) {  // a whole tile: straight into the output
         for (int r = 0; r < kOut; ++r)
-          output_transform_1d(out.data() + r * kTile * k, k, pixels.data() + r * kOut * k, k, k, bp);
-        for (int r = 0; r < kOut && oy + r < h; ++r) {
-          const int64_t valid = std::min<int64_t>(kOut, w - ox);
-          std::memcpy(yp + ((img * h + oy + r) * w + ox) * k, pixels.data() + r * kOut * k, sizeof(float) * valid * k);
-        }
+          output_transform_1d(out + r * kTile * k, k, yp + ((img * h + oy + r) * w + ox) * k, k, k, bp);
+        continue;
+      }
+      for (int r = 0; r < kOut; ++r) output_transform_1d(out + r * kTile * k, k, pixels + r * kOut * k, k, k, bp);
+      for (int r = 0; r < kOut && oy + r < h; ++r) {
+        const int64_t valid = std::min<int64_t>(kOut, w - ox);
+        std::memcpy(yp + ((img * h + oy + r) * w + ox) * k, pixels + r * kOut * k, sizeof(float) * valid * k);
       }
     }
-  });
+  };
+  // M[·][ij] = V[·][ij] · U[ij]: 36 products [count, C] × [C, K].
+  const auto products = [&](at::Tensor& v, at::Tensor& m, int64_t count) {
+    auto mt = m.narrow(0, 0, count).transpose(0, 1);
+    at::bmm_out(mt, v.narrow(0, 0, count).transpose(0, 1), u);
+  };
+  const auto opts = x.options().memory_format(at::MemoryFormat::Contiguous);
+
+  if (kProductsPerThread) {
+    // Each thread takes whole blocks: transform a block's input tiles, multiply, transform back.
+    at::parallel_for(0, blocks, 1, [&](int64_t first, int64_t last) {
+      // The products below are part of this call: the profiler must not see them as calls of their own.
+      at::RecordFunctionGuard no_record(false);
+      at::NoGradGuard no_grad_here;
+      auto v = at::empty({block, kPoints, c}, opts);
+      auto m = at::empty({block, kPoints, k}, opts);
+      std::vector<float> tile(kPoints * c), rows(kPoints * c), out(kOut * kTile * k), pixels(kOut * kOut * k);
+      for (int64_t blk = first; blk < last; ++blk) {
+        const int64_t t0 = blk * block, count = std::min(block, tiles - t0);
+        input_tiles(t0, count, v.data_ptr<float>(), tile.data(), rows.data());
+        products(v, m, count);
+        output_tiles(t0, count, m.data_ptr<float>(), out.data(), pixels.data());
+      }
+    });
+    return y;
+  }
+  // Waves of one block per thread; the products from this thread only.
+  const int64_t wave = std::max(1, at::get_num_threads()) * block;
+  auto v = at::empty({std::min(wave, tiles), kPoints, c}, opts);
+  auto m = at::empty({std::min(wave, tiles), kPoints, k}, opts);
+  float* vp = v.data_ptr<float>();
+  const float* mp = m.data_ptr<float>();
+  for (int64_t w0 = 0; w0 < tiles; w0 += wave) {
+    const int64_t count = std::min(wave, tiles - w0);
+    const int64_t wave_blocks = (count + block - 1) / block;
+    at::parallel_for(0, wave_blocks, 1, [&](int64_t first, int64_t last) {
+      std::vector<float> tile(kPoints * c), rows(kPoints * c);
+      for (int64_t blk = first; blk < last; ++blk) {
+        const int64_t t = blk * block;
+        input_tiles(w0 + t, std::min(block, count - t), vp + t * kPoints * c, tile.data(), rows.data());
+      }
+    });
+    {
+      at::RecordFunctionGuard no_record(false);
+      products(v, m, count);
+    }
+    at::parallel_for(0, wave_blocks, 1, [&](int64_t first, int64_t last) {
+      std::vector<float> out(kOut * kTile * k), pixels(kOut * kOut * k);
+      for (int64_t blk = first; blk < last; ++blk) {
+        const int64_t t = blk * block;
+        output_tiles(w0 + t, std::min(block, count - t), mp + t * kPoints * k, out.data(), pixels.data());
+      }
+    });
+  }
   return y;
 }
 

@@ -10,12 +10,16 @@
 #include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
 #endif
 
+#include <dlfcn.h>
+
 #include <algorithm>
+#include <condition_variable>
 #include <cstring>
 #include <charconv>
 #include <cstdlib>
 #include <functional>
 #include <limits>
+#include <mutex>
 #include <optional>
 #include <thread>
 #include <utility>
@@ -114,8 +118,9 @@ struct Communicator::Backend {
   virtual c10::Device device() const = 0;
   virtual void all_reduce_sum(at::Tensor& buffer) = 0;
   virtual void broadcast(at::Tensor& buffer, int64_t root) = 0;
-  // Returns the sum over ranks of input.chunk(world)[rank].
-  virtual at::Tensor reduce_scatter_sum(at::Tensor& input) = 0;
+  // Returns the sum over ranks of input.chunk(world)[rank]; bucket_bytes bounds what a backend that
+  // stages through memory of its own (the store) holds at once.
+  virtual at::Tensor reduce_scatter_sum(at::Tensor& input, int64_t bucket_bytes) = 0;
   // outputs[r] receives rank r's input.
   virtual void all_gather(at::Tensor& input, std::vector<at::Tensor>& outputs) = 0;
   virtual void barrier() = 0;
@@ -181,7 +186,7 @@ class GlooBackend final : public GroupBackend<c10d::ProcessGroupGloo> {
   // ProcessGroupGloo (1.13) does not implement reduce_scatter. An all-to-all of equal chunks sends every
   // rank exactly the chunk it owns from each peer (the same wire volume as a ring reduce-scatter); the
   // owner then sums the world_size received copies locally, in rank order.
-  at::Tensor reduce_scatter_sum(at::Tensor& input) override {
+  at::Tensor reduce_scatter_sum(at::Tensor& input, int64_t /*bucket_bytes*/) override {
     at::Tensor received = at::empty_like(input);
     std::vector<int64_t> equal_splits;  // empty = equal chunks
     c10d::AllToAllOptions opts;
@@ -204,7 +209,7 @@ class NcclBackend final : public GroupBackend<c10d::ProcessGroupNCCL> {
   using GroupBackend::GroupBackend;
   const char* name() const override { return "nccl"; }
 
-  at::Tensor reduce_scatter_sum(at::Tensor& input) override {
+  at::Tensor reduce_scatter_sum(at::Tensor& input, int64_t /*bucket_bytes*/) override {
     at::Tensor output = at::empty({input.numel() / group_->getSize()}, input.options());
     c10d::ReduceScatterOptions opts;
     opts.reduceOp = c10d::ReduceOp::SUM;
@@ -224,23 +229,76 @@ class NcclBackend final : public GroupBackend<c10d::ProcessGroupNCCL> {
 
 #ifndef TRIG_WITH_C10D_GLOO
 // CPU collectives through the rendezvous store itself, for LibTorch builds without gloo's headers (the
-// 2.x PyPI wheels ship none). Every rank posts its buffer under a key named by the collective's
-// sequence number and reads its peers' in rank order, so every rank sums the same values in the same
-// order and gets bit-identical results. All traffic goes through rank 0's store: exact and simple, but
-// meant for tests and small CPU jobs; GPU training uses NCCL.
+// 2.x PyPI wheels ship none). Meant for tests and small CPU jobs; GPU training uses NCCL.
+//
+// Traffic like a ring: an all-reduce is a reduce-scatter (rank r posts chunk d of its buffer for its
+// owner d ≠ r; the owner sums the W chunks in rank order, its own included locally, and deletes what it
+// read) followed by an all-gather (the owner posts its summed chunk once; every other rank reads it), so
+// the bytes through the server are about 2·(W−1)·N per all-reduce of N bytes, not W²·N, and no rank
+// fetches its own piece. Every element is summed once, by its owner, so all ranks get the same bits.
+//
+// Liveness: every rank bumps a heartbeat counter in the store every kHeartbeat from a thread with its
+// own connection, and marks itself done when it shuts down cleanly. A wait polls its key and, every
+// kLivenessPoll, its peers' counters: a peer whose counter has not moved for `liveness` (and is not
+// done) is dead, and the wait throws naming it, without waiting for the collective's timeout. A dead
+// rank 0 takes the server with it: the peers' next store call fails at once.
 class StoreBackend final : public Communicator::Backend {
  public:
-  StoreBackend(c10::intrusive_ptr<c10d::Store> store, int64_t rank, int64_t world)
-      : store_(std::move(store)), rank_(rank), world_(world) {}
+  StoreBackend(c10::intrusive_ptr<c10d::Store> store, const DistributedEnv& env, std::chrono::milliseconds timeout,
+               std::chrono::milliseconds liveness)
+      : store_(std::move(store)), rank_(env.rank), world_(env.world_size), timeout_(timeout), liveness_(liveness) {
+    c10d::TCPStoreOptions opts;
+    opts.port = static_cast<std::uint16_t>(env.master_port);
+    opts.isServer = false;
+    opts.waitWorkers = false;
+    opts.timeout = timeout;
+    heartbeat_store_ = c10::make_intrusive<c10d::TCPStore>(env.master_addr, opts);
+    const auto now = Clock::now();
+    peers_.assign(static_cast<size_t>(world_), Peer{-1, now});
+    heartbeat_store_->add(alive_key(rank_), 1);
+    heartbeat_ = std::thread([this] { beat(); });
+  }
+
+  ~StoreBackend() override {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stopping_ = true;
+    }
+    wake_.notify_all();
+    if (heartbeat_.joinable()) heartbeat_.join();
+    try {
+      heartbeat_store_->set(done_key(rank_), std::vector<uint8_t>{1});
+    } catch (const std::exception&) {
+      // The server (rank 0) is gone: nobody is left to tell.
+    }
+  }
+
   const char* name() const override { return "store"; }
   c10::Device device() const override { return c10::Device(c10::kCPU); }
 
   void all_reduce_sum(at::Tensor& buffer) override {
     const std::string prefix = begin();
-    post(prefix + std::to_string(rank_), buffer);
-    at::Tensor sum = fetch(prefix + "0", buffer);
-    for (int64_t r = 1; r < world_; ++r) sum.add_(fetch(prefix + std::to_string(r), buffer));
-    buffer.copy_(sum);
+    const int64_t n = buffer.numel();
+    const auto chunk = [&](int64_t r) { return buffer.narrow(0, n * r / world_, n * (r + 1) / world_ - n * r / world_); };
+    for (int64_t dst = 0; dst < world_; ++dst) {
+      if (dst != rank_) post(detail::cat(prefix, "rs/", rank_, "/", dst), chunk(dst), /*reader_deletes=*/true);
+    }
+    at::Tensor mine = chunk(rank_);
+    at::Tensor sum = rank_ == 0 ? mine.clone() : fetch(detail::cat(prefix, "rs/0/", rank_), mine, true);
+    for (int64_t src = 1; src < world_; ++src) {
+      if (src == rank_) {
+        sum.add_(mine);
+      } else {
+        sum.add_(fetch(detail::cat(prefix, "rs/", src, "/", rank_), mine, true));
+      }
+    }
+    mine.copy_(sum);
+    post(detail::cat(prefix, "ag/", rank_), mine);
+    for (int64_t src = 0; src < world_; ++src) {
+      if (src == rank_) continue;
+      at::Tensor theirs = chunk(src);
+      theirs.copy_(fetch(detail::cat(prefix, "ag/", src), theirs));
+    }
     finish(prefix);
   }
 
@@ -254,29 +312,76 @@ class StoreBackend final : public Communicator::Backend {
     finish(prefix);
   }
 
-  at::Tensor reduce_scatter_sum(at::Tensor& input) override {
-    const std::string prefix = begin();
-    const auto chunks = input.chunk(world_);
-    for (int64_t dst = 0; dst < world_; ++dst) post(detail::cat(prefix, rank_, "/", dst), chunks[dst]);
-    const at::Tensor& mine = chunks[rank_];
-    at::Tensor sum = fetch(detail::cat(prefix, 0, "/", rank_), mine);
-    for (int64_t src = 1; src < world_; ++src) sum.add_(fetch(detail::cat(prefix, src, "/", rank_), mine));
-    finish(prefix);
-    return sum;
+  // In rounds of at most about one bucket over all peers' pieces, each round its own collective, so the
+  // store never holds more than (W−1) × bucket_bytes of it (ZeRO-1's whole flat gradient otherwise).
+  at::Tensor reduce_scatter_sum(at::Tensor& input, int64_t bucket_bytes) override {
+    const int64_t chunk = input.numel() / world_;
+    const int64_t step = std::max<int64_t>(1, bucket_bytes / static_cast<int64_t>(input.element_size()) / world_);
+    at::Tensor out = at::empty({chunk}, input.options());
+    int64_t offset = 0;
+    do {
+      const int64_t len = std::min(step, chunk - offset);
+      const std::string prefix = begin();
+      const auto piece = [&](int64_t r) { return input.narrow(0, r * chunk + offset, len); };
+      for (int64_t dst = 0; dst < world_; ++dst) {
+        if (dst != rank_) post(detail::cat(prefix, rank_, "/", dst), piece(dst), /*reader_deletes=*/true);
+      }
+      at::Tensor sum = out.narrow(0, offset, len);
+      const at::Tensor mine = piece(rank_);
+      for (int64_t src = 0; src < world_; ++src) {
+        const at::Tensor part = src == rank_ ? mine : fetch(detail::cat(prefix, src, "/", rank_), mine, true);
+        if (src == 0) {
+          sum.copy_(part);
+        } else {
+          sum.add_(part);
+        }
+      }
+      finish(prefix);
+      offset += len;
+    } while (offset < chunk);
+    return out;
   }
 
   void all_gather(at::Tensor& input, std::vector<at::Tensor>& outputs) override {
     const std::string prefix = begin();
     post(prefix + std::to_string(rank_), input);
-    for (int64_t r = 0; r < world_; ++r) outputs[r].copy_(fetch(prefix + std::to_string(r), outputs[r]));
+    for (int64_t r = 0; r < world_; ++r) {
+      if (r == rank_) {
+        outputs[r].copy_(input);
+      } else {
+        outputs[r].copy_(fetch(prefix + std::to_string(r), outputs[r]));
+      }
+    }
     finish(prefix);
   }
 
   void barrier() override { finish(begin()); }
 
  private:
+  using Clock = std::chrono::steady_clock;
   // The store's libuv server refuses values above 8 MiB: larger buffers travel in pieces.
   static constexpr size_t kPieceBytes = 4 << 20;
+  static constexpr std::chrono::milliseconds kHeartbeat{250};
+  static constexpr std::chrono::milliseconds kLivenessPoll{250};
+
+  struct Peer {
+    int64_t beats;           // the last heartbeat count seen
+    Clock::time_point seen;  // when it last changed
+  };
+
+  static std::string alive_key(int64_t r) { return detail::cat("trig/alive/", r); }
+  static std::string done_key(int64_t r) { return detail::cat("trig/done/", r); }
+
+  void beat() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    while (!wake_.wait_for(lock, kHeartbeat, [this] { return stopping_; })) {
+      try {
+        heartbeat_store_->add(alive_key(rank_), 1);
+      } catch (const std::exception&) {
+        return;  // the server is gone; the main thread's next store call reports it
+      }
+    }
+  }
 
   // Starts a collective. Every rank has passed the previous collective's barrier, so all its reads are
   // done: each rank removes what it posted for it, and rank 0 the barrier keys of the one before
@@ -294,7 +399,9 @@ class StoreBackend final : public Communicator::Backend {
 
   static size_t pieces(size_t bytes) { return std::max<size_t>(1, (bytes + kPieceBytes - 1) / kPieceBytes); }
 
-  void post(const std::string& key, const at::Tensor& t) {
+  // reader_deletes: one reader, which removes each piece once read (fetch(..., true)); otherwise this
+  // rank removes it at its next collective.
+  void post(const std::string& key, const at::Tensor& t, bool reader_deletes = false) {
     const at::Tensor c = t.contiguous();
     const auto* data = static_cast<const uint8_t*>(c.data_ptr());
     const size_t bytes = c.nbytes();
@@ -302,29 +409,67 @@ class StoreBackend final : public Communicator::Backend {
       const size_t begin = i * kPieceBytes, end = std::min(bytes, begin + kPieceBytes);
       const std::string name = detail::cat(key, "#", i);
       store_->set(name, std::vector<uint8_t>(data + begin, data + end));
-      posted_.push_back(name);
+      if (!reader_deletes) posted_.push_back(name);
     }
   }
 
-  // The value under `key` as a tensor shaped like `like`; get() blocks until it is set or the store's
-  // timeout passes.
-  at::Tensor fetch(const std::string& key, const at::Tensor& like) {
+  // The value under `key` as a tensor shaped like `like`, once a peer has set it.
+  at::Tensor fetch(const std::string& key, const at::Tensor& like, bool erase = false) {
     at::Tensor t = at::empty(like.sizes(), like.options().device(c10::kCPU));
     auto* data = static_cast<uint8_t*>(t.data_ptr());
     const size_t bytes = t.nbytes();
     for (size_t i = 0; i < pieces(bytes); ++i) {
       const size_t begin = i * kPieceBytes, expected = std::min(bytes, begin + kPieceBytes) - begin;
-      const std::vector<uint8_t> piece = store_->get(detail::cat(key, "#", i));
+      const std::string name = detail::cat(key, "#", i);
+      wait_for(name);
+      const std::vector<uint8_t> piece = store_->get(name);
       TORCH_CHECK(piece.size() == expected, "store backend: ", key, " piece ", i, " holds ", piece.size(),
                   " bytes, expected ", expected, " (ranks disagree on the collective's shape)");
       if (expected > 0) std::memcpy(data + begin, piece.data(), expected);
+      if (erase) store_->deleteKey(name);
     }
     return t;
   }
 
-  // Every collective ends in a barrier: the last rank to arrive sets "all", the others wait for it
-  // (within the store's timeout). Rank 0 serves the store, so it leaves last: once a rank has left, it
-  // needs the store no more for this collective, and rank 0 may exit.
+  // Blocks until `key` exists: polls it (backing off from 20 µs to 2 ms) and, every kLivenessPoll, the
+  // peers' heartbeats. Throws naming a dead peer, or the timeout.
+  void wait_for(const std::string& key) {
+    const auto start = Clock::now();
+    auto next_check = start + kLivenessPoll;
+    std::chrono::microseconds pause(20);
+    while (!store_->check({key})) {
+      const auto now = Clock::now();
+      TORCH_CHECK(now - start < timeout_, "store backend: waited ", timeout_.count(), " ms for ", key,
+                  " (train.distributed.timeout_s); every peer is alive but one has stopped calling collectives");
+      if (now >= next_check) {
+        check_peers(key);
+        next_check = now + kLivenessPoll;
+      }
+      std::this_thread::sleep_for(pause);
+      pause = std::min(pause * 2, std::chrono::microseconds(2000));
+    }
+  }
+
+  void check_peers(const std::string& key) {
+    const auto now = Clock::now();
+    for (int64_t r = 0; r < world_; ++r) {
+      if (r == rank_) continue;
+      Peer& peer = peers_[static_cast<size_t>(r)];
+      const int64_t beats = store_->add(alive_key(r), 0);
+      if (beats != peer.beats) {
+        peer = Peer{beats, now};
+        continue;
+      }
+      if (now - peer.seen < liveness_ || store_->check({done_key(r)}) || store_->check({key})) continue;
+      TORCH_CHECK(false, "store backend: rank ", r, " has died (no heartbeat for ",
+                  std::chrono::duration_cast<std::chrono::milliseconds>(now - peer.seen).count(),
+                  " ms) while this rank waited for ", key);
+    }
+  }
+
+  // Every collective ends in a barrier: the last rank to arrive sets "all", the others wait for it.
+  // Rank 0 serves the store, so it leaves last: once a rank has left, it needs the store no more for
+  // this collective, and rank 0 may exit.
   void finish(const std::string& prefix) {
     const std::string arrived = prefix + "arrived", all = prefix + "all", left = prefix + "left",
                       left_all = prefix + "left_all";
@@ -332,21 +477,28 @@ class StoreBackend final : public Communicator::Backend {
     if (store_->add(arrived, 1) == world_) {
       store_->set(all, std::vector<uint8_t>{1});
     } else {
-      store_->wait({all});
+      wait_for(all);
     }
     if (store_->add(left, 1) == world_) {
       store_->set(left_all, std::vector<uint8_t>{1});
     } else if (rank_ == 0) {
-      store_->wait({left_all});
+      wait_for(left_all);
     }
   }
 
   c10::intrusive_ptr<c10d::Store> store_;
+  c10::intrusive_ptr<c10d::Store> heartbeat_store_;  // the heartbeat thread's own connection
   int64_t rank_ = 0;
   int64_t world_ = 1;
+  std::chrono::milliseconds timeout_, liveness_;
   int64_t seq_ = 0;
   std::vector<std::string> posted_;                             // this collective's values
   std::vector<std::string> barrier_keys_, old_barrier_keys_;    // the last two collectives' barriers
+  std::vector<Peer> peers_;
+  std::thread heartbeat_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  bool stopping_ = false;
 };
 #endif
 
@@ -360,8 +512,16 @@ std::string describe(const std::exception& e) {
 }
 
 std::unique_ptr<Communicator::Backend> make_backend(const DistributedEnv& env, c10::Device device,
-                                                    std::chrono::milliseconds timeout) {
+                                                    std::chrono::milliseconds timeout,
+                                                    std::chrono::milliseconds liveness) {
   const std::string where = detail::cat("rank ", env.rank, " of ", env.world_size);
+#ifndef TRIG_WITH_C10D_NCCL
+  // Staging CUDA gradients through the CPU would run, slowly and quietly: a CUDA job needs NCCL.
+  TRIG_CHECK(!device.is_cuda(), "", "distributed", where, " on ", device.str(),
+             ": this build has no ProcessGroupNCCL (nccl.h was not found at configure time; see "
+             "docs/distributed.md, \"NCCL\"), and multi-process CUDA training needs it; rebuild with the "
+             "venv's nvidia-nccl package present, or train on --device cpu");
+#endif
   const std::string at_addr = detail::cat(env.master_addr, ":", env.master_port);
 
   // c10d 1.13 stops retrying a refused connection (rank 0 not listening yet) about a second before its
@@ -432,7 +592,7 @@ std::unique_ptr<Communicator::Backend> make_backend(const DistributedEnv& env, c
                                                              static_cast<int>(env.world_size), opts);
     return std::make_unique<GlooBackend>(store, group, c10::Device(c10::kCPU), timeout);
 #else
-    return std::make_unique<StoreBackend>(store, env.rank, env.world_size);
+    return std::make_unique<StoreBackend>(store, env, timeout, liveness);
 #endif
   } catch (const std::exception& e) {
     TRIG_FAIL("", "rendezvous", where, ": could not connect the process group through ", at_addr, " within ",
@@ -454,6 +614,30 @@ void check_defined(const std::vector<at::Tensor>& tensors, const char* op) {
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------------
+// NCCL versions
+
+namespace {
+// NCCL encodes 2.x versions as major*10000 + minor*100 + patch (nccl.h, NCCL_VERSION).
+std::string nccl_version_text(int code) {
+  return detail::cat(code / 10000, ".", (code % 10000) / 100, ".", code % 100);
+}
+}  // namespace
+
+NcclVersions nccl_versions() {
+  NcclVersions v;
+#ifdef TRIG_WITH_C10D_NCCL
+  v.header = nccl_version_text(NCCL_VERSION_CODE);
+#endif
+  // libtorch_cuda links libnccl: where it is loaded, its symbol is in the global scope.
+  using GetVersion = int (*)(int*);
+  if (auto* get = reinterpret_cast<GetVersion>(dlsym(RTLD_DEFAULT, "ncclGetVersion"))) {
+    int code = 0;
+    if (get(&code) == 0 && code > 0) v.runtime = nccl_version_text(code);
+  }
+  return v;
+}
+
+// ---------------------------------------------------------------------------------------------------
 // Communicator
 
 Communicator::Communicator(int64_t rank, int64_t world_size, c10::Device device, std::chrono::milliseconds timeout)
@@ -462,16 +646,18 @@ Communicator::Communicator(int64_t rank, int64_t world_size, c10::Device device,
 Communicator::~Communicator() = default;
 
 std::shared_ptr<Communicator> Communicator::create(const DistributedEnv& env, c10::Device device,
-                                                   std::chrono::milliseconds timeout, bool backend_for_one_rank) {
+                                                   std::chrono::milliseconds timeout, bool backend_for_one_rank,
+                                                   std::chrono::milliseconds liveness) {
   TRIG_CHECK(env.world_size >= 1, "", "WORLD_SIZE", "must be >= 1, got ", env.world_size);
   TRIG_CHECK(env.rank >= 0 && env.rank < env.world_size, "", "RANK", env.rank, " is not in [0, ", env.world_size,
              ")");
   TRIG_CHECK(env.master_port >= 1 && env.master_port <= 65535, "", "MASTER_PORT", "must be in [1, 65535], got ",
              env.master_port);
   TRIG_CHECK(timeout.count() > 0, "", "timeout", "must be > 0 ms, got ", timeout.count());
+  TRIG_CHECK(liveness.count() > 0, "", "liveness", "must be > 0 ms, got ", liveness.count());
   TRIG_CHECK(device.is_cpu() || device.is_cuda(), "", "device", device.str(), " is not supported (cpu or cuda)");
   std::shared_ptr<Communicator> comm(new Communicator(env.rank, env.world_size, device, timeout));
-  if (env.world_size > 1 || backend_for_one_rank) comm->backend_ = make_backend(env, device, timeout);
+  if (env.world_size > 1 || backend_for_one_rank) comm->backend_ = make_backend(env, device, timeout, liveness);
   return comm;
 }
 
@@ -592,7 +778,7 @@ void Communicator::all_reduce_sum(at::Tensor& tensor) {
   bytes_ += static_cast<int64_t>(tensor.nbytes());
 }
 
-at::Tensor Communicator::reduce_scatter_mean(const at::Tensor& flat) {
+at::Tensor Communicator::reduce_scatter_mean(const at::Tensor& flat, int64_t bucket_bytes) {
   TORCH_CHECK(flat.defined() && flat.dim() == 1, "reduce_scatter_mean: needs a 1-D tensor, got ",
               flat.defined() ? flat.sizes() : at::IntArrayRef{});
   TORCH_CHECK(flat.numel() % world_size_ == 0, "reduce_scatter_mean: numel ", flat.numel(),
@@ -602,7 +788,8 @@ at::Tensor Communicator::reduce_scatter_mean(const at::Tensor& flat) {
   if (!backend_) return flat.clone();
   at::Tensor input = flat.to(backend_->device()).contiguous();
   at::Tensor shard;
-  run("reduce_scatter_mean", [&] { shard = backend_->reduce_scatter_sum(input); });
+  TORCH_CHECK(bucket_bytes > 0, "reduce_scatter_mean: bucket_bytes must be > 0, got ", bucket_bytes);
+  run("reduce_scatter_mean", [&] { shard = backend_->reduce_scatter_sum(input, bucket_bytes); });
   shard.div_(static_cast<double>(world_size_));
   bytes_ += static_cast<int64_t>(flat.nbytes()) / world_size_ * (world_size_ - 1);
   return shard.to(flat.device());

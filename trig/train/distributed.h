@@ -34,20 +34,32 @@ struct DistributedEnv {
   static DistributedEnv from_variables(const std::map<std::string, std::string>& vars);
 };
 
+// NCCL as compiled and as loaded: header = NCCL_VERSION_CODE of the nccl.h this build was compiled
+// against ("" when built without NCCL), runtime = ncclGetVersion() of the libnccl in this process (""
+// when none is loaded, e.g. a CPU LibTorch). Both as "2.27.7".
+struct NcclVersions {
+  std::string header, runtime;
+};
+NcclVersions nccl_versions();
+
 class Communicator {
  public:
   // world_size 1: no store, no process group; every collective is a local identity (and sends nothing).
-  // Otherwise a TCPStore at master_addr:master_port and ProcessGroupGloo, or ProcessGroupNCCL when
-  // `device` is CUDA and the build has it (tensors on another device are staged through the backend's
-  // device). `timeout` bounds each set-up phase (all ranks reaching the store; connecting the process
+  // Otherwise a TCPStore at master_addr:master_port and ProcessGroupGloo (CPU; the store backend where
+  // the build has no gloo headers), or ProcessGroupNCCL when `device` is CUDA (tensors on another
+  // device are staged through the backend's device). `timeout` bounds each set-up phase (all ranks reaching the store; connecting the process
   // group) and every collective: a missing rank makes create() throw trig::Error("rendezvous"), and a
   // peer that dies or stops calling makes the collective throw trig::Error naming the operation and this
   // rank, instead of hanging. After such a failure the communicator is unusable; later calls throw at
   // once. Not thread-safe: one thread issues the collectives.
   // backend_for_one_rank: connect a store and process group even for world_size 1 (checks of the
   // backend itself, e.g. NCCL on one GPU: trig_bench allreduce).
+  // liveness (the store backend): a peer whose heartbeat has stopped for this long is dead, and a
+  // collective waiting on it throws naming that rank without waiting for `timeout`.
+  // A CUDA device in a build without ProcessGroupNCCL is an error, not a fall-back through the CPU.
   static std::shared_ptr<Communicator> create(const DistributedEnv& env, c10::Device device,
-                                              std::chrono::milliseconds timeout, bool backend_for_one_rank = false);
+                                              std::chrono::milliseconds timeout, bool backend_for_one_rank = false,
+                                              std::chrono::milliseconds liveness = std::chrono::seconds(5));
   ~Communicator();
   Communicator(const Communicator&) = delete;
   Communicator& operator=(const Communicator&) = delete;
@@ -68,8 +80,9 @@ class Communicator {
   void all_reduce_sum(at::Tensor& tensor);
 
   // ZeRO-1 building blocks on one flat 1-D tensor whose numel is divisible by world_size.
-  // Returns (a new tensor) the mean over ranks of flat.chunk(world_size)[rank()].
-  at::Tensor reduce_scatter_mean(const at::Tensor& flat);
+  // Returns (a new tensor) the mean over ranks of flat.chunk(world_size)[rank()]. The store backend
+  // moves it in rounds of about bucket_bytes (its server never holds the whole flat tensor W times).
+  at::Tensor reduce_scatter_mean(const at::Tensor& flat, int64_t bucket_bytes = 25 << 20);
   // Returns (a new tensor) every rank's `shard` concatenated along dim 0 in rank order; all ranks pass
   // the same shape and dtype.
   at::Tensor all_gather(const at::Tensor& shard);

@@ -62,6 +62,7 @@ std::string format_duration(double seconds) {
 void DistributedOptions::check() const {
   TRIG_CHECK(bucket_mb >= 1, "", "bucket_mb", "must be >= 1");
   TRIG_CHECK(timeout_s > 0, "", "timeout_s", "must be > 0");
+  TRIG_CHECK(liveness_s >= 0.5, "", "liveness_s", "must be >= 0.5 (the heartbeat beats every 0.25 s), got ", liveness_s);
 }
 
 void TrainOptions::check() const {
@@ -349,7 +350,7 @@ double Trainer::synchronise_and_clip_gradients() {
   // ZeRO-1: reduce-scatter the flat gradient; this rank keeps the mean of its shard only.
   auto flat = at::zeros({shard_length_ * comm_->world_size()}, grads.front().options());
   for (size_t i = 0; i < grads.size(); ++i) flat.narrow(0, offsets_[i], grads[i].numel()).copy_(grads[i].view({-1}));
-  const auto shard = comm_->reduce_scatter_mean(flat);
+  const auto shard = comm_->reduce_scatter_mean(flat, options_.distributed.bucket_mb << 20);
   const int64_t lo = comm_->rank() * shard_length_;
   const auto& slices = optimizer_->slices();
   for (size_t k = 0; k < slices.size(); ++k) {
@@ -390,7 +391,7 @@ std::map<std::string, double> Trainer::validate() {
   auto loader = data::make_evaluation_loader(*val_options_);
   int64_t count = 0;
   std::vector<std::map<std::string, double>> per_clip;
-  std::vector<double> pair_errors;
+  std::vector<double> pair_errors, all_pair_errors;  // camera 0 (the protocol's ego poses), every camera
   while (options_.val_clips == 0 || count < options_.val_clips) {
     auto clip = loader->next();
     if (!clip) break;
@@ -399,9 +400,10 @@ std::map<std::string, double> Trainer::validate() {
     const auto batch = data::collate({*clip});
     forward_loss(batch, terms, 1, &out);
     // The paper's depth and pose metrics on the metric outputs (no alignment), per clip: Abs Rel and
-    // δ<1.25 on camera depth with ground truth; AUC@30 over the frame pairs of every camera's stream
-    // (the protocol's ego-pose pairs, pooled over the C streams: a 2-frame clip has one pair per camera,
-    // and an AUC from the front camera alone of a few clips jumps in steps of 1/pairs).
+    // δ<1.25 on camera depth with ground truth; AUC@30 over the frame pairs of camera 0's stream — the
+    // ego poses trig_eval scores (protocol.cpp: ego_from_cam[0]·cam_from_ref[t][0]; a fixed left factor
+    // leaves relative-pose errors unchanged) — as val_auc30, and pooled over all C streams as
+    // val_auc30_all_cameras (C times the pairs: steadier on few clips, but not the protocol's number).
     const int64_t s = clip->frames() * clip->cameras(), h = clip->images.size(3), w = clip->images.size(4);
     if (out.depth.defined()) {
       const auto gt = batch.depth.reshape({s, h, w}).to(at::kFloat);
@@ -417,7 +419,8 @@ std::map<std::string, double> Trainer::validate() {
         std::vector<int64_t> stream;
         for (int64_t f = 0; f < clip->frames(); ++f) stream.push_back(f * clip->cameras() + c);
         const auto errors = eval::relative_pose_errors(pred, gt, stream).max_deg();
-        pair_errors.insert(pair_errors.end(), errors.begin(), errors.end());
+        all_pair_errors.insert(all_pair_errors.end(), errors.begin(), errors.end());
+        if (c == 0) pair_errors.insert(pair_errors.end(), errors.begin(), errors.end());
       }
     }
     per_clip.push_back(std::move(terms));
@@ -430,6 +433,8 @@ std::map<std::string, double> Trainer::validate() {
     sums["val_pose_pairs"] = static_cast<double>(pair_errors.size());
     std::nth_element(pair_errors.begin(), pair_errors.begin() + pair_errors.size() / 2, pair_errors.end());
     sums["val_pose_median_deg"] = pair_errors[pair_errors.size() / 2];
+    sums["val_auc30_all_cameras"] = eval::pose_auc(all_pair_errors, 30);
+    sums["val_pose_pairs_all_cameras"] = static_cast<double>(all_pair_errors.size());
   }
   model_->train();
   return sums;
@@ -483,7 +488,7 @@ RunResult Trainer::run() {
   if (val_options_ && options_.val_every > 0) {
     for (const auto& n : loss_term_names()) columns.push_back("val_" + n);
     if (model_options_.dpt.depth) columns.insert(columns.end(), {"val_abs_rel", "val_delta_1.25"});
-    if (model_options_.camera_head.enabled) columns.insert(columns.end(), {"val_auc30", "val_pose_pairs", "val_pose_median_deg"});
+    if (model_options_.camera_head.enabled) columns.insert(columns.end(), {"val_auc30", "val_pose_pairs", "val_pose_median_deg", "val_auc30_all_cameras", "val_pose_pairs_all_cameras"});
   }
   std::unique_ptr<CsvLog> csv;
   std::unique_ptr<TensorBoardWriter> tb;

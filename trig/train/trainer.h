@@ -33,12 +33,14 @@ namespace trig::train {
 struct DistributedOptions {
   bool zero1 = false;         // shard the AdamW state across ranks (DeepSpeed ZeRO stage 1)
   int64_t bucket_mb = 25;     // gradient all-reduce bucket size
-  double timeout_s = 300;     // a collective waiting longer than this fails (a dead peer)
+  double timeout_s = 300;     // a collective waiting longer than this fails (a peer alive but stuck)
+  double liveness_s = 5;      // store backend: a peer without a heartbeat for this long is dead
   template <class V>
   void visit(V&& v) {
     v("zero1", zero1);
     v("bucket_mb", bucket_mb);
     v("timeout_s", timeout_s);
+    v("liveness_s", liveness_s);
   }
   void check() const;
 };

@@ -648,7 +648,7 @@ class WaymoScene final : public Scene {
     // Undistorted as decoded, 8-bit interleaved BGR (remapping bytes is several times faster than
     // remapping float planes).
     const std::string_view jpeg = frames_[frame].jpeg[camera];
-    io::check_image_header(std::string(jpeg.substr(0, std::min<size_t>(jpeg.size(), 64 * 1024))), what);
+    io::check_image_header(jpeg, what);
     cv::Mat bgr;
     try {
       StageTimer timer(Stage::kDecode);

@@ -155,12 +155,13 @@ TEST(Sampler, LoadClipResizesEveryViewAndKeepsPoses) {
   const auto batch = collate({clip, clip});
   EXPECT_EQ(batch.images.sizes(), (at::IntArrayRef{2, 3, 2, 3, 56, 112}));
   EXPECT_EQ(batch.cam_from_ref.sizes(), (at::IntArrayRef{2, 3, 2, 4, 4}));
-  // Its rig has a baseline: it passes the rig check; the same clip with both cameras at one centre
-  // (invalid poses replaced by the identity) is refused, naming the scene.
-  EXPECT_NO_THROW(check_rig(clip));
-  auto degenerate = clip;
-  degenerate.ego_from_cam = at::eye(4, clip.ego_from_cam.options()).expand_as(clip.ego_from_cam).clone();
-  test::expect_error([&] { check_rig(degenerate); }, "degenerate rig", "unit/s");
+  // The rig check: this unit scene's two cameras share one centre (as invalid poses replaced by the
+  // identity would), which is refused naming the scene; 1.5 m apart, the clip passes.
+  test::expect_error([&] { check_rig(clip); }, "unit/s", "degenerate rig");
+  auto rig = clip;
+  rig.ego_from_cam = clip.ego_from_cam.clone();
+  rig.ego_from_cam[1][0][3] += 1.5;
+  EXPECT_NO_THROW(check_rig(rig));
   // A broken file names the view it belongs to.
   std::filesystem::remove(dir / "s" / "images/CAM_BACK/000004.png");
   test::expect_error([&] { load_clip(*scene, ref, r); }, "000004.png", "unit/s/frame 4/CAM_BACK");

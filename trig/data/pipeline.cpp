@@ -36,28 +36,6 @@ std::vector<std::vector<ScenePtr>> open_datasets(const DataOptions& options) {
   return out;
 }
 
-std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first, int64_t rank, int64_t world_size) {
-  TRIG_CHECK(world_size >= 1 && rank >= 0 && rank < world_size, "", "rank", "rank ", rank, " outside a world of ", world_size);
-  auto datasets = open_datasets(options);
-  std::vector<double> weights;
-  for (const auto& d : options.datasets) weights.push_back(d.weight);
-  auto sampler = std::make_shared<MixtureSampler>(datasets, weights, options.clip, static_cast<uint64_t>(options.seed));
-  const auto resize = options.resize;
-  const auto jitter = options.jitter;
-  const auto seed = static_cast<uint64_t>(options.seed);
-  auto produce = [sampler, resize, jitter, seed, rank, world_size](int64_t j) {
-    const int64_t k = j * world_size + rank;
-    const auto ref = sampler->sample(k);
-    auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, resize);
-    check_rig(clip);
-    if (jitter.probability > 0) {
-      clip.images = color_jitter(clip.images, jitter, at::make_generator<at::CPUGeneratorImpl>(mix_seed(seed, k, 3)));
-    }
-    return clip;
-  };
-  return std::make_unique<ClipLoader>(produce, -1, options.loader, first);
-}
-
 void check_rig(const Clip& clip) {
   if (clip.cameras() < 2) return;
   try {
@@ -67,6 +45,29 @@ void check_rig(const Clip& clip) {
               " (frames ", clip.frame_indices.empty() ? -1 : clip.frame_indices.front(), "...; loader.skip_bad_samples "
               "drops such clips with a warning)");
   }
+}
+
+std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first, int64_t rank, int64_t world_size,
+                                                 bool check_rig) {
+  TRIG_CHECK(world_size >= 1 && rank >= 0 && rank < world_size, "", "rank", "rank ", rank, " outside a world of ", world_size);
+  auto datasets = open_datasets(options);
+  std::vector<double> weights;
+  for (const auto& d : options.datasets) weights.push_back(d.weight);
+  auto sampler = std::make_shared<MixtureSampler>(datasets, weights, options.clip, static_cast<uint64_t>(options.seed));
+  const auto resize = options.resize;
+  const auto jitter = options.jitter;
+  const auto seed = static_cast<uint64_t>(options.seed);
+  auto produce = [sampler, resize, jitter, seed, rank, world_size, check_rig](int64_t j) {
+    const int64_t k = j * world_size + rank;
+    const auto ref = sampler->sample(k);
+    auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, resize);
+    if (check_rig) data::check_rig(clip);
+    if (jitter.probability > 0) {
+      clip.images = color_jitter(clip.images, jitter, at::make_generator<at::CPUGeneratorImpl>(mix_seed(seed, k, 3)));
+    }
+    return clip;
+  };
+  return std::make_unique<ClipLoader>(produce, -1, options.loader, first);
 }
 
 std::unique_ptr<ClipLoader> make_evaluation_loader(const DataOptions& options) {

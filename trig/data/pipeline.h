@@ -62,15 +62,16 @@ std::vector<std::vector<ScenePtr>> open_datasets(const DataOptions& options);
 
 // Throws trig::Error naming the clip's dataset/scene when its rig has no metric scale (cameras 1..C−1
 // at frame 0 within 1 mm of camera 0 on average: coincident centres or invalid poses;
-// geometry::rig_scale). The training stream checks every clip, so loader.skip_bad_samples drops such
-// clips with a warning instead of training on targets scaled by ~1000.
+// geometry::rig_scale). A training stream made with check_rig checks every clip (the trainer asks
+// for it when its targets use the rig scale), so loader.skip_bad_samples drops such clips with a
+// warning instead of the step failing on them.
 void check_rig(const Clip& clip);
 
 // The endless training stream: sample k = load_clip(sampler.sample(k)) with colour jitter seeded by
 // (seed, k). With several ranks, rank r reads the disjoint shard k = j·world_size + r (j = 0, 1, …),
 // so that the ranks together read exactly the single-process stream. `first` is the first j (resume).
 std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first = 0, int64_t rank = 0,
-                                                 int64_t world_size = 1);
+                                                 int64_t world_size = 1, bool check_rig = false);
 
 // Every clip of every dataset once, in order (non-overlapping by default), for evaluation.
 std::unique_ptr<ClipLoader> make_evaluation_loader(const DataOptions& options);

@@ -481,7 +481,10 @@ RunResult Trainer::run() {
   const int64_t per_rank = options_.batch_size / world;
   const int64_t per_step = options_.batch_size * options_.accumulation;
   const int64_t rank = comm_ ? comm_->rank() : 0;
-  auto loader = data::make_training_loader(data_options_, state_.samples / world, rank, world);
+  // Rig-scaled targets need a rig baseline: a clip without one is an error (skipped with
+  // data.loader.skip_bad_samples) before it reaches a step.
+  auto loader = data::make_training_loader(data_options_, state_.samples / world, rank, world,
+                                           model_options_.prior.scale == "rig");
 
   std::vector<std::string> columns = loss_term_names();
   columns.insert(columns.end(), {"lr", "grad_norm", "skipped", "step_seconds", "clips_per_second"});

@@ -403,6 +403,24 @@ TEST(CommunicatorTwoRanks, SilentPeerTimesOut) {
   EXPECT_LT(seconds, 1.5 + 2.0) << message;  // ... but not much past the 1.5 s timeout
 }
 
+// A CUDA job on a build without ProcessGroupNCCL is refused before any rendezvous, naming the cause,
+// instead of staging every gradient through the CPU (LibTorch 1.13 CPU builds test this in CI).
+TEST(Communicator, CudaWithoutNcclIsAnErrorNotAFallback) {
+  if (!nccl_versions().header.empty()) GTEST_SKIP() << "this build has ProcessGroupNCCL (nccl.h " << nccl_versions().header << ")";
+  DistributedEnv env;
+  env.rank = 0;
+  env.world_size = 2;
+  env.master_port = test::free_port();
+  const auto start = Clock::now();
+  try {
+    Communicator::create(env, c10::Device(c10::kCUDA, 0), milliseconds(60000));
+    ADD_FAILURE() << "a CUDA communicator was created without NCCL";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no ProcessGroupNCCL"), std::string::npos) << e.what();
+  }
+  EXPECT_LT(seconds_since(start), 1.0) << "refused before the rendezvous, not after its timeout";
+}
+
 // A missing peer at start-up: create() fails after the timeout instead of waiting forever.
 TEST(CommunicatorTwoRanks, MissingPeerFailsTheRendezvous) {
   for (int rank : {0, 1}) {

@@ -23,7 +23,9 @@ if(TRIG_USE_CCACHE)
   if(CCACHE_PROGRAM)
     # base_dir: paths inside the checkout enter the cache key relative to it, so a second clone of
     # the project (CI's) reuses what this one compiled.
-    set(CMAKE_CXX_COMPILER_LAUNCHER env "CCACHE_BASEDIR=${CMAKE_CURRENT_SOURCE_DIR}" "${CCACHE_PROGRAM}")
+    # sloppiness: what ccache needs to cache files compiled with the precompiled header (TRIG_PCH).
+    set(CMAKE_CXX_COMPILER_LAUNCHER env "CCACHE_BASEDIR=${CMAKE_CURRENT_SOURCE_DIR}"
+        "CCACHE_SLOPPINESS=pch_defines,time_macros,include_file_mtime,include_file_ctime" "${CCACHE_PROGRAM}")
     message(STATUS "trig: using ccache (${CCACHE_PROGRAM})")
   endif()
 endif()
@@ -38,6 +40,7 @@ if(TRIG_FUZZ)
 endif()
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+include(cmake/trig_pch.cmake)
 
 # --- LibTorch --------------------------------------------------------------------------------------
 # TRIG_LIBTORCH picks the LibTorch (docs/libtorch.md):

@@ -10,6 +10,7 @@ function(trig_add_test_binary name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} trig_test_support GTest::gtest GTest::gtest_main)
+  trig_use_pch(${name})
   gtest_discover_tests(${name}
     DISCOVERY_TIMEOUT 120
     PROPERTIES ENVIRONMENT "TRIG_SHARED_DIR=${TRIG_SHARED_DIR}"

@@ -12,7 +12,8 @@ OUT=${TRIG_DEMO_OUT:-demo_out}
 T=$BUILD_DIR/tools
 
 cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Release
-cmake --build "$BUILD_DIR" -j2
+# Only the tools this job runs: the test binaries (the README's second command) build on their own.
+cmake --build "$BUILD_DIR" -j2 --target trig_info trig_synth trig_bench trig_train_tool trig_export trig_infer_tool trig_eval_tool
 mkdir -p "$OUT"
 "$T/trig_info" | tee "$OUT/environment.txt"
 echo "demo: rendering 2 synthetic scenes (6 cameras x 8 frames at 518x294)"

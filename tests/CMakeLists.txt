@@ -2,6 +2,7 @@ add_library(trig_test_support STATIC support/shared_data.cpp support/process.cpp
 target_include_directories(trig_test_support PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(trig_test_support PUBLIC trig_core GTest::gtest)
 target_compile_definitions(trig_test_support PRIVATE TRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+trig_use_pch(trig_test_support)
 
 trig_add_test_binary(trig_core_tests
   SOURCES core/error_test.cpp core/config_test.cpp core/runtime_test.cpp core/utf8_test.cpp

@@ -20,6 +20,7 @@
 #include <filesystem>
 #include <map>
 #include <regex>
+#include <set>
 
 #include "tools/common/cli.h"
 #include "tools/common/progress.h"
@@ -40,6 +41,12 @@ using namespace trig;
 namespace {
 
 using tools::Progress;
+
+// The data set a benchmark scored, as its scenes name it ("synthetic", "nuscenes", ...), so that the
+// report names the right ground truth; the reader type when the scenes disagree.
+std::string dataset_name(const std::set<std::string>& scene_datasets, const std::string& reader_type) {
+  return scene_datasets.size() == 1 && !scene_datasets.begin()->empty() ? *scene_datasets.begin() : reader_type;
+}
 
 fs::path benchmark_file(const std::string& name) {
   if (fs::is_regular_file(name)) return name;
@@ -174,6 +181,7 @@ int main(int argc, char** argv) {
       if (max_clips > 0 && static_cast<int64_t>(items.size()) > max_clips) items.resize(max_clips);
       Progress bar(options.benchmark, static_cast<int64_t>(items.size()));
       std::vector<eval::ClipResult> clips;
+      std::set<std::string> datasets;
       int64_t views = 0;
       for (size_t i = 0; i < items.size(); ++i) {
         const auto& it = items[i];
@@ -181,6 +189,7 @@ int main(int argc, char** argv) {
         TRIG_CHECK(sc != by_name.end(), it.file.string(), "scene", "no ground-truth scene '", it.scene, "' under ", data_root);
         const auto pred = infer::read_prediction(it.file);
         const auto& scene = *sc->second;
+        datasets.insert(scene.info().dataset);
         data::ClipRef ref;
         ref.frames.assign(pred.frame_index.data_ptr<int64_t>(), pred.frame_index.data_ptr<int64_t>() + pred.frame_index.numel());
         for (auto f : ref.frames)
@@ -200,7 +209,7 @@ int main(int argc, char** argv) {
         bar.update(static_cast<int64_t>(i + 1), views);
       }
       auto b = eval::aggregate(options.benchmark, clips, options);
-      b.dataset = options.type;
+      b.dataset = dataset_name(datasets, options.type);
       b.seconds = bar.seconds();
       results.push_back(std::move(b));
       report_options = options;
@@ -251,11 +260,13 @@ int main(int argc, char** argv) {
                                 static_cast<int64_t>(refs.size()), lo);
         Progress bar(options.benchmark, static_cast<int64_t>(refs.size()));
         std::vector<eval::ClipResult> clips;
+        std::set<std::string> datasets;
         int64_t views = 0;
         bool warned = false;
         for (size_t k = 0; k < refs.size(); ++k) {
           const auto clip = loader.next();
           TRIG_CHECK(clip.has_value(), "", "loader", "ended early");
+          datasets.insert(clip->dataset);
           const auto prior_mode = !options.use_prior ? infer::PriorMode::kNone
                                   : options.prior_trajectory ? infer::PriorMode::kFull
                                                              : infer::PriorMode::kRig;
@@ -273,7 +284,7 @@ int main(int argc, char** argv) {
           bar.update(static_cast<int64_t>(k + 1), views);
         }
         auto b = eval::aggregate(options.benchmark, clips, options);
-        b.dataset = options.type;
+        b.dataset = dataset_name(datasets, options.type);
         b.seconds = bar.seconds();
         spdlog::info("{}: {} views in {:.1f} s ({:.2f} views/s)", options.benchmark, b.views, b.seconds,
                      b.seconds > 0 ? b.views / b.seconds : 0.0);

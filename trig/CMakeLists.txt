@@ -4,14 +4,17 @@ function(trig_library name)
   add_library(${name} STATIC ${ARG_SOURCES})
   target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR})
   target_link_libraries(${name} PUBLIC ${ARG_PUBLIC_LIBS} PRIVATE ${ARG_PRIVATE_LIBS})
+  trig_use_pch(${name})
 endfunction()
 
 trig_library(trig_core
-  SOURCES core/error.cpp core/log.cpp core/runtime.cpp core/config.cpp core/stage_timer.cpp
+  SOURCES core/error.cpp core/log.cpp core/runtime.cpp core/config.cpp core/profiling.cpp core/record_inputs.cpp
   PUBLIC_LIBS ${TORCH_LIBRARIES} spdlog::spdlog yaml-cpp Threads::Threads)
 target_compile_options(trig_core PUBLIC ${TORCH_CXX_FLAGS})
 # Debian's yaml-cpp config exports the include dir through a variable, not the target.
 target_include_directories(trig_core PUBLIC ${YAML_CPP_INCLUDE_DIR})
+# RecordFunction::inputs() with the release library's layout, in a Debug build too (record_inputs.cpp).
+set_source_files_properties(core/record_inputs.cpp PROPERTIES COMPILE_DEFINITIONS NDEBUG SKIP_PRECOMPILE_HEADERS ON)
 
 trig_library(trig_geometry
   SOURCES geometry/transform.cpp geometry/pose_encoding.cpp geometry/camera.cpp geometry/umeyama.cpp
@@ -24,8 +27,7 @@ target_include_directories(trig_io PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 trig_library(trig_model
   SOURCES model/layers.cpp model/dinov2.cpp model/aggregator.cpp model/pose_prior.cpp model/camera_head.cpp
-          model/dpt_head.cpp model/trig_model.cpp model/weights.cpp model/export.cpp model/part_profiler.cpp
-          model/winograd.cpp
+          model/dpt_head.cpp model/trig_model.cpp model/weights.cpp model/export.cpp model/winograd.cpp
   PUBLIC_LIBS trig_io)
 
 # at::parallel_for is a header template over OpenMP: without OpenMP the Winograd kernel would run on
@@ -37,7 +39,8 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   find_package(OpenMP COMPONENTS CXX)
   if(OpenMP_CXX_FOUND)
     separate_arguments(trig_openmp_flags UNIX_COMMAND "${OpenMP_CXX_FLAGS}")
-    set_source_files_properties(model/winograd.cpp PROPERTIES COMPILE_OPTIONS "${trig_openmp_flags}")
+    # Its own flags (OpenMP defines _OPENMP), so not the shared precompiled header.
+    set_source_files_properties(model/winograd.cpp PROPERTIES COMPILE_OPTIONS "${trig_openmp_flags}" SKIP_PRECOMPILE_HEADERS ON)
     file(GLOB trig_torch_gomp "${TORCH_INSTALL_PREFIX}/lib/libgomp*.so*")
     if(trig_torch_gomp)
       list(GET trig_torch_gomp 0 trig_torch_gomp)

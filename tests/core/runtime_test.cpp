@@ -61,9 +61,20 @@ long faults_of_three_rounds() {
 }
 
 // ctest runs each test in its own process, so the heap is glibc's default when this starts.
+#if defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define TRIG_TEST_ASAN 1
+#endif
+#endif
+#if defined(__SANITIZE_ADDRESS__)
+#define TRIG_TEST_ASAN 1
+#endif
+
 TEST(Runtime, KeptFreedMemoryIsReusedWithoutPageFaults) {
 #if !defined(__GLIBC__)
   GTEST_SKIP() << "the heap policy applies to glibc's malloc only";
+#elif defined(TRIG_TEST_ASAN)
+  GTEST_SKIP() << "ASan's allocator replaces glibc's malloc and ignores mallopt: the heap policy cannot apply";
 #else
   constexpr long kPages = 3 * (244l << 20) / 4096;  // the three rounds' tensors
   // The user's own malloc tunables rule.
@@ -95,6 +106,28 @@ TEST(Runtime, KeptFreedMemoryIsReusedWithoutPageFaults) {
                                 << " under glibc's default";
   EXPECT_NE(runtime_summary().find("freed memory kept in the heap"), std::string::npos) << runtime_summary();
 #endif
+}
+
+// The autocast flags are thread-local state that exists without a GPU: a guard must hand back what
+// it found (enabled or not, and the dtype), so that guards nest.
+TEST(Compat, CudaAutocastGuardRestoresThePreviousState) {
+  ASSERT_FALSE(compat::cuda_autocast_enabled());
+  {
+    compat::CudaAutocastGuard outer(true, at::kHalf);
+    EXPECT_TRUE(compat::cuda_autocast_enabled());
+    EXPECT_EQ(compat::cuda_autocast_dtype(), at::kHalf);
+    {
+      compat::CudaAutocastGuard inner(true, at::kBFloat16);
+      EXPECT_EQ(compat::cuda_autocast_dtype(), at::kBFloat16);
+    }
+    EXPECT_TRUE(compat::cuda_autocast_enabled()) << "the inner guard turned the outer one's autocast off";
+    EXPECT_EQ(compat::cuda_autocast_dtype(), at::kHalf);
+    {
+      compat::CudaAutocastGuard off(false);
+      EXPECT_TRUE(compat::cuda_autocast_enabled());  // a disabled guard does nothing
+    }
+  }
+  EXPECT_FALSE(compat::cuda_autocast_enabled());
 }
 
 TEST(Compat, VersionMacroMatchesHeader) {

@@ -58,6 +58,11 @@ TEST(EvalTool, GroundTruthPredictionsScorePerfectlyAndReportsAreWritten) {
     EXPECT_TRUE(std::filesystem::exists(dir / "out" / f)) << f;
   }
   EXPECT_NE(test::read_bytes(dir / "out" / "results.md").find("| Method |"), std::string::npos);
+  // Synthetic scenes have exact depth, not LiDAR: the report says which ground truth it scored.
+  const auto md = test::read_bytes(dir / "out" / "results.md");
+  EXPECT_NE(md.find("exact rendered depth"), std::string::npos) << md;
+  EXPECT_EQ(md.find("LiDAR"), std::string::npos) << md;
+  EXPECT_EQ(results["note"].get<std::string>(), "Ground truth: exact rendered depth (synthetic scenes).");
   // A predictions folder that is not one gives one clear error line and a non-zero exit.
   const std::string bad = std::string(TRIG_TOOLS_DIR) + "/trig_eval --predictions " + (dir / "nowhere").string() +
                           " --data-root " + (dir / "data").string() + " --output " + (dir / "out2").string() +

@@ -18,7 +18,7 @@
 #include "trig/io/safetensors.h"
 #include "trig/model/camera_head.h"
 #include "trig/model/dpt_head.h"
-#include "trig/model/part_profiler.h"
+#include "trig/core/profiling.h"
 
 namespace trig::model {
 namespace {

@@ -4,7 +4,7 @@
 #include "tests/support/shared_data.h"
 #include "trig/core/config.h"
 #include "trig/model/layers.h"
-#include "trig/model/part_profiler.h"
+#include "trig/core/profiling.h"
 #include "trig/model/trig_model.h"
 
 namespace trig::model {

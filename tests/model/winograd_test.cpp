@@ -3,6 +3,7 @@
 // gradients against at::conv2d's, the errors, and the profiler's count.
 
 #include <ATen/ATen.h>
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 
 #include <dlfcn.h>
@@ -10,7 +11,7 @@
 #include <tuple>
 #include <vector>
 
-#include "trig/model/part_profiler.h"
+#include "trig/core/profiling.h"
 #include "trig/model/winograd.h"
 
 namespace trig::model {
@@ -123,10 +124,19 @@ TEST(Winograd, LeavesOpenBlasThreadSettingAsItFoundIt) {
   // waves instead of changing OpenBLAS's process-wide thread count (unsafe while other threads are
   // inside BLAS); the count must be what it was, or every later GEMM of the process would change.
   const auto get = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
-  if (get == nullptr) GTEST_SKIP() << "OpenBLAS is not loaded (LibTorch with MKL)";
-  const int before = get();
-  (void)winograd_conv3x3_forward(at::randn({2, 16, 12, 12}), at::randn({16, 16, 3, 3}), at::randn({16}));
-  EXPECT_EQ(get(), before);
+  const auto set = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
+  if (get == nullptr || set == nullptr) GTEST_SKIP() << "OpenBLAS is not loaded (LibTorch with MKL)";
+  // Two threads on both sides, or the kernel's old toggle (only from 2 threads up) would not show.
+  const int threads = at::get_num_threads(), blas = get();
+  at::set_num_threads(2);
+  set(2);
+  const auto x = at::randn({2, 64, 20, 24}), w = at::randn({32, 64, 3, 3}), b = at::randn({32});
+  const auto y = winograd_conv3x3_forward(x, w, b);
+  EXPECT_EQ(get(), 2);
+  // The waves path (no MKL) computes the same convolution.
+  EXPECT_TRUE(at::allclose(y, at::conv2d(x, w, b, 1, 1), 1e-4, 1e-4));
+  set(blas);
+  at::set_num_threads(threads);
 }
 
 TEST(Winograd, ThePartProfilerCountsItAsTheDirectConvolution) {

@@ -30,6 +30,7 @@
 #include "tests/support/process.h"
 #include "tests/support/shared_data.h"
 #include "trig/core/error.h"
+#include "trig/core/runtime.h"
 #include "trig/train/distributed.h"
 
 extern char** environ;
@@ -354,10 +355,16 @@ TEST(CommunicatorTwoRanks, KilledStoreServerFailsTheSurvivorNotHangs) { expect_s
 // A killed rank with the default 300 s timeout: the survivors notice by liveness (their waits check
 // the peers' heartbeats), not by the timeout, and the error names the dead rank. (Gloo, on 1.13, sees
 // the closed connection at once.)
-TEST(CommunicatorRanks, KilledPeerIsNoticedWithinSecondsNotAtTheTimeout) {
+// The same for a rank that throws (its communicator is destroyed while the exception unwinds: not a
+// clean exit, so it stops beating without marking itself done).
+void expect_dead_peer_noticed(const std::string& scenario) {
   test::ScratchDir dir;
-  const auto out = run_workers("liveness", 3, dir.path(), std::chrono::seconds(60));
-  EXPECT_TRUE(out[2].killed_by(SIGKILL)) << describe(out);
+  const auto out = run_workers(scenario, 3, dir.path(), std::chrono::seconds(60));
+  if (scenario == "liveness") {
+    EXPECT_TRUE(out[2].killed_by(SIGKILL)) << describe(out);
+  } else {
+    EXPECT_FALSE(out[2].exited_ok()) << describe(out);
+  }
   for (int r : {0, 1}) {
     ASSERT_TRUE(out[r].exited_ok()) << describe(out);
     ASSERT_EQ(out[r].result.count("ok"), 1u) << describe(out);
@@ -373,6 +380,10 @@ TEST(CommunicatorRanks, KilledPeerIsNoticedWithinSecondsNotAtTheTimeout) {
   }
 }
 
+TEST(CommunicatorRanks, KilledPeerIsNoticedWithinSecondsNotAtTheTimeout) { expect_dead_peer_noticed("liveness"); }
+
+TEST(CommunicatorRanks, PeerThatThrowsIsNoticedWithinSeconds) { expect_dead_peer_noticed("throws"); }
+
 // 3 and 4 ranks: all-reduce of lengths that do not split evenly, a bucketed reduce-scatter (many
 // rounds) and all-gather. Every rank checks its result against the sum in rank order it computes
 // itself from every rank's seeded data: bit-identical on the store backend (each element is summed
@@ -387,6 +398,35 @@ TEST(CommunicatorRanks, ThreeAndFourRanksAgreeBitForBit) {
       EXPECT_EQ(out[r].result.at("all_reduce_hash"), out[0].result.at("all_reduce_hash")) << "world " << world << ", rank " << r;
     }
   }
+}
+
+TEST(CommunicatorRanks, HundredCollectivesLeaveNoKeysBehind) {
+  test::ScratchDir dir;
+  const auto out = run_workers("cleanup", 3, dir.path(), std::chrono::seconds(120));
+  for (int r = 0; r < 3; ++r) {
+    ASSERT_TRUE(out[r].exited_ok()) << describe(out);
+    ASSERT_EQ(out[r].result.count("ok"), 1u) << describe(out);
+  }
+  const auto keys_10 = std::stoll(out[0].result.at("keys_after_10")), keys_100 = std::stoll(out[0].result.at("keys_after_100"));
+  std::cout << "[ info ] store keys after 10 collectives " << keys_10 << ", after 100 " << keys_100 << "\n";
+  // Peers may already be inside the next collective (a few keys of their own) or have marked
+  // themselves done when rank 0 counts; a leak would leave at least 4 barrier keys per collective.
+  EXPECT_GT(keys_10, 0);
+  EXPECT_LE(keys_100, keys_10 + 10) << "finished collectives left keys in the store";
+  EXPECT_LT(keys_100, 50) << "100 collectives left keys in the store";
+}
+
+TEST(CommunicatorRanks, ZeroOneReduceScatterKeepsTheStoreToAboutOneBucket) {
+  test::ScratchDir dir;
+  const auto out = run_workers("zero_memory", 2, dir.path(), std::chrono::seconds(120));
+  for (int r = 0; r < 2; ++r) {
+    ASSERT_TRUE(out[r].exited_ok()) << describe(out);
+    ASSERT_EQ(out[r].result.count("ok"), 1u) << describe(out);
+  }
+  const double server = std::stod(out[0].result.at("grown_mb")) - std::stod(out[1].result.at("grown_mb"));
+  std::cout << "[ info ] 96 MiB reduce-scatter in 2 MiB rounds: rank 0 grew " << out[0].result.at("grown_mb")
+            << " MB, rank 1 " << out[1].result.at("grown_mb") << " MB\n";
+  EXPECT_LT(server, 48.0) << "the store held more than a few buckets (the whole flat tensor is 96 MiB)";
 }
 
 // A rank that stays alive but never joins the collective: rank 0 gives up after its timeout.
@@ -566,6 +606,62 @@ std::string hash_of(const at::Tensor& t) {
   return std::to_string(h);
 }
 
+// 100 collectives of every kind in a row: the store's key count after them equals the count after
+// the first 10 (each collective deletes its keys), and every result is right.
+void cleanup_scenario(Communicator& comm) {
+  const int64_t r = comm.rank(), world = comm.world_size();
+  int64_t keys_after_10 = -1;
+  for (int i = 0; i < 100; ++i) {
+    switch (i % 5) {
+      case 0: {
+        std::vector<at::Tensor> t{at::full({1 << 20}, static_cast<float>(r + i), at::kFloat)};  // 4 MiB: two pieces with the headers
+        comm.all_reduce_mean(t);
+        const float want = static_cast<float>((world - 1) / 2.0 + i);
+        EXPECT_TRUE(at::equal(t[0], at::full({1 << 20}, want, at::kFloat))) << "collective " << i;
+        break;
+      }
+      case 1: {
+        std::vector<at::Tensor> t{at::full({7}, static_cast<double>(r), at::kDouble)};
+        comm.broadcast(t, i % world);
+        EXPECT_TRUE(at::equal(t[0], at::full({7}, static_cast<double>(i % world), at::kDouble))) << i;
+        break;
+      }
+      case 2: {
+        const auto shard = comm.reduce_scatter_mean(at::ones({world * 1000}), 256);
+        EXPECT_TRUE(at::equal(shard, at::ones({1000}))) << i;
+        break;
+      }
+      case 3: {
+        const auto g = comm.all_gather(at::full({3}, r, at::kLong));
+        EXPECT_EQ(g.sum().item<int64_t>(), 3 * world * (world - 1) / 2) << i;
+        break;
+      }
+      default:
+        comm.barrier();
+    }
+    if (i == 9) keys_after_10 = comm.store_keys();
+  }
+  comm.barrier();
+  const int64_t keys_after_100 = comm.store_keys();
+  if (!::testing::Test::HasFailure()) {
+    write_result({{"keys_after_10", std::to_string(keys_after_10)}, {"keys_after_100", std::to_string(keys_after_100)}});
+  }
+}
+
+// ZeRO-1's reduce-scatter of a 96 MiB flat gradient in 2 MiB rounds: rank 0, which serves the store,
+// may grow by little more than the other rank (the old backend posted the whole flat tensor W times:
+// +192 MiB on rank 0).
+void zero_memory_scenario(Communicator& comm) {
+  const int64_t n = int64_t{24} << 20;  // 96 MiB of float32
+  at::Tensor flat = at::full({n}, static_cast<float>(comm.rank() + 1), at::kFloat);
+  const double before = resident_peak_mb();
+  const auto shard = comm.reduce_scatter_mean(flat, 2 << 20);
+  EXPECT_TRUE(at::equal(shard, at::full({n / 2}, 1.5f)));
+  comm.barrier();
+  const double grown = resident_peak_mb() - before;
+  if (!::testing::Test::HasFailure()) write_result({{"grown_mb", std::to_string(grown)}});
+}
+
 void ring_scenario(Communicator& comm) {
   const int64_t r = comm.rank(), world = comm.world_size();
   const bool exact = comm.backend_name() == "store";  // Gloo's own reduction order is its own
@@ -596,6 +692,21 @@ void ring_scenario(Communicator& comm) {
   }
   const at::Tensor gathered = comm.all_gather(shard);
   hashes += hash_of(gathered);
+  // Over the store's 4 MiB pieces: a 6 MiB shard per rank gathered, and a reduce-scatter whose
+  // chunks (6 MiB each) span pieces within the default 25 MiB rounds.
+  const int64_t big = 3 << 19;  // 1.5 M floats = 6 MiB
+  const at::Tensor big_shard = ring_data(big, r, 11);
+  const at::Tensor all = comm.all_gather(big_shard);
+  for (int64_t src = 0; src < world; ++src) {
+    EXPECT_TRUE(at::equal(all.narrow(0, src * big, big), ring_data(big, src, 11))) << "all_gather piece of rank " << src;
+  }
+  const at::Tensor big_flat = ring_data(big * world, r, 13);
+  at::Tensor big_sum = ring_data(big * world, 0, 13);
+  for (int64_t src = 1; src < world; ++src) big_sum = big_sum + ring_data(big * world, src, 13);
+  const at::Tensor big_mine = comm.reduce_scatter_mean(big_flat);
+  const at::Tensor big_want = big_sum.narrow(0, r * big, big) / static_cast<double>(world);
+  EXPECT_TRUE(exact ? at::equal(big_mine, big_want) : at::allclose(big_mine, big_want, 1e-5, 1e-5)) << "6 MiB reduce_scatter";
+  hashes += "," + hash_of(big_mine) + "," + hash_of(all);
   comm.barrier();
   if (!::testing::Test::HasFailure()) write_result({{"all_reduce_hash", hashes}});
 }
@@ -607,7 +718,7 @@ TEST(DistWorker, Run) {
   ASSERT_NE(scenario_var, nullptr) << "TRIG_DIST_SCENARIO is unset";
   const std::string scenario = scenario_var;
   const auto env = DistributedEnv::from_environment();
-  const milliseconds timeout(scenario == "silent_peer" ? 1500 : scenario == "liveness" ? 300000 : 5000);
+  const milliseconds timeout(scenario == "silent_peer" ? 1500 : scenario == "liveness" || scenario == "throws" ? 300000 : 5000);
   auto comm = Communicator::create(env, c10::Device(c10::kCPU), timeout);
   ASSERT_EQ(comm->rank(), env.rank);
 
@@ -615,9 +726,20 @@ TEST(DistWorker, Run) {
     collectives_scenario(*comm);
   } else if (scenario == "ring") {
     ring_scenario(*comm);
-  } else if (scenario == "liveness") {
+  } else if (scenario == "cleanup") {
+    cleanup_scenario(*comm);
+  } else if (scenario == "zero_memory") {
+    zero_memory_scenario(*comm);
+  } else if (scenario == "liveness" || scenario == "throws") {
     comm->barrier();
-    if (comm->rank() == 2) raise(SIGKILL);
+    if (comm->rank() == 2 && scenario == "liveness") raise(SIGKILL);
+    if (comm->rank() == 2) {
+      const auto unwinds = [&] {
+        const auto held = std::move(comm);  // destroyed while the exception propagates
+        throw std::runtime_error("a rank that throws");
+      };
+      unwinds();
+    }
     std::vector<at::Tensor> grads{at::ones({1000})};
     expect_failure([&] { comm->all_reduce_mean(grads); });
   } else if (scenario.rfind("peer_killed_", 0) == 0) {

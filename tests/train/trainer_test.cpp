@@ -653,17 +653,23 @@ TEST(TrainerDistributed, LaunchLocalScriptStartsTheRanks) {
   EXPECT_NE(run_command(launch + "--output " + (tmp.path() / "bad").string() + " --set train.batch_size=3 > /dev/null 2>&1"), 0);
 }
 
-// torchrun's rule: the first rank to die, whichever it is, ends the job. Rank 1 is SIGKILLed a few
-// seconds into a long run; the launcher must stop rank 0 and return non-zero within 10 s.
-TEST(TrainerDistributed, LaunchLocalStopsTheJobWhenAnyRankDies) {
+// torchrun's rule: the first rank to fail, whichever it is, ends the job. Rank 1 runs through a
+// wrapper that ends it: SIGKILL at once (before the rendezvous), SIGKILL a few seconds into a long
+// run, or an exception at start (a config error only rank 1 gets). The launcher must stop rank 0 and
+// return non-zero within 10 s of rank 1's end.
+void expect_launcher_stops_the_job(const std::string& how) {
   test::ScratchDir tmp;
   const auto cfg = tmp.path() / "train.yaml";
   io::write_file_atomic(cfg, config_text(200, ""));
-  const auto killed_at = tmp.path() / "killed_at";
+  const auto ended_at = tmp.path() / "ended_at";
+  const std::string stamp = "date +%s.%N > " + ended_at.string();
+  const std::string train = std::string(TRIG_TOOLS_DIR) + "/trig_train";
+  std::string rank1;
+  if (how == "kill_at_start") rank1 = stamp + "; kill -9 $$";
+  if (how == "kill_mid_run") rank1 = "(sleep 4; " + stamp + "; kill -9 $$) &";
+  if (how == "throw_at_start") rank1 = train + " \"$@\" --set train.steps=-1; " + stamp + "; exit 1";
   const auto wrapper = tmp.path() / "train_wrapper.sh";
-  io::write_file_atomic(wrapper, "#!/usr/bin/env bash\n"
-                                 "if [[ $RANK == 1 ]]; then (sleep 4; date +%s.%N > " + killed_at.string() + "; kill -9 $$) & fi\n"
-                                 "exec " + std::string(TRIG_TOOLS_DIR) + "/trig_train \"$@\"\n");
+  io::write_file_atomic(wrapper, "#!/usr/bin/env bash\nif [[ $RANK == 1 ]]; then " + rank1 + "\nfi\nexec " + train + " \"$@\"\n");
   fs::permissions(wrapper, fs::perms::owner_all);
   const std::string launch = "TRIG_TRAIN=" + wrapper.string() + " MASTER_PORT=" + std::to_string(test::free_port()) + " bash " +
                              (test::source_dir() / "scripts/launch_local.sh").string() + " 2 --config " + cfg.string() +
@@ -672,13 +678,17 @@ TEST(TrainerDistributed, LaunchLocalStopsTheJobWhenAnyRankDies) {
   const int status = run_command(launch);
   const auto done = std::chrono::system_clock::now();
   const auto log = test::read_text(tmp.path() / "launch.log");
-  ASSERT_TRUE(fs::exists(killed_at)) << "rank 1 was not killed (the job ended first?)\n" << log;
-  const double killed = std::stod(test::read_text(killed_at));
-  const double waited = std::chrono::duration<double>(done.time_since_epoch()).count() - killed;
-  std::printf("rank 1 killed: the launcher returned status %d after %.1f s\n", status, waited);
-  EXPECT_NE(status, 0) << log;
-  EXPECT_LT(waited, 10.0) << log;
-  EXPECT_NE(log.find("rank 1 exited with status"), std::string::npos) << log;
+  ASSERT_TRUE(fs::exists(ended_at)) << how << ": rank 1 did not end (the job ended first?)\n" << log;
+  const double ended = std::stod(test::read_text(ended_at));
+  const double waited = std::chrono::duration<double>(done.time_since_epoch()).count() - ended;
+  std::printf("%s: the launcher returned status %d %.1f s after rank 1 ended\n", how.c_str(), status, waited);
+  EXPECT_NE(status, 0) << how << "\n" << log;
+  EXPECT_LT(waited, 10.0) << how << "\n" << log;
+  EXPECT_NE(log.find("rank 1 exited with status"), std::string::npos) << how << "\n" << log;
+}
+
+TEST(TrainerDistributed, LaunchLocalStopsTheJobWhenAnyRankDies) {
+  for (const char* how : {"kill_at_start", "kill_mid_run", "throw_at_start"}) expect_launcher_stops_the_job(how);
 }
 
 // The default collective timeout (300 s) stays: the survivor must notice the dead rank by itself

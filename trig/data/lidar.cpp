@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "trig/data/transforms.h"
-#include "trig/core/stage_timer.h"
+#include "trig/core/profiling.h"
 #include "trig/geometry/transform.h"
 
 namespace trig::data {

@@ -211,15 +211,15 @@ at::Tensor PreparedScene::depth(size_t frame, size_t camera) const {
   return d;
 }
 
-View PreparedScene::model_view(size_t frame, size_t camera, const ResizeOptions& o) const {
-  TORCH_CHECK(frame < info_.frames.size() && camera < info_.cameras.size(), "PreparedScene::model_view: view out of range");
+at::Tensor PreparedScene::image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced) const {
   const auto& cam = info_.cameras[camera];
-  const auto [w1, h1] = resized_size(cam.width, cam.height, o);
-  auto img = io::read_image_rgb_resized(root_ / info_.frames[frame].images[camera], cam.width, cam.height, w1, h1,
-                                        o.reduced_decode);
+  return io::read_image_rgb_resized(root_ / info_.frames[frame].images[camera], cam.width, cam.height, width, height,
+                                    reduced);
+}
+
+at::Tensor PreparedScene::depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const {
   at::Tensor d = depth(frame, camera);
-  if (d.defined()) d = resize_depth_nearest_valid(d, h1, w1);
-  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+  return d.defined() ? resize_depth_nearest_valid(d, height, width) : d;
 }
 
 std::vector<fs::path> find_prepared_scenes(const fs::path& root) {

@@ -26,7 +26,7 @@ SceneInfo read_scene_json(const std::filesystem::path& path);
 // Writes scene.json for `info` (atomically); the inverse of read_scene_json.
 void write_scene_json(const std::filesystem::path& path, const SceneInfo& info);
 
-class PreparedScene : public Scene {
+class PreparedScene : public GridScene {
  public:
   // Opens <dir>/scene.json; with check_files, also verifies that every named file exists.
   static std::shared_ptr<PreparedScene> open(const std::filesystem::path& dir, bool check_files = true);
@@ -35,8 +35,11 @@ class PreparedScene : public Scene {
   const SceneInfo& info() const override { return info_; }
   at::Tensor image(size_t frame, size_t camera) const override;
   at::Tensor depth(size_t frame, size_t camera) const override;
-  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const override;
   const std::filesystem::path& root() const { return root_; }
+
+ protected:
+  at::Tensor image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced_decode) const override;
+  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const override;
 
  private:
   std::filesystem::path root_;

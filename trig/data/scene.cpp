@@ -18,6 +18,17 @@ View Scene::model_view(size_t frame, size_t camera, const ResizeOptions& options
   return to_model_input(image(frame, camera), depth(frame, camera), info().cameras.at(camera).K, options);
 }
 
+View GridScene::model_view(size_t frame, size_t camera, const ResizeOptions& options) const {
+  const auto& i = info();
+  TORCH_CHECK(frame < i.frames.size() && camera < i.cameras.size(), i.dataset, " scene ", i.scene, ": view (", frame, ", ",
+              camera, ") out of range (", i.frames.size(), " frames, ", i.cameras.size(), " cameras)");
+  const auto& cam = i.cameras[camera];
+  const auto [w1, h1] = resized_size(cam.width, cam.height, options);
+  at::Tensor img = image_on_grid(frame, camera, w1, h1, options.reduced_decode);
+  at::Tensor d = depth_on_grid(frame, camera, w1, h1);
+  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, options);
+}
+
 at::Tensor cam_from_ref(const Clip& clip) {
   const auto world_from_cam = at::matmul(clip.world_from_ego.unsqueeze(1), clip.ego_from_cam.unsqueeze(0));  // [T,C,4,4]
   const auto world_from_ref = world_from_cam[0][0];

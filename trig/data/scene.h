@@ -56,15 +56,29 @@ class Scene {
   virtual at::Tensor image(size_t frame, size_t camera) const = 0;
   // [H,W] float32 metres (0 = none), or an undefined tensor when this view has no depth.
   virtual at::Tensor depth(size_t frame, size_t camera) const = 0;
-  // The view as the model sees it (DESIGN §5.4): to_model_input(image(), depth(), K). Readers
-  // override it to resize while decoding (io::read_image_rgb_resized) and to bin LiDAR points
-  // straight onto the input grid; the result stays within the bounds the readers' pixel tests hold
-  // (image mean < 1, max < 16 8-bit levels; depth identical).
+  // The view as the model sees it (DESIGN §5.4): to_model_input(image(), depth(), K). GridScene's
+  // readers produce it without the native-size float image.
   virtual View model_view(size_t frame, size_t camera, const ResizeOptions& options) const;
   // "dataset/scene/frame k/camera" for error messages.
   std::string where(size_t frame, size_t camera) const;
 };
 using ScenePtr = std::shared_ptr<const Scene>;
+
+// A reader's scene whose model view is built on the input grid directly: the camera's declared size
+// gives the grid (resized_size), the two hooks fill it, and finish_model_input scales K and crops or
+// pads. The readers resize while decoding (io::read_image_rgb_resized) and bin LiDAR points straight
+// onto the grid; the result stays within the bounds the readers' pixel tests hold against
+// Scene::model_view (image mean < 1, max < 16 8-bit levels; depth identical).
+class GridScene : public Scene {
+ public:
+  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const final;
+
+ protected:
+  // [3,height,width] float32 in [0,1]: the view's image resized from the camera's declared size.
+  virtual at::Tensor image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced_decode) const = 0;
+  // [height,width] float32 metres on the same grid, or an undefined tensor when the view has no depth.
+  virtual at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const = 0;
+};
 
 struct Clip {
   at::Tensor images, intrinsics, ego_from_cam, world_from_ego, depth;

@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "trig/core/error.h"
-#include "trig/core/stage_timer.h"
+#include "trig/core/profiling.h"
 
 namespace trig::data {
 

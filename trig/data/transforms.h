@@ -54,7 +54,7 @@ std::pair<int64_t, int64_t> resized_size(int64_t width, int64_t height, const Re
 
 // The rest of to_model_input for an image [3,h1,w1] and depth [h1,w1] (or undefined) already resized
 // to resized_size(w0, h0) from a native w0×h0 view with intrinsics K: scales K, then crops or pads.
-// The readers' fast path (Scene::model_view) resizes while decoding and finishes here.
+// The readers' fast path (GridScene::model_view) resizes while decoding and finishes here.
 View finish_model_input(at::Tensor image, at::Tensor depth, const Eigen::Matrix3d& K, int64_t w0, int64_t h0,
                         const ResizeOptions& options);
 

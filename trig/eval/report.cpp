@@ -58,12 +58,26 @@ void write_text(const std::filesystem::path& file, const std::string& text) { io
 
 }  // namespace
 
+std::string ground_truth_note(const std::vector<BenchmarkResult>& results) {
+  bool synthetic = false, real = false;
+  for (const auto& r : results) (r.dataset == "synthetic" || r.benchmark.rfind("synthetic", 0) == 0 ? synthetic : real) = true;
+  if (synthetic && !real) return "Ground truth: exact rendered depth (synthetic scenes).";
+  if (synthetic) return "Ground truth: LiDAR depth for the real datasets (no MoGe-2 densification, DESIGN §5.3), exact rendered depth for the synthetic scenes.";
+  return "Ground truth: LiDAR depth (no MoGe-2 densification, DESIGN §5.3).";
+}
+
+namespace {
+std::string note_of(const std::vector<BenchmarkResult>& results, const ReportOptions& report) {
+  return report.note.empty() ? ground_truth_note(results) : report.note;
+}
+}  // namespace
+
 nlohmann::json results_json(const std::vector<BenchmarkResult>& results, const EvalOptions& options,
                             const ReportOptions& report) {
   nlohmann::json j;
   j["method"] = report.method;
   j["source"] = report.source;
-  j["note"] = report.note;
+  j["note"] = note_of(results, report);
   j["protocol"] = {{"clip_frames", options.clip_frames},
                    {"align", options.align},
                    {"min_depth", options.min_depth},
@@ -102,7 +116,7 @@ std::string markdown_tables(const std::vector<BenchmarkResult>& results, const E
   os << "Protocol: non-overlapping " << options.clip_frames << "-frame clips, all cameras, first-frame ego frame (RDF), "
      << "valid = depth ≥ " << options.min_depth << " m and ego ray depth < " << options.max_ray_depth
      << " m; alignment: " << options.align
-     << (options.points == "depth" ? "; points: depth map + predicted cameras" : "") << ". Acc/Comp in metres, δ and AUC in %. " << report.note << "\n\n";
+     << (options.points == "depth" ? "; points: depth map + predicted cameras" : "") << ". Acc/Comp in metres, δ and AUC in %. " << note_of(results, report) << "\n\n";
   os << table("Reconstruction", {"acc", "comp"}, results, report);
   os << table("Depth", {"abs_rel", "delta_1.25"}, results, report);
   os << table("Pose", pose, results, report);

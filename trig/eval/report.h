@@ -18,8 +18,12 @@ namespace trig::eval {
 struct ReportOptions {
   std::string method = "TRIG";  // the row label in the tables
   std::string source;           // checkpoint or predictions folder (recorded in results.json)
-  std::string note = "Ground truth: LiDAR depth (no MoGe-2 densification, DESIGN §5.3).";
+  std::string note;              // empty: ground_truth_note() of the benchmarks scored
 };
+
+// What the depth ground truth is: LiDAR (no MoGe-2 densification, DESIGN §5.3) for the real datasets,
+// exact rendered depth for synthetic scenes; both named where a run mixes them.
+std::string ground_truth_note(const std::vector<BenchmarkResult>& results);
 
 nlohmann::json results_json(const std::vector<BenchmarkResult>& results, const EvalOptions& options,
                             const ReportOptions& report);

@@ -1,4 +1,5 @@
 #include "trig/io/image.h"
+#include "trig/io/image_decode.h"
 
 #include <ATen/ATen.h>
 #include <opencv2/core.hpp>
@@ -11,7 +12,7 @@
 #include <vector>
 
 #include "trig/core/error.h"
-#include "trig/core/stage_timer.h"
+#include "trig/core/profiling.h"
 #include "trig/io/file.h"
 #include "trig/io/resample.h"
 
@@ -83,23 +84,41 @@ void check_image_header(std::string_view bytes, const std::string& name) {
   }
 }
 
-namespace {
-
-// Decodes a file's bytes (read_file gives the missing / unreadable / directory errors).
-cv::Mat decode(const std::string& name, const std::string& bytes, int flags) {
-  if (bytes.empty()) TRIG_FAIL(name, "", "empty file, cannot decode an image");
-  check_image_header(bytes, name);
-  StageTimer timer(Stage::kDecode);
+cv::Mat decode_image(std::string_view bytes, const std::string& what, int flags, const DecodeChecks& checks) {
+  if (bytes.empty()) TRIG_FAIL(what, "", "no bytes to decode (an empty file or record)");
+  check_image_header(bytes, what);
   cv::Mat img;
   try {
+    StageTimer timer(Stage::kDecode);
     const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
     img = cv::imdecode(buf, flags);
   } catch (const cv::Exception& e) {
-    TRIG_FAIL(name, "", "cannot decode image: ", e.what());
+    TRIG_FAIL(what, "", "cannot decode image: ", e.what());
   }
-  if (img.empty()) TRIG_FAIL(name, "", "cannot decode image (corrupt file or unsupported format)");
+  if (img.empty()) TRIG_FAIL(what, "", "cannot decode image (corrupt file or unsupported format)");
+  if (checks.plain_pixels) {
+    if (img.depth() != CV_8U && img.depth() != CV_16U) {
+      TRIG_FAIL(what, "", "unsupported pixel type: ", depth_name(img.depth()), " (8- or 16-bit expected)");
+    }
+    if (img.channels() != 1 && img.channels() != 3 && img.channels() != 4) {
+      TRIG_FAIL(what, "", "unsupported channel count ", img.channels());
+    }
+  }
+  if (checks.width > 0 && (img.cols != checks.width || img.rows != checks.height)) {
+    TRIG_FAIL(what, "", "image is ", img.cols, "x", img.rows, ", expected ", checks.width, "x", checks.height,
+              checks.size_source.empty() ? "" : " (" + checks.size_source + ")");
+  }
+  if (!img.isContinuous()) img = img.clone();
   return img;
 }
+
+at::Tensor hwc_bytes(const cv::Mat& img) {
+  TORCH_CHECK(img.depth() == CV_8U && img.isContinuous(), "hwc_bytes: a continuous 8-bit image expected");
+  auto* hold = new cv::Mat(img);
+  return at::from_blob(hold->data, {img.rows, img.cols, img.channels()}, [hold](void*) { delete hold; }, at::kByte);
+}
+
+namespace {
 
 void encode_and_write(const std::filesystem::path& path, const cv::Mat& img, const std::vector<int>& params = {}) {
   const std::string name = path.string();
@@ -118,12 +137,10 @@ void encode_and_write(const std::filesystem::path& path, const cv::Mat& img, con
 
 // Encoded bytes -> [3,H,W] float RGB in [0,1]; `name` labels errors.
 at::Tensor decode_rgb(const std::string& bytes, const std::string& name) {
-  cv::Mat img = decode(name, bytes, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
-  const int depth = img.depth();
-  if (depth != CV_8U && depth != CV_16U) TRIG_FAIL(name, "", "unsupported pixel type: ", depth_name(depth), " (8- or 16-bit expected)");
-  const int channels = img.channels();
-  if (channels != 1 && channels != 3 && channels != 4) TRIG_FAIL(name, "", "unsupported channel count ", channels);
-  if (!img.isContinuous()) img = img.clone();
+  DecodeChecks plain;
+  plain.plain_pixels = true;
+  const cv::Mat img = decode_image(bytes, name, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR, plain);
+  const int depth = img.depth(), channels = img.channels();
   // Widened plane by plane straight from the decoded (BGR) pixels: no interleaved float copy.
   const int64_t h = img.rows, w = img.cols, plane = h * w;
   auto out = at::empty({3, h, w}, at::kFloat);
@@ -159,19 +176,17 @@ at::Tensor decode_resized(const std::string& bytes, const std::string& name, int
   if (d == 2) flags = cv::IMREAD_REDUCED_COLOR_2;
   if (d == 4) flags = cv::IMREAD_REDUCED_COLOR_4;
   if (d == 8) flags = cv::IMREAD_REDUCED_COLOR_8;
-  cv::Mat img = decode(name, bytes, flags);
+  DecodeChecks plain;
+  plain.plain_pixels = true;
+  cv::Mat img = decode_image(bytes, name, flags, plain);
   // libjpeg's scaled output is ceil(native / d) pixels.
   const int64_t expect_w = (native_w + d - 1) / d, expect_h = (native_h + d - 1) / d;
   if (img.cols != expect_w || img.rows != expect_h) {
-    if (d > 1) img = decode(name, bytes, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
+    if (d > 1) img = decode_image(bytes, name, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR, plain);
     TRIG_CHECK(d > 1 && img.cols == native_w && img.rows == native_h, name, "", "image is ", size_text(img.cols, img.rows),
                ", expected ", size_text(native_w, native_h));
   }
   const int depth = img.depth();
-  if (depth != CV_8U && depth != CV_16U) TRIG_FAIL(name, "", "unsupported pixel type: ", depth_name(depth), " (8- or 16-bit expected)");
-  if (img.channels() != 1 && img.channels() != 3 && img.channels() != 4) {
-    TRIG_FAIL(name, "", "unsupported channel count ", img.channels());
-  }
   PixelSource src;
   src.data = img.data;
   src.width = img.cols;
@@ -236,7 +251,7 @@ at::Tensor read_depth_png(const std::filesystem::path& path, float scale) {
   if (bytes.size() < 8 || std::memcmp(bytes.data(), "\x89PNG\r\n\x1a\n", 8) != 0) {
     TRIG_FAIL(name, "", "not a PNG file (a depth map must be a 16-bit single-channel PNG)");
   }
-  const cv::Mat img = decode(name, bytes, cv::IMREAD_UNCHANGED);
+  const cv::Mat img = decode_image(bytes, name, cv::IMREAD_UNCHANGED);
   if (img.depth() != CV_16U || img.channels() != 1) {
     TRIG_FAIL(name, "", "depth PNG must be 16-bit single-channel, got ", depth_name(img.depth()), " with ", img.channels(),
               " channel(s)");

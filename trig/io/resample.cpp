@@ -1,8 +1,10 @@
 #include "trig/io/resample.h"
 
+#include "trig/core/simd.h"
+
 #include <ATen/ATen.h>
 
-#include "trig/core/stage_timer.h"
+#include "trig/core/profiling.h"
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -63,20 +65,7 @@ AxisTaps axis_taps(int64_t in_size, double extent, int64_t out_size, double gain
   return t;
 }
 
-// The two hot loops get an AVX2 clone, chosen at load time (ifunc) where the CPU has it; not under
-// the sanitizers, whose runtimes and ifunc resolvers do not mix.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_UNDEFINED__)
-#if defined(__has_feature)
-#if !__has_feature(address_sanitizer) && !__has_feature(undefined_behavior_sanitizer)
-#define TRIG_SIMD_CLONES __attribute__((target_clones("avx2", "default")))
-#endif
-#else
-#define TRIG_SIMD_CLONES __attribute__((target_clones("avx2", "default")))
-#endif
-#endif
-#ifndef TRIG_SIMD_CLONES
-#define TRIG_SIMD_CLONES
-#endif
+// The two hot loops get an AVX2 clone (trig/core/simd.h).
 
 // acc[0..n) = Σ_k w_k · row(first + k)[0..n): contiguous, so it vectorises.
 template <class T>

@@ -1,5 +1,5 @@
 #include "trig/model/aggregator.h"
-#include "trig/model/part_profiler.h"
+#include "trig/core/profiling.h"
 
 #include <ATen/ATen.h>
 

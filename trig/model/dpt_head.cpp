@@ -1,5 +1,6 @@
 #include "trig/model/dpt_head.h"
 #include "trig/model/layers.h"
+#include "trig/core/compat.h"
 #include "trig/model/winograd.h"
 
 #include <ATen/ATen.h>
@@ -115,10 +116,10 @@ at::Tensor add_uv_position_embedding(const at::Tensor& x, int64_t image_width, i
 // one group (the DPT heads' 3×3 convolutions; any other module takes its own forward).
 bool is_plain_3x3(const torch::nn::Conv2d& conv) {
   const auto& o = conv->options;
-  const auto* padding = std::get_if<torch::ExpandingArray<2>>(&o.padding());
+  const auto* padding = compat::variant_get_if<torch::ExpandingArray<2>>(&o.padding());
   const auto ones = [](const torch::ExpandingArray<2>& a) { return (*a)[0] == 1 && (*a)[1] == 1; };
   return ones(o.stride()) && ones(o.dilation()) && padding != nullptr && ones(*padding) && o.groups() == 1 &&
-         std::holds_alternative<torch::enumtype::kZeros>(o.padding_mode());
+         compat::variant_holds<torch::enumtype::kZeros>(o.padding_mode());
 }
 
 at::Tensor conv3x3(torch::nn::Conv2d conv, const at::Tensor& x, bool winograd) {

@@ -1,5 +1,7 @@
 #include "trig/model/winograd.h"
 
+#include "trig/core/simd.h"
+
 #include <ATen/ATen.h>
 #include <ATen/Config.h>
 #include <ATen/Parallel.h>
@@ -29,21 +31,8 @@ constexpr double kG[kTile][3] = {{1.0 / 4, 0, 0},
 // The transforms run along the channels, which are contiguous in NHWC memory, so every line below
 // is a vector loop. They are compiled for AVX2 as well, picked at load time where the CPU has it.
 // at::parallel_for needs this file built with OpenMP (trig/CMakeLists.txt); without, it runs serially.
-#if defined(__clang__)
-#define TRIG_NO_ALIAS_LOOP _Pragma("clang loop vectorize(assume_safety)")
-#elif defined(__GNUC__)
-#define TRIG_NO_ALIAS_LOOP _Pragma("GCC ivdep")
-#else
-#define TRIG_NO_ALIAS_LOOP
-#endif
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
-#define TRIG_VECTOR_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define TRIG_VECTOR_CLONES
-#endif
-
 // One 1-D input transform o = Bᵀ d of six channel vectors d_i = d + i·ds into o_i = o + i·os.
-TRIG_VECTOR_CLONES void input_transform_1d(const float* __restrict__ d, int64_t ds, float* __restrict__ o, int64_t os,
+TRIG_SIMD_CLONES void input_transform_1d(const float* __restrict__ d, int64_t ds, float* __restrict__ o, int64_t os,
                                            int64_t channels) {
   const float *d0 = d, *d1 = d + ds, *d2 = d + 2 * ds, *d3 = d + 3 * ds, *d4 = d + 4 * ds, *d5 = d + 5 * ds;
   float *o0 = o, *o1 = o + os, *o2 = o + 2 * os, *o3 = o + 3 * os, *o4 = o + 4 * os, *o5 = o + 5 * os;
@@ -62,7 +51,7 @@ TRIG_VECTOR_CLONES void input_transform_1d(const float* __restrict__ d, int64_t 
 // One 1-D output transform o = Aᵀ m + bias of six vectors m_i = m + i·ms into four o_i = o + i·os.
 // `bias` is never null (zeros where there is none): a conditional load here became a masked vector
 // load, which took 86 % of this function's time on the AMD EPYC of docs/benchmarks.md.
-TRIG_VECTOR_CLONES void output_transform_1d(const float* __restrict__ m, int64_t ms, float* __restrict__ o, int64_t os,
+TRIG_SIMD_CLONES void output_transform_1d(const float* __restrict__ m, int64_t ms, float* __restrict__ o, int64_t os,
                                             int64_t channels, const float* __restrict__ bias) {
   const float *m0 = m, *m1 = m + ms, *m2 = m + 2 * ms, *m3 = m + 3 * ms, *m4 = m + 4 * ms, *m5 = m + 5 * ms;
   float *o0 = o, *o1 = o + os, *o2 = o + 2 * os, *o3 = o + 3 * os;

@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <condition_variable>
 #include <cstring>
+#include <exception>
 #include <charconv>
 #include <cstdlib>
 #include <functional>
@@ -124,6 +125,10 @@ struct Communicator::Backend {
   // outputs[r] receives rank r's input.
   virtual void all_gather(at::Tensor& input, std::vector<at::Tensor>& outputs) = 0;
   virtual void barrier() = 0;
+  virtual int64_t store_keys() = 0;
+  // Called before destruction when this rank ends cleanly (no failed collective, no exception in
+  // flight): its peers may then see it gone without calling it dead.
+  virtual void mark_clean_exit() {}
 };
 
 namespace {
@@ -142,6 +147,7 @@ class GroupBackend : public Communicator::Backend {
   }
 
   c10::Device device() const override { return device_; }
+  int64_t store_keys() override { return store_->getNumKeys(); }
 
   void all_reduce_sum(at::Tensor& buffer) override {
     std::vector<at::Tensor> tensors{buffer};
@@ -266,12 +272,15 @@ class StoreBackend final : public Communicator::Backend {
     }
     wake_.notify_all();
     if (heartbeat_.joinable()) heartbeat_.join();
+    if (!clean_exit_) return;  // a rank that fails or throws stops beating: its peers call it dead
     try {
       heartbeat_store_->set(done_key(rank_), std::vector<uint8_t>{1});
     } catch (const std::exception&) {
       // The server (rank 0) is gone: nobody is left to tell.
     }
   }
+
+  void mark_clean_exit() override { clean_exit_ = true; }
 
   const char* name() const override { return "store"; }
   c10::Device device() const override { return c10::Device(c10::kCPU); }
@@ -356,6 +365,7 @@ class StoreBackend final : public Communicator::Backend {
   }
 
   void barrier() override { finish(begin()); }
+  int64_t store_keys() override { return store_->getNumKeys(); }
 
  private:
   using Clock = std::chrono::steady_clock;
@@ -499,6 +509,7 @@ class StoreBackend final : public Communicator::Backend {
   std::mutex mutex_;
   std::condition_variable wake_;
   bool stopping_ = false;
+  bool clean_exit_ = false;
 };
 #endif
 
@@ -643,7 +654,10 @@ NcclVersions nccl_versions() {
 Communicator::Communicator(int64_t rank, int64_t world_size, c10::Device device, std::chrono::milliseconds timeout)
     : rank_(rank), world_size_(world_size), device_(device), timeout_(timeout) {}
 
-Communicator::~Communicator() = default;
+Communicator::~Communicator() {
+  // Unwinding from an exception (a rank that throws) is not a clean exit, even if no collective failed.
+  if (backend_ && !failed_ && std::uncaught_exceptions() == 0) backend_->mark_clean_exit();
+}
 
 std::shared_ptr<Communicator> Communicator::create(const DistributedEnv& env, c10::Device device,
                                                    std::chrono::milliseconds timeout, bool backend_for_one_rank,
@@ -662,6 +676,8 @@ std::shared_ptr<Communicator> Communicator::create(const DistributedEnv& env, c1
 }
 
 std::string Communicator::backend_name() const { return backend_ ? backend_->name() : "none"; }
+
+int64_t Communicator::store_keys() const { return backend_ ? backend_->store_keys() : -1; }
 
 template <class Fn>
 void Communicator::run(const char* op, Fn&& fn) {

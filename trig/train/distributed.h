@@ -95,6 +95,10 @@ class Communicator {
   //   barrier: 0.  Always 0 when world_size is 1; a collective that fails adds nothing.
   int64_t bytes_communicated() const { return bytes_.load(); }
 
+  // Keys in the rendezvous store now (TCPStore's count; -1 without a store): finished collectives
+  // delete theirs, so this stays bounded however many collectives ran (a check of the clean-up).
+  int64_t store_keys() const;
+
   struct Backend;  // the c10d process group behind this communicator (distributed.cpp)
 
  private:

@@ -20,12 +20,13 @@
 #include <sstream>
 
 #include "trig/core/error.h"
-#include "trig/core/stage_timer.h"
+#include "trig/core/profiling.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/json.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/io/image_decode.h"
 #include "trig/io/resample.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/text.h"
@@ -608,7 +609,7 @@ class PointCache {
   mutable std::list<std::pair<size_t, at::Tensor>> items_;
 };
 
-class DdadScene final : public Scene {
+class DdadScene final : public GridScene {
  public:
   DdadScene(SceneInfo info, std::vector<FrameExtra> extra, std::vector<std::vector<double>> distortion)
       : info_(std::move(info)), extra_(std::move(extra)), distortion_(std::move(distortion)) {}
@@ -626,20 +627,14 @@ class DdadScene final : public Scene {
     return img;
   }
 
-  View model_view(size_t frame, size_t camera, const ResizeOptions& o) const override {
+  at::Tensor image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced) const override {
     check(frame, camera);
     const auto& cam = info_.cameras[camera];
-    const auto [w1, h1] = resized_size(cam.width, cam.height, o);
     const std::string& path = info_.frames[frame].images[camera];
-    at::Tensor img;
-    if (distortion_[camera].empty()) {
-      img = io::read_image_rgb_resized(path, cam.width, cam.height, w1, h1, o.reduced_decode);
-    } else {
-      // Undistortion needs the full-size pixels: remapped as bytes, then resized from them.
-      img = io::resample_bicubic_aa(undistort_image(decode_bgr(path, cam), cam.K, distortion_[camera]).contiguous(), h1, w1);
-    }
-    at::Tensor d = depth_on_grid(frame, camera, w1, h1);
-    return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+    if (distortion_[camera].empty()) return io::read_image_rgb_resized(path, cam.width, cam.height, width, height, reduced);
+    // Undistortion needs the full-size pixels: remapped as bytes, then resized from them.
+    return io::resample_bicubic_aa(undistort_image(decode_bgr(path, cam), cam.K, distortion_[camera]).contiguous(), height,
+                                   width);
   }
 
   at::Tensor depth(size_t frame, size_t camera) const override {
@@ -649,7 +644,7 @@ class DdadScene final : public Scene {
 
  private:
   // LiDAR depth binned onto a width × height grid of this camera (native size or model input).
-  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const {
+  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const override {
     check(frame, camera);
     const FrameExtra& fx = extra_[frame];
     if (fx.lidar.empty()) return {};
@@ -661,23 +656,11 @@ class DdadScene final : public Scene {
 
   // [H,W,3] uint8 BGR at the declared size (DDAD's images are 8-bit colour).
   static at::Tensor decode_bgr(const std::string& path, const CameraInfo& cam) {
-    const std::string bytes = io::read_file(path);
-    TRIG_CHECK(!bytes.empty(), path, "", "empty file, cannot decode an image");
-    io::check_image_header(bytes, path);
-    StageTimer timer(Stage::kDecode);
-    cv::Mat bgr;
-    try {
-      const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
-      bgr = cv::imdecode(buf, cv::IMREAD_COLOR);
-    } catch (const cv::Exception& e) {
-      TRIG_FAIL(path, "", "cannot decode image: ", e.what());
-    }
-    TRIG_CHECK(!bgr.empty(), path, "", "cannot decode image (corrupt file or unsupported format)");
-    TRIG_CHECK(bgr.rows == cam.height && bgr.cols == cam.width, path, "", "image is ", bgr.cols, "x", bgr.rows,
-               ", the scene declares ", cam.width, "x", cam.height, " for ", cam.name);
-    if (!bgr.isContinuous()) bgr = bgr.clone();
-    auto* hold = new cv::Mat(bgr);
-    return at::from_blob(hold->data, {bgr.rows, bgr.cols, 3}, [hold](void*) { delete hold; }, at::kByte);
+    io::DecodeChecks checks;
+    checks.width = cam.width;
+    checks.height = cam.height;
+    checks.size_source = "the scene declares it for " + cam.name;
+    return io::hwc_bytes(io::decode_image(io::read_file(path), path, cv::IMREAD_COLOR, checks));
   }
 
   void check(size_t frame, size_t camera) const {

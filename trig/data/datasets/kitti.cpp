@@ -11,7 +11,7 @@
 #include <sstream>
 
 #include "trig/core/error.h"
-#include "trig/core/stage_timer.h"
+#include "trig/core/profiling.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
@@ -257,19 +257,16 @@ at::Tensor KittiScene::depth(size_t frame, size_t camera) const {
   return d;
 }
 
-View KittiScene::model_view(size_t frame, size_t camera, const ResizeOptions& o) const {
-  const auto& f = frames_.at(frame);
+at::Tensor KittiScene::image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced) const {
   const auto& cam = info_.cameras.at(camera);
-  const auto [w1, h1] = resized_size(cam.width, cam.height, o);
-  auto img = io::read_image_rgb_resized(f.images.at(camera), cam.width, cam.height, w1, h1, o.reduced_decode);
-  at::Tensor d;
-  if (f.official.at(camera)) {
-    d = resize_depth_nearest_valid(depth(frame, camera), h1, w1);
-  } else {
-    d = depth_from_points(read_kitti_velodyne(f.depth[camera]), calib_.cam_from_velo[camera], calib_.K[camera],
-                          calib_.width[camera], calib_.height[camera], w1, h1);
-  }
-  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+  return io::read_image_rgb_resized(frames_.at(frame).images.at(camera), cam.width, cam.height, width, height, reduced);
+}
+
+at::Tensor KittiScene::depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const {
+  const auto& f = frames_.at(frame);
+  if (f.official.at(camera)) return resize_depth_nearest_valid(depth(frame, camera), height, width);
+  return depth_from_points(read_kitti_velodyne(f.depth[camera]), calib_.cam_from_velo[camera], calib_.K[camera],
+                           calib_.width[camera], calib_.height[camera], width, height);
 }
 
 const fs::path& KittiScene::depth_source(size_t frame, size_t camera) const { return frames_.at(frame).depth.at(camera); }

@@ -104,19 +104,22 @@ at::Tensor read_kitti_velodyne(const std::filesystem::path& path);
 // The scan projected into colour camera `camera` (0 = image_02, 1 = image_03) at S_rect size.
 at::Tensor kitti_velodyne_depth(const std::filesystem::path& bin, const KittiCalibration& calib, size_t camera);
 
-class KittiScene : public Scene {
+class KittiScene : public GridScene {
  public:
   const SceneInfo& info() const override { return info_; }
   at::Tensor image(size_t frame, size_t camera) const override;
   // The official PNG where present, else the velodyne projection (see `depth` above).
   at::Tensor depth(size_t frame, size_t camera) const override;
-  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const override;
 
   const KittiCalibration& calibration() const { return calib_; }
   int64_t frame_number(size_t frame) const { return frames_.at(frame).number; }
   // The depth source of a view: a groundtruth PNG or a velodyne .bin.
   const std::filesystem::path& depth_source(size_t frame, size_t camera) const;
   bool has_official_depth(size_t frame, size_t camera) const;
+
+ protected:
+  at::Tensor image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced_decode) const override;
+  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const override;
 
  private:
   friend std::vector<std::shared_ptr<KittiScene>> open_kitti(const ReaderOptions& options);

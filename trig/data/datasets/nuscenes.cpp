@@ -15,7 +15,7 @@
 
 #include "trig/core/config.h"
 #include "trig/core/error.h"
-#include "trig/core/stage_timer.h"
+#include "trig/core/profiling.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/json.h"
@@ -509,13 +509,15 @@ at::Tensor NuScenesScene::depth(size_t frame, size_t camera) const {
   return depth_from_points(in_cam, cam.K, cam.width, cam.height);
 }
 
-View NuScenesScene::model_view(size_t frame, size_t camera, const ResizeOptions& o) const {
+at::Tensor NuScenesScene::image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced) const {
   const auto& cam = info_.cameras.at(camera);
-  const auto [w1, h1] = resized_size(cam.width, cam.height, o);
-  auto img = io::read_image_rgb_resized(image_path(frame, camera), cam.width, cam.height, w1, h1, o.reduced_decode);
+  return io::read_image_rgb_resized(image_path(frame, camera), cam.width, cam.height, width, height, reduced);
+}
+
+at::Tensor NuScenesScene::depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const {
+  const auto& cam = info_.cameras.at(camera);
   const auto points = read_nuscenes_lidar(lidar_path(frame));
-  auto d = depth_from_points(points, cam_from_lidar(frame, camera), cam.K, cam.width, cam.height, w1, h1);
-  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+  return depth_from_points(points, cam_from_lidar(frame, camera), cam.K, cam.width, cam.height, width, height);
 }
 
 const Eigen::Matrix4d& NuScenesScene::world_from_cam(size_t frame, size_t camera) const {

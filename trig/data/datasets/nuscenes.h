@@ -44,14 +44,13 @@ void register_nuscenes_reader();
 // Camera order of the nuScenes scenes (DVGT's, view 0 = front).
 const std::vector<std::string>& nuscenes_camera_names();
 
-class NuScenesScene : public Scene {
+class NuScenesScene : public GridScene {
  public:
   const SceneInfo& info() const override { return info_; }
   at::Tensor image(size_t frame, size_t camera) const override;
   // [H,W] float32 metres from the frame's LIDAR_TOP sweep.
   at::Tensor depth(size_t frame, size_t camera) const override;
   // Resized while decoding; the sweep binned straight onto the input grid.
-  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const override;
 
   // The camera's exact pose at its own exposure: world_from_ego(camera's ego pose) · ego_from_cam.
   const Eigen::Matrix4d& world_from_cam(size_t frame, size_t camera) const;
@@ -67,6 +66,10 @@ class NuScenesScene : public Scene {
   // Tokens, for cross-checks with the devkit: the sample of a frame, the sample_data of a view.
   const std::string& sample_token(size_t frame) const;
   const std::string& sample_data_token(size_t frame, size_t camera) const;
+
+ protected:
+  at::Tensor image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced_decode) const override;
+  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const override;
 
  private:
   friend std::vector<std::shared_ptr<NuScenesScene>> open_nuscenes(const ReaderOptions& options);

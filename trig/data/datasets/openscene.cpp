@@ -14,13 +14,14 @@
 #include <unordered_map>
 
 #include "trig/core/error.h"
-#include "trig/core/stage_timer.h"
+#include "trig/core/profiling.h"
 #include "trig/core/utf8.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/io/image_decode.h"
 #include "trig/io/resample.h"
 
 namespace fs = std::filesystem;
@@ -760,23 +761,12 @@ namespace {
 // (io::resample_bicubic_aa, the model-input path).
 at::Tensor read_undistorted_rgb(const fs::path& path, const Undistortion& u, int64_t out_width = 0, int64_t out_height = 0) {
   const std::string name = path.string();
-  const std::string bytes = io::read_file(path);
-  TRIG_CHECK(!bytes.empty(), name, "", "empty file, cannot decode an image");
-  io::check_image_header(bytes, name);
-  cv::Mat img;
-  try {
-    StageTimer timer(Stage::kDecode);
-    const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
-    img = cv::imdecode(buf, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
-  } catch (const cv::Exception& e) {
-    TRIG_FAIL(name, "", "cannot decode image: ", e.what());
-  }
-  TRIG_CHECK(!img.empty(), name, "", "cannot decode image (corrupt file or unsupported format)");
-  TRIG_CHECK(img.depth() == CV_8U || img.depth() == CV_16U, name, "", "unsupported pixel type (8- or 16-bit expected)");
-  TRIG_CHECK(img.cols == u.in_width && img.rows == u.in_height, name, "", "image is ", img.cols, "x", img.rows,
-             ", expected ", u.in_width, "x", u.in_height, " (set the reader options image_width/image_height)");
-  TRIG_CHECK(img.channels() == 1 || img.channels() == 3 || img.channels() == 4, name, "", "unsupported channel count ",
-             img.channels());
+  io::DecodeChecks checks;
+  checks.width = u.in_width;
+  checks.height = u.in_height;
+  checks.size_source = "set the reader options image_width/image_height";
+  checks.plain_pixels = true;
+  const cv::Mat img = io::decode_image(io::read_file(path), name, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR, checks);
   const auto tables = remap_cache().get(u);
   cv::Mat out;
   {
@@ -953,15 +943,16 @@ at::Tensor OpenSceneScene::depth(size_t frame, size_t camera) const {
   return depth_from_points(in_cam, cam.K, cam.width, cam.height);
 }
 
-View OpenSceneScene::model_view(size_t frame, size_t camera, const ResizeOptions& o) const {
+at::Tensor OpenSceneScene::image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced) const {
   const auto& path = image_path(frame, camera);
   const auto& u = undistort_.at(camera);
+  return u.identity ? io::read_image_rgb_resized(path, u.in_width, u.in_height, width, height, reduced)
+                    : read_undistorted_rgb(path, u, width, height);
+}
+
+at::Tensor OpenSceneScene::depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const {
   const auto& cam = info_.cameras.at(camera);
-  const auto [w1, h1] = resized_size(cam.width, cam.height, o);
-  at::Tensor img = u.identity ? io::read_image_rgb_resized(path, u.in_width, u.in_height, w1, h1, o.reduced_decode)
-                              : read_undistorted_rgb(path, u, w1, h1);
-  at::Tensor d = depth_from_points(lidar_points(frame), cam_from_lidar(frame, camera), cam.K, cam.width, cam.height, w1, h1);
-  return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+  return depth_from_points(lidar_points(frame), cam_from_lidar(frame, camera), cam.K, cam.width, cam.height, width, height);
 }
 
 at::Tensor OpenSceneScene::lidar_points(size_t frame) const {

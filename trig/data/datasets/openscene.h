@@ -112,12 +112,11 @@ at::Tensor undistort_image(const at::Tensor& image, const Undistortion& u, const
 
 // ---- scenes ---------------------------------------------------------------------------------------
 
-class OpenSceneScene : public Scene {
+class OpenSceneScene : public GridScene {
  public:
   const SceneInfo& info() const override { return info_; }
   at::Tensor image(size_t frame, size_t camera) const override;
   at::Tensor depth(size_t frame, size_t camera) const override;
-  View model_view(size_t frame, size_t camera, const ResizeOptions& options) const override;
 
   const Undistortion& undistortion(size_t camera) const { return undistort_.at(camera); }
   const Eigen::Matrix4d& cam_from_lidar(size_t frame, size_t camera) const;
@@ -127,6 +126,10 @@ class OpenSceneScene : public Scene {
   const std::filesystem::path& image_path(size_t frame, size_t camera) const { return frames_.at(frame).images.at(camera); }
   const std::string& frame_token(size_t frame) const { return frames_.at(frame).token; }
   const std::string& log_name() const { return log_name_; }
+
+ protected:
+  at::Tensor image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool reduced_decode) const override;
+  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const override;
 
  private:
   friend std::vector<std::shared_ptr<OpenSceneScene>> open_openscene(const ReaderOptions& options);

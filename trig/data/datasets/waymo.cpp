@@ -21,12 +21,12 @@
 #include <sstream>
 
 #include "trig/core/error.h"
-#include "trig/core/stage_timer.h"
 #include "trig/data/datasets/ddad.h"
 #include "trig/data/lidar.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
 #include "trig/io/image.h"
+#include "trig/io/image_decode.h"
 #include "trig/io/resample.h"
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/text.h"
@@ -602,7 +602,7 @@ struct FrameData {
   std::vector<Laser> lasers;                            // the configured lasers that have range images
 };
 
-class WaymoScene final : public Scene {
+class WaymoScene final : public GridScene {
  public:
   WaymoScene(std::shared_ptr<io::MappedFile> file, SceneInfo info, std::vector<FrameData> frames,
              std::vector<std::vector<double>> distortion, std::map<int64_t, LaserCalibration> lasers, bool both_returns)
@@ -624,13 +624,9 @@ class WaymoScene final : public Scene {
     return bgr.permute({2, 0, 1}).flip({0}).to(at::kFloat).div_(255.f).contiguous();
   }
 
-  View model_view(size_t frame, size_t camera, const ResizeOptions& o) const override {
-    const auto& cam = info_.cameras.at(camera);
-    const auto [w1, h1] = resized_size(cam.width, cam.height, o);
-    // Undistortion needs the full-size pixels; the resize then runs on the bytes.
-    at::Tensor img = io::resample_bicubic_aa(undistorted_bgr(frame, camera).contiguous(), h1, w1);
-    at::Tensor d = depth_on_grid(frame, camera, w1, h1);
-    return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, o);
+  // Undistortion needs the full-size pixels; the resize then runs on the bytes.
+  at::Tensor image_on_grid(size_t frame, size_t camera, int64_t width, int64_t height, bool) const override {
+    return io::resample_bicubic_aa(undistorted_bgr(frame, camera).contiguous(), height, width);
   }
 
   at::Tensor depth(size_t frame, size_t camera) const override {
@@ -648,27 +644,16 @@ class WaymoScene final : public Scene {
     // Undistorted as decoded, 8-bit interleaved BGR (remapping bytes is several times faster than
     // remapping float planes).
     const std::string_view jpeg = frames_[frame].jpeg[camera];
-    io::check_image_header(jpeg, what);
-    cv::Mat bgr;
-    try {
-      StageTimer timer(Stage::kDecode);
-      const cv::Mat buf(1, static_cast<int>(jpeg.size()), CV_8U, const_cast<char*>(jpeg.data()));
-      bgr = cv::imdecode(buf, cv::IMREAD_COLOR);
-    } catch (const cv::Exception& e) {
-      TRIG_FAIL(what, "", "cannot decode image: ", e.what());
-    }
-    TRIG_CHECK(!bgr.empty(), what, "", "cannot decode image (corrupt JPEG or unsupported format)");
-    TRIG_CHECK(bgr.rows == cam.height && bgr.cols == cam.width, what, "", "decoded image is ", bgr.cols, "x", bgr.rows,
-               ", the calibration says ", cam.width, "x", cam.height);
-    if (!bgr.isContinuous()) bgr = bgr.clone();
-    // The tensor keeps the decoded Mat alive (no copy).
-    auto* hold = new cv::Mat(bgr);
-    at::Tensor hwc = at::from_blob(hold->data, {cam.height, cam.width, 3}, [hold](void*) { delete hold; }, at::kByte);
+    io::DecodeChecks checks;
+    checks.width = cam.width;
+    checks.height = cam.height;
+    checks.size_source = "the calibration's size";
+    const at::Tensor hwc = io::hwc_bytes(io::decode_image(jpeg, what, cv::IMREAD_COLOR, checks));
     return undistort_image(hwc, cam.K, distortion_[camera]);
   }
 
   // LiDAR depth binned onto a width × height grid of this camera (native size or model input).
-  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const {
+  at::Tensor depth_on_grid(size_t frame, size_t camera, int64_t width, int64_t height) const override {
     check(frame, camera);
     const FrameData& f = frames_[frame];
     if (f.lasers.empty()) return {};

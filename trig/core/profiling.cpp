@@ -1,11 +1,4 @@
-// LibTorch's libraries are built with NDEBUG; in a Debug build of this file the inline
-// RecordFunction::inputs() would assert a debug-only flag (`inputs_valid_`) that the release library
-// never sets, and read an uninitialised byte. This file reads inputs only in start callbacks, where
-// they are valid, so it compiles RecordFunction's accessors as the library does.
-#ifndef NDEBUG
-#define NDEBUG
-#endif
-#include "trig/model/part_profiler.h"
+#include "trig/core/profiling.h"
 
 #include "trig/core/runtime.h"
 
@@ -19,7 +12,42 @@
 #include <memory>
 #include <mutex>
 
-namespace trig::model {
+namespace trig {
+
+namespace detail {
+std::atomic<bool> stage_timing_on{false};
+std::array<std::atomic<int64_t>, static_cast<size_t>(Stage::kCount)> stage_nanoseconds{};
+}  // namespace detail
+
+const char* stage_name(Stage stage) {
+  switch (stage) {
+    case Stage::kRead: return "read";
+    case Stage::kDecode: return "decode";
+    case Stage::kUndistort: return "undistort";
+    case Stage::kResize: return "resize";
+    case Stage::kDepth: return "depth";
+    default: return "?";
+  }
+}
+
+void enable_stage_timing(bool on) { detail::stage_timing_on.store(on, std::memory_order_relaxed); }
+
+std::array<double, static_cast<size_t>(Stage::kCount)> stage_seconds() {
+  std::array<double, static_cast<size_t>(Stage::kCount)> out{};
+  for (size_t i = 0; i < out.size(); ++i) out[i] = detail::stage_nanoseconds[i].load(std::memory_order_relaxed) * 1e-9;
+  return out;
+}
+
+void reset_stage_timing() {
+  for (auto& ns : detail::stage_nanoseconds) ns.store(0, std::memory_order_relaxed);
+}
+
+
+
+namespace detail {
+// record_inputs.cpp, compiled with NDEBUG as LibTorch is.
+c10::ArrayRef<const c10::IValue> record_function_inputs(const at::RecordFunction& fn);
+}  // namespace detail
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -136,7 +164,7 @@ bool flag(c10::ArrayRef<const c10::IValue> in, size_t i) { return i < in.size() 
 
 std::unique_ptr<at::ObserverContext> call_enter(const at::RecordFunction& fn) {
   const std::string_view name = fn.name();
-  const auto in = fn.inputs();
+  const auto in = detail::record_function_inputs(fn);  // record_inputs.cpp: the library's layout
   auto call = std::make_unique<CountedCall>();
   if (name == "aten::mm" || name == "aten::bmm") {
     call->flops = matmul_flops(sizes_of(in, 0), sizes_of(in, 1));
@@ -280,4 +308,4 @@ void PartProfiler::reset() {
   s.open.clear();
 }
 
-}  // namespace trig::model
+}  // namespace trig

@@ -1,5 +1,13 @@
 #pragma once
-// Where a forward or training step spends its time and how fast each part computes (docs/benchmarks.md).
+// Instrumentation (not model code): where time goes, per stage of loading and per part of a forward
+// or training step.
+//
+// StageTimer: where loading time goes, per stage, summed over all threads (trig_bench loader prints it as
+// ms/view). Off by default: a StageTimer then costs one relaxed atomic load.
+//
+//   { trig::StageTimer t(trig::Stage::kDecode); ...decode... }
+//
+// PartProfiler: where a forward or training step spends its time and how fast each part computes (docs/benchmarks.md).
 //
 // The model marks its parts with TRIG_PART("dino") scopes (ATen user-scope RecordFunctions, free when
 // nothing listens). While a PartProfiler lives it sums, per part, the wall time spent inside the scope
@@ -19,6 +27,9 @@
 // process held while the part ran (nested parts included; what earlier parts left alive counts too).
 #include <ATen/record_function.h>
 
+#include <array>
+#include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <map>
 #include <string>
@@ -27,7 +38,43 @@
 // Marks the rest of the enclosing block as one part of the model; `name` is a string literal.
 #define TRIG_PART(name) RECORD_USER_SCOPE("trig::" name)
 
-namespace trig::model {
+namespace trig {
+
+// --- StageTimer ---
+
+enum class Stage : int { kRead, kDecode, kUndistort, kResize, kDepth, kCount };
+const char* stage_name(Stage stage);
+
+namespace detail {
+extern std::atomic<bool> stage_timing_on;
+extern std::array<std::atomic<int64_t>, static_cast<size_t>(Stage::kCount)> stage_nanoseconds;
+}  // namespace detail
+
+void enable_stage_timing(bool on);
+// Seconds spent per stage since the last reset, summed over threads.
+std::array<double, static_cast<size_t>(Stage::kCount)> stage_seconds();
+void reset_stage_timing();
+
+class StageTimer {
+ public:
+  explicit StageTimer(Stage stage) : stage_(stage), on_(detail::stage_timing_on.load(std::memory_order_relaxed)) {
+    if (on_) start_ = std::chrono::steady_clock::now();
+  }
+  ~StageTimer() {
+    if (!on_) return;
+    const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - start_).count();
+    detail::stage_nanoseconds[static_cast<size_t>(stage_)].fetch_add(ns, std::memory_order_relaxed);
+  }
+  StageTimer(const StageTimer&) = delete;
+  StageTimer& operator=(const StageTimer&) = delete;
+
+ private:
+  Stage stage_;
+  bool on_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+// --- PartProfiler ---
 
 struct PartStats {
   double seconds = 0;  // wall time inside the part, nested parts excluded
@@ -60,4 +107,4 @@ class PartProfiler {
   std::vector<uint64_t> handles_;
 };
 
-}  // namespace trig::model
+}  // namespace trig

@@ -61,6 +61,10 @@ find_package(Threads REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
+# The ONNX exporter (trig/model/onnx_export.cpp, docs/export.md): Debian's libonnx-dev 1.12 for the
+# protobuf classes, the checker and shape inference, and the protobuf it is built with.
+find_package(Protobuf REQUIRED)
+find_package(ONNX REQUIRED CONFIG)
 
 add_subdirectory(trig)
 if(TRIG_BUILD_TOOLS)

@@ -4,7 +4,8 @@
 #      CLI11, GoogleTest, ... and Debian's LibTorch 1.13 (the -DTRIG_LIBTORCH=system build);
 #   2. the pinned PyPI `torch` (scripts/torch_version.txt) into the project-local virtual environment
 #      .venv (or $TRIG_VENV): its wheel carries a complete LibTorch 2.x for C++ (CUDA build), which a
-#      plain `cmake -S . -B build` finds there (docs/libtorch.md).
+#      plain `cmake -S . -B build` finds there (docs/libtorch.md); and the pinned `onnxruntime`, the
+#      independent runtime that the ONNX export's tests and benchmark run files in (docs/export.md).
 # Safe to rerun: with everything present it only checks, downloads nothing and takes seconds.
 # Runs apt through sudo when not root. TRIG_PYTHON picks the Python that creates the venv.
 set -euo pipefail
@@ -12,6 +13,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 VENV="${TRIG_VENV:-$ROOT/.venv}"
 TORCH_VERSION="$(head -n1 "$ROOT/scripts/torch_version.txt")"
+ORT_VERSION=1.32.0  # onnxruntime: opset 17 and IR 8 files, CPU wheel for CPython 3.11
 
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
@@ -26,6 +28,8 @@ PACKAGES=(
   # libraries
   libeigen3-dev libopencv-dev libyaml-cpp-dev libspdlog-dev libcli11-dev nlohmann-json3-dev
   libnanoflann-dev libgloo-dev zlib1g-dev libzip-dev
+  # the ONNX exporter: ONNX 1.12's protobuf classes, checker and shape inference (docs/export.md)
+  libonnx-dev libprotobuf-dev protobuf-compiler
   # tests and benchmarks; clang with its sanitizer and libFuzzer runtimes for the fuzz build (fuzz/)
   libgtest-dev libgmock-dev libbenchmark-dev clang libclang-rt-dev
   # Python PyTorch 1.13: the 1.13 build's export test loads trig_export files with torch.jit.load
@@ -48,10 +52,11 @@ fi
 # The wheel's version is read from its dist-info folder: importing torch to ask takes seconds.
 has_torch() {
   compgen -G "$VENV/lib/python3*/site-packages/torch-${TORCH_VERSION}.dist-info" > /dev/null &&
-    compgen -G "$VENV/lib/python3*/site-packages/torch/share/cmake/Torch/TorchConfig.cmake" > /dev/null
+    compgen -G "$VENV/lib/python3*/site-packages/torch/share/cmake/Torch/TorchConfig.cmake" > /dev/null &&
+    compgen -G "$VENV/lib/python3*/site-packages/onnxruntime-${ORT_VERSION}.dist-info" > /dev/null
 }
 if has_torch; then
-  echo "install_deps: torch ${TORCH_VERSION} is in ${VENV}"
+  echo "install_deps: torch ${TORCH_VERSION} and onnxruntime ${ORT_VERSION} are in ${VENV}"
 else
   PYTHON="${TRIG_PYTHON:-python3}"
   if [ ! -x "$VENV/bin/python" ]; then
@@ -61,15 +66,15 @@ else
   # The wheels are kept in a cache of their own, so that another checkout (CI's clone) installs from
   # disk: downloading torch with its CUDA libraries is about 3 GB.
   WHEELS="${TRIG_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/trig/wheels}"
-  REQS=("torch==${TORCH_VERSION}" numpy)
+  REQS=("torch==${TORCH_VERSION}" numpy "onnxruntime==${ORT_VERSION}")
   PIP=("$VENV/bin/python" -m pip --disable-pip-version-check)
   if ! "${PIP[@]}" download -q --no-index --find-links "$WHEELS" -d "$WHEELS" "${REQS[@]}" > /dev/null 2>&1; then
-    echo "install_deps: downloading torch==${TORCH_VERSION} (LibTorch ${TORCH_VERSION} with CUDA, about 3 GB) into ${WHEELS}"
+    echo "install_deps: downloading torch==${TORCH_VERSION} (LibTorch ${TORCH_VERSION} with CUDA, about 3 GB) and onnxruntime into ${WHEELS}"
     mkdir -p "$WHEELS"
     "${PIP[@]}" download --progress-bar off -d "$WHEELS" "${REQS[@]}"
   fi
-  echo "install_deps: installing torch==${TORCH_VERSION} from ${WHEELS} into ${VENV}"
+  echo "install_deps: installing torch==${TORCH_VERSION} and onnxruntime==${ORT_VERSION} from ${WHEELS} into ${VENV}"
   "${PIP[@]}" install -q --no-index --find-links "$WHEELS" "${REQS[@]}"
-  has_torch || { echo "install_deps: torch ${TORCH_VERSION} did not install into ${VENV}" >&2; exit 1; }
+  has_torch || { echo "install_deps: torch ${TORCH_VERSION} or onnxruntime ${ORT_VERSION} did not install into ${VENV}" >&2; exit 1; }
 fi
 echo "install_deps: done (configure with: cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release)"

@@ -21,11 +21,13 @@ trig_add_test_binary(trig_io_tests
   LIBS trig_io)
 trig_add_test_binary(trig_model_tests
   SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp model/export_test.cpp model/part_profiler_test.cpp
-          model/winograd_test.cpp model/causal_test.cpp
-  LIBS trig_model)
-target_compile_definitions(trig_model_tests PRIVATE TRIG_PYTHON="${TRIG_PYTHON}")
+          model/winograd_test.cpp model/causal_test.cpp model/onnx_export_test.cpp
+  LIBS trig_onnx)
+# TRIG_ONNX_PYTHON: the project's virtual environment, where scripts/install_deps.sh puts onnxruntime
+# (the ONNX tests' independent runtime) in both LibTorch modes.
+target_compile_definitions(trig_model_tests PRIVATE TRIG_PYTHON="${TRIG_PYTHON}" TRIG_ONNX_PYTHON="${TRIG_VENV}/bin/python")
 if(TARGET trig_convert)
-  add_dependencies(trig_model_tests trig_convert trig_infer_tool)
+  add_dependencies(trig_model_tests trig_convert trig_infer_tool trig_export)
   target_compile_definitions(trig_model_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_convert>")
 endif()
 trig_add_test_binary(trig_data_tests

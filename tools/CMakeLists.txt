@@ -27,7 +27,7 @@ target_link_libraries(trig_infer_tool PRIVATE trig_tools_common trig_eval)
 target_compile_definitions(trig_infer_tool PRIVATE TRIG_VERSION="${PROJECT_VERSION}")
 trig_use_pch(trig_infer_tool)
 set_target_properties(trig_infer_tool PROPERTIES OUTPUT_NAME trig_infer)
-trig_tool(trig_export trig_model)
+trig_tool(trig_export trig_onnx)
 # As trig_eval: the library is trig_train, the executable target trig_train_tool (binary: trig_train).
 add_executable(trig_train_tool trig_train.cpp)
 target_link_libraries(trig_train_tool PRIVATE trig_tools_common trig_train)

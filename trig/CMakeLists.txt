@@ -52,6 +52,27 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
 endif()
 target_link_libraries(trig_model PRIVATE ${CMAKE_DL_LIBS})  # winograd.cpp looks up OpenBLAS's thread setting
 
+# The ONNX exporter, a library of its own: only trig_export and its tests link ONNX and protobuf.
+trig_library(trig_onnx
+  SOURCES model/onnx_export.cpp
+  PUBLIC_LIBS trig_model PRIVATE_LIBS onnx onnx_proto ${Protobuf_LIBRARY})
+# (The library by its path: the wheel's Torch config defines a protobuf::libprotobuf target of its own,
+# without a library, which ONNX's target would otherwise link.)
+# The wheel's include folder carries its own, older protobuf headers (3.13), which would shadow the
+# protobuf that Debian's ONNX is built with (3.21; FindProtobuf may even report the wheel's): a folder
+# holding only a link to the headers beside ONNX's is searched first (as for fmt,
+# cmake/trig_libtorch.cmake). No LibTorch header that the exporter includes uses protobuf.
+# (ONNXConfig's ONNX_INCLUDE_DIRS is wrong on Debian's multiarch layout; the target's is right.)
+get_target_property(trig_onnx_includes onnx INTERFACE_INCLUDE_DIRECTORIES)
+find_path(TRIG_PROTOBUF_INCLUDE google/protobuf/message.h PATHS ${trig_onnx_includes} NO_DEFAULT_PATH)
+if(EXISTS "${TORCH_INSTALL_PREFIX}/include/google/protobuf" AND TRIG_PROTOBUF_INCLUDE)
+  set(trig_protobuf_override "${CMAKE_BINARY_DIR}/trig_protobuf_override")
+  file(REMOVE_RECURSE "${trig_protobuf_override}")
+  file(MAKE_DIRECTORY "${trig_protobuf_override}")
+  file(CREATE_LINK "${TRIG_PROTOBUF_INCLUDE}/google" "${trig_protobuf_override}/google" SYMBOLIC)
+  target_include_directories(trig_onnx BEFORE PRIVATE "${trig_protobuf_override}")
+endif()
+
 trig_library(trig_data
   SOURCES data/scene.cpp data/prepared.cpp data/synth.cpp data/transforms.cpp data/sampler.cpp data/loader.cpp
           data/lidar.cpp data/pipeline.cpp data/rig_folder.cpp data/datasets/reader_support.cpp data/datasets/nuscenes.cpp data/datasets/kitti.cpp data/datasets/openscene.cpp

@@ -133,8 +133,12 @@ TEST(Winograd, LeavesOpenBlasThreadSettingAsItFoundIt) {
   const auto x = at::randn({2, 64, 20, 24}), w = at::randn({32, 64, 3, 3}), b = at::randn({32});
   const auto y = winograd_conv3x3_forward(x, w, b);
   EXPECT_EQ(get(), 2);
-  // The waves path (no MKL) computes the same convolution.
-  EXPECT_TRUE(at::allclose(y, at::conv2d(x, w, b, 1, 1), 1e-4, 1e-4));
+  // The waves path (no MKL) computes the same convolution: the bounds of the awkward-shapes test,
+  // against the float64 reference (an elementwise allclose fails near zero outputs, where Winograd's
+  // absolute error of ~1e-4 at these unscaled weights exceeds 1e-4 + 1e-4·|y|).
+  const auto [worst, rms] = relative_errors(y, reference_conv(x, w, b));
+  EXPECT_LT(worst, 3e-5);
+  EXPECT_LT(rms, 1e-5);
   set(blas);
   at::set_num_threads(threads);
 }

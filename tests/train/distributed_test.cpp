@@ -706,7 +706,8 @@ void ring_scenario(Communicator& comm) {
   const at::Tensor big_mine = comm.reduce_scatter_mean(big_flat);
   const at::Tensor big_want = big_sum.narrow(0, r * big, big) / static_cast<double>(world);
   EXPECT_TRUE(exact ? at::equal(big_mine, big_want) : at::allclose(big_mine, big_want, 1e-5, 1e-5)) << "6 MiB reduce_scatter";
-  hashes += "," + hash_of(big_mine) + "," + hash_of(all);
+  // Each rank's shard is its own piece: the ranks compare what they gather of them.
+  hashes += "," + hash_of(comm.all_gather(big_mine)) + "," + hash_of(all);
   comm.barrier();
   if (!::testing::Test::HasFailure()) write_result({{"all_reduce_hash", hashes}});
 }

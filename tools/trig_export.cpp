@@ -60,7 +60,7 @@ int main(int argc, char** argv) {
     const auto config = trig::Config::load(config_path, overrides);
     const auto options = trig::read_options<trig::model::ModelOptions>(config, "model");
     trig::model::TrigModel model(options);
-    TRIG_CHECK(checkpoint.empty() != random_weights, "", "--checkpoint",
+    TRIG_CHECK(!checkpoint.empty() != random_weights, "", "--checkpoint",
                "give either --checkpoint FILE or --random-weights (a model with untrained weights)");
     if (random_weights) {
       spdlog::warn("exporting the random initialisation (--random-weights): the file predicts nothing useful");

@@ -26,6 +26,9 @@
 #      timestamps at 518x294: timestamps/s, p50 / p95 latency per timestamp, peak allocated memory
 #   8. the causal stream (--stream-mode causal, bf16) of trig_large over the same drive, K = 8 and 16:
 #      the same figures and the cache size
+#   9. ONNX: the golden configuration exported (trig_export --format onnx --check) and, where the
+#      Python has onnxruntime-gpu, run by its CUDA execution provider against the golden outputs; the
+#      medium VGGT-mode forward in fp32 and fp16, timed
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -216,6 +219,29 @@ print('K $k: timestamps/s %.2f, latency p50 %.3f s p95 %.3f s, cache %.0f MB, pe
     s['timestamps_per_s'], s['latency_s']['p50'], s['latency_s']['p95'], s.get('cache_mb', 0),
     s.get('device_peak_allocated_mb', 'n/a'), s['peak_rss_mb']))"
   done
+  # 9. ONNX (docs/export.md): the golden configuration exported with its weights, run by ONNX Runtime's
+  # CUDA execution provider where this Python has onnxruntime-gpu (the step says so otherwise), against
+  # the golden outputs; then the medium VGGT-mode forward's file, timed.
+  step "9a. ONNX export of the golden configuration" 300 "$bin/trig_export" --config "$gcfg" --checkpoint "$g/weights.safetensors" \
+    --frames 3 --cameras 1 --height 126 --width 224 --format onnx --output "$work/golden.onnx" --check
+  if "$py" -c 'import onnxruntime as o, sys; sys.exit("CUDAExecutionProvider" not in o.get_available_providers())' 2> /dev/null; then
+    step "9b. ONNX Runtime CUDA, golden parity" 300 bash -c "'$py' '$ROOT/tests/python/run_onnx.py' '$work/golden.onnx' \
+      '$g/inputs.safetensors' '$work/golden_ort.safetensors' --provider cuda && \
+      '$py' '$ROOT/scripts/compare_outputs.py' '$g/outputs.safetensors' '$work/golden_ort.safetensors' 1e-4"
+    step "9c. ONNX Runtime CUDA, medium VGGT-mode forward (6 views 294x518), fp32 and fp16" 600 bash -c "
+      for p in fp32 fp16; do
+        flag=; [ \$p = fp16 ] && flag=--fp16
+        '$bin/trig_export' --config '$ROOT/configs/model/vggt_1b.yaml' --set model.embed_dim=384 --set model.num_heads=6 \
+          --set model.depth=8 --set model.backbone.depth=4 --set model.backbone.num_heads=6 --set 'model.dpt.layers=[1,3,5,7]' \
+          --set model.schedule=vggt --set model.prior.type=none --set 'model.rig_layers=[]' --random-weights --frames 6 \
+          --cameras 1 --height 294 --width 518 --format onnx \$flag --output '$work/medium_'\$p.onnx || exit 1
+        '$py' '$ROOT/tests/python/run_onnx.py' '$work/medium_'\$p.onnx random '$work/medium_out.safetensors' --provider cuda \
+          --repeat 5 || exit 1
+      done"
+  else
+    say ""
+    say "### 9b. ONNX Runtime CUDA: skipped, $py has no onnxruntime with the CUDA execution provider (onnxruntime-gpu)"
+  fi
   say ""
   say "failed steps: $failures"
   rm -rf "$work"

@@ -169,6 +169,7 @@ TEST(OnnxExport, TinyAndLargeStructuredMatchTheNativeModelInOnnxRuntime) {
 }
 
 TEST(OnnxExport, Float16StaysWithinItsBound) {
+  at::manual_seed(0);
   TrigModel model(tiny());
   perturb_prior_adapters(*model);
   const ExportSpec spec{2, 2, 28, 56, true};
@@ -184,8 +185,8 @@ TEST(OnnxExport, Float16StaysWithinItsBound) {
   TRIG_RUN_ORT(ort, dir / "half.onnx", in, dir.path());
   const auto native = native_outputs(*model, spec, in);
   // float16 keeps 11 significant bits (relative rounding 4.9e-4); through the backbone, 4 aggregator
-  // layers and the heads it grows to at most 1.3e-3 of an output's largest value (measured: pose_enc
-  // 1.3e-3, world_points 6.6e-4, depth 5.8e-5); the bound leaves ~4x (docs/export.md).
+  // layers and the heads it grows to about 1e-3 of an output's largest value (measured, seed 0:
+  // pose_enc 1.1e-3, world_points 6.5e-4, depth 7.8e-5; other seeds up to 1.3e-3); the bound leaves ~4x.
   for (const auto& [name, t] : native) {
     ASSERT_TRUE(ort.count(name)) << name;
     EXPECT_EQ(ort.at(name).scalar_type(), at::kFloat) << name << ": outputs are float32 in both precisions";

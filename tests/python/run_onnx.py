@@ -3,7 +3,7 @@
 the benchmark (docs/export.md): inputs are read from a safetensors file by name, outputs written to
 another one under the graph's output names.
 
-    run_onnx.py MODEL.onnx INPUTS.safetensors OUTPUTS.safetensors [--threads N] [--repeat R]
+    run_onnx.py MODEL.onnx INPUTS.safetensors OUTPUTS.safetensors [--threads N] [--repeat R] [--provider cpu|cuda]
 
 INPUTS "random": seeded uniform [0, 1) images, identity poses and a pinhole of focal W for the prior inputs
 (benchmarks).
@@ -85,16 +85,23 @@ def main():
     parser.add_argument("outputs")
     parser.add_argument("--threads", type=int, default=0, help="intra-op threads (0: ONNX Runtime's default)")
     parser.add_argument("--repeat", type=int, default=0)
+    parser.add_argument("--provider", choices=["cpu", "cuda"], default="cpu",
+                        help="cuda: ONNX Runtime's CUDA execution provider (onnxruntime-gpu)")
     args = parser.parse_args()
     options = ort.SessionOptions()
     if args.threads > 0:
         options.intra_op_num_threads = args.threads
         options.inter_op_num_threads = 1
     t0 = time.perf_counter()
-    session = ort.InferenceSession(args.model, options, providers=["CPUExecutionProvider"])
+    providers = ["CUDAExecutionProvider", "CPUExecutionProvider"] if args.provider == "cuda" else ["CPUExecutionProvider"]
+    if args.provider == "cuda" and "CUDAExecutionProvider" not in ort.get_available_providers():
+        print(f"onnxruntime {ort.__version__} has no CUDA execution provider (install onnxruntime-gpu)")
+        sys.exit(77)
+    session = ort.InferenceSession(args.model, options, providers=providers)
     load_s = time.perf_counter() - t0
     given = read_safetensors(args.inputs) if args.inputs != "random" else random_inputs(session)
-    feeds = {i.name: given[i.name] for i in session.get_inputs()}
+    # The graph's inputs are float32 (golden inputs are stored in float64).
+    feeds = {i.name: given[i.name].astype(np.float32) for i in session.get_inputs()}
     names = [o.name for o in session.get_outputs()]
     results = session.run(names, feeds)
     if args.repeat > 0:

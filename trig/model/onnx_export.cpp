@@ -8,6 +8,7 @@
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/linear.h>
 
+#include <algorithm>
 #include <chrono>
 #include <functional>
 #include <set>
@@ -597,10 +598,15 @@ AggregatorGraph aggregator(Graph& g, AggregatorImpl& agg, const V& images, int64
   const auto positions = patch_positions(1, hp, wp, 1 + registers, at::kCPU).squeeze(0);  // [P', 2]
   const int64_t hd = d / o.num_heads;
   std::optional<RopeTables> rope_frame, rope_time, rope_all;
-  if (o.rope_frequency > 0) {
+  const auto uses = [&](BlockKind kind) {
+    for (const auto& layer : agg.schedule())
+      if (std::find(layer.begin(), layer.end(), kind) != layer.end()) return true;
+    return false;
+  };
+  if (o.rope_frequency > 0) {  // only the layouts the schedule runs: an unused initializer is a warning in runtimes
     rope_frame = rope_tables(g, positions, hd, o.rope_frequency);
-    rope_time = rope_tables(g, positions.repeat({t, 1}), hd, o.rope_frequency);
-    rope_all = rope_tables(g, positions.repeat({s, 1}), hd, o.rope_frequency);
+    if (uses(BlockKind::kTemporal)) rope_time = rope_tables(g, positions.repeat({t, 1}), hd, o.rope_frequency);
+    if (uses(BlockKind::kGlobal)) rope_all = rope_tables(g, positions.repeat({s, 1}), hd, o.rope_frequency);
   }
   const auto ptr = [](const std::optional<RopeTables>& r) { return r ? &*r : nullptr; };
 
@@ -659,13 +665,18 @@ V camera_head(Graph& g, CameraHeadImpl& head, const V& tokens, int64_t iteration
   {
     const auto embedded = head.embed_pose->forward(head.empty_pose_tokens.expand({1, s, kPoseEncodingDim}));
     const auto chunks = head.poseLN_modulation->forward(embedded).chunk(3, -1);
-    for (size_t i = 0; i < 3; ++i) mod0.push_back(g.constant(chunks[i].contiguous(), "camera_modulation0"));
+    // shift, 1 + scale (folded here as the native path computes it), gate
+    mod0 = {g.constant(chunks[0].contiguous(), "camera_shift0"), g.constant(1 + chunks[1], "camera_one_plus_scale0"),
+            g.constant(chunks[2].contiguous(), "camera_gate0")};
   }
   std::optional<V> pose;
   for (int64_t it = 0; it < iterations; ++it) {
     std::vector<V> mod = mod0;
-    if (it > 0) mod = g.split(g.linear(g.silu(g.linear(*pose, *head.embed_pose)), modulation), -1, {d, d, d});
-    auto x = g.add(g.mul(mod[2], g.add(g.mul(c_normed, g.add(mod[1], g.scalar(1.0))), mod[0])), c);
+    if (it > 0) {
+      mod = g.split(g.linear(g.silu(g.linear(*pose, *head.embed_pose)), modulation), -1, {d, d, d});
+      mod[1] = g.add(mod[1], g.scalar(1.0));
+    }
+    auto x = g.add(g.mul(mod[2], g.add(g.mul(c_normed, mod[1]), mod[0])), c);
     for (const auto& b : *head.trunk) x = block(g, *b->as<BlockImpl>(), x, nullptr);
     const auto delta = mlp(g, *head.pose_branch, g.layer_norm(x, *head.trunk_norm));
     pose = it == 0 ? delta : g.add(*pose, delta);

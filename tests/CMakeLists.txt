@@ -31,7 +31,7 @@ if(TARGET trig_convert)
   target_compile_definitions(trig_model_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_convert>")
 endif()
 trig_add_test_binary(trig_data_tests
-  SOURCES data/prepared_test.cpp data/synth_test.cpp data/transforms_test.cpp data/loader_test.cpp
+  SOURCES data/prepared_test.cpp data/synth_test.cpp data/transforms_test.cpp data/augment_test.cpp data/loader_test.cpp
           data/readers_nuscenes_kitti_openscene_test.cpp data/readers_waymo_ddad_test.cpp data/infer_test.cpp data/prepare_tool_test.cpp
   LIBS trig_data)
 trig_add_test_binary(trig_infer_tests

@@ -74,7 +74,7 @@ if(EXISTS "${TORCH_INSTALL_PREFIX}/include/google/protobuf" AND TRIG_PROTOBUF_IN
 endif()
 
 trig_library(trig_data
-  SOURCES data/scene.cpp data/prepared.cpp data/synth.cpp data/transforms.cpp data/sampler.cpp data/loader.cpp
+  SOURCES data/scene.cpp data/prepared.cpp data/synth.cpp data/transforms.cpp data/augment.cpp data/sampler.cpp data/loader.cpp
           data/lidar.cpp data/pipeline.cpp data/rig_folder.cpp data/datasets/reader_support.cpp data/datasets/nuscenes.cpp data/datasets/kitti.cpp data/datasets/openscene.cpp
           data/datasets/waymo.cpp data/datasets/ddad.cpp
   PUBLIC_LIBS trig_model PRIVATE_LIBS ZLIB::ZLIB PkgConfig::LIBZIP)

@@ -56,11 +56,15 @@ std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int
   auto sampler = std::make_shared<MixtureSampler>(datasets, weights, options.clip, static_cast<uint64_t>(options.seed));
   const auto resize = options.resize;
   const auto jitter = options.jitter;
+  const auto augment = options.augment;
+  augment.check();
   const auto seed = static_cast<uint64_t>(options.seed);
-  auto produce = [sampler, resize, jitter, seed, rank, world_size, check_rig](int64_t j) {
+  auto produce = [sampler, resize, jitter, augment, seed, rank, world_size, check_rig](int64_t j) {
     const int64_t k = j * world_size + rank;
     const auto ref = sampler->sample(k);
     auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, resize);
+    if (augment.flip_probability > 0 || augment.cameras > 0)
+      clip = augment_clip(clip, augment, at::make_generator<at::CPUGeneratorImpl>(mix_seed(seed, k, 5)));
     if (check_rig) data::check_rig(clip);
     if (jitter.probability > 0) {
       clip.images = color_jitter(clip.images, jitter, at::make_generator<at::CPUGeneratorImpl>(mix_seed(seed, k, 3)));

@@ -10,12 +10,14 @@
 //     clip: {frames: 4, frame_stride: 1}
 //     resize: {width: 518, height: 294}
 //     jitter: {probability: 0.0}
+//     augment: {flip_probability: 0.0, cameras: 0}   (trig/data/augment.h; training only)
 //     loader: {workers: 2, prefetch: 4, skip_bad_samples: false}
 
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "trig/data/augment.h"
 #include "trig/data/loader.h"
 #include "trig/data/sampler.h"
 #include "trig/data/transforms.h"
@@ -45,6 +47,7 @@ struct DataOptions {
   ClipOptions clip;
   ResizeOptions resize;
   ColorJitterOptions jitter;
+  AugmentOptions augment;
   LoaderOptions loader;
   template <class V>
   void visit(V&& v) {
@@ -53,6 +56,7 @@ struct DataOptions {
     v("clip", clip);
     v("resize", resize);
     v("jitter", jitter);
+    v("augment", augment);
     v("loader", loader);
   }
 };
@@ -67,9 +71,10 @@ std::vector<std::vector<ScenePtr>> open_datasets(const DataOptions& options);
 // warning instead of the step failing on them.
 void check_rig(const Clip& clip);
 
-// The endless training stream: sample k = load_clip(sampler.sample(k)) with colour jitter seeded by
-// (seed, k). With several ranks, rank r reads the disjoint shard k = j·world_size + r (j = 0, 1, …),
-// so that the ranks together read exactly the single-process stream. `first` is the first j (resume).
+// The endless training stream: sample k = load_clip(sampler.sample(k)), then the geometric
+// augmentations and the colour jitter, each seeded by (seed, k). With several ranks, rank r reads
+// the disjoint shard k = j·world_size + r (j = 0, 1, …), so that the ranks together read exactly the
+// single-process stream. `first` is the first j (resume).
 std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first = 0, int64_t rank = 0,
                                                  int64_t world_size = 1, bool check_rig = false);
 

@@ -66,7 +66,7 @@ else
   # The wheels are kept in a cache of their own, so that another checkout (CI's clone) installs from
   # disk: downloading torch with its CUDA libraries is about 3 GB.
   WHEELS="${TRIG_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/trig/wheels}"
-  REQS=("torch==${TORCH_VERSION}" numpy "onnxruntime==${ORT_VERSION}")
+  REQS=("torch==${TORCH_VERSION}" numpy pillow "onnxruntime==${ORT_VERSION}")  # pillow: the figures (scripts/*figures.py)
   PIP=("$VENV/bin/python" -m pip --disable-pip-version-check)
   if ! "${PIP[@]}" download -q --no-index --find-links "$WHEELS" -d "$WHEELS" "${REQS[@]}" > /dev/null 2>&1; then
     echo "install_deps: downloading torch==${TORCH_VERSION} (LibTorch ${TORCH_VERSION} with CUDA, about 3 GB) and onnxruntime into ${WHEELS}"

@@ -383,6 +383,7 @@ TEST(TrainConfigs, LearningRecipeAndAblationsBuildTheirModelAndStep) {
     std::string file, schedule, prior, pose_loss;
   };
   const std::vector<Expect> expected{{"synthetic_learn.yaml", "trig", "decoupled", "decoupled"},
+                                     {"synthetic_learn_long.yaml", "trig", "decoupled", "decoupled"},
                                      {"synthetic_ablation/trig.yaml", "trig", "decoupled", "decoupled"},
                                      {"synthetic_ablation/vggt.yaml", "vggt", "decoupled", "decoupled"},
                                      {"synthetic_ablation/no_rig.yaml", "no_rig", "decoupled", "decoupled"},
@@ -393,7 +394,7 @@ TEST(TrainConfigs, LearningRecipeAndAblationsBuildTheirModelAndStep) {
   const auto dir = test::source_dir() / "configs/train";
   size_t files = 0;
   for (const auto& e : fs::directory_iterator(dir / "synthetic_ablation")) files += e.path().extension() == ".yaml";
-  EXPECT_EQ(files + 1, expected.size()) << "a synthetic ablation config without an expectation here";
+  EXPECT_EQ(files + 2, expected.size()) << "a synthetic ablation config without an expectation here";
   test::ScratchDir tmp;
   for (const auto& e : expected) {
     const auto cfg = Config::from_string(on_test_scenes(dir / e.file), e.file);
@@ -413,39 +414,74 @@ TEST(TrainConfigs, LearningRecipeAndAblationsBuildTheirModelAndStep) {
     EXPECT_EQ(r.terms.count("pose_traj"), e.pose_loss == "decoupled" ? 1u : 0u) << e.file;
     EXPECT_EQ(r.terms.count("pose_T"), e.pose_loss == "vggt" ? 1u : 0u) << e.file;
   }
+  // The recipe with the geometric augmentations (trig/data/augment.h) on every clip also steps.
+  auto cfg = Config::from_string(on_test_scenes(dir / "synthetic_learn.yaml"), "synthetic_learn.yaml");
+  cfg.set("data.augment.flip_probability=1.0");
+  cfg.set("data.augment.cameras=2");
+  Trainer trainer(cfg, run_options(tmp / "augmented"));
+  auto loader = data::make_training_loader(read_options<data::DataOptions>(cfg, "data"));
+  const auto clip = *loader->next();
+  const auto r = trainer.train_step({data::collate({clip})});
+  EXPECT_FALSE(r.skipped);
+  EXPECT_TRUE(std::isfinite(r.terms.at("loss")) && r.terms.at("loss") > 0);
 }
 
-// A regression guard for the losses and the optimiser (not a benchmark): the tiny model, from random
-// weights, fitted to one clip (2 frames × 2 cameras at 112×56, rig scale, no augmentation) for 40
-// steps. Its metric depth on that clip (normalised prediction × the prior's scale, against the
-// ground truth) starts near 0.9 Abs Rel (a near-constant depth) and measured 0.30 after 60 steps
-// and 0.40 after 40 (the bounds below); a broken depth loss, gradient path or optimizer leaves it near the start.
+// How much of the scene a depth map shows beyond the layout every view shares: with the mean over the
+// views of log depth removed at each pixel from both the ground truth and the prediction (what a map
+// that ignores the image, such as a smooth road layout, can express), 1 − Σ(r_gt − r_pred)² / Σ r_gt²
+// over valid pixels. The same map for every view scores 0, the ground truth 1 (scripts/depth_figures.py
+// computes it the same way). depth [S,H,W] (0 = invalid in gt).
+double structure_beyond_layout(const at::Tensor& pred, const at::Tensor& gt) {
+  const auto valid = (gt > 0).to(at::kDouble);
+  const auto count = valid.sum(0, true).clamp_min(1);
+  const auto residual = [&](const at::Tensor& d) {
+    const auto l = at::log(d.clamp_min(1e-3).to(at::kDouble)) * valid;
+    return (l - l.sum(0, true) / count) * valid;
+  };
+  const auto rg = residual(gt), rp = residual(pred);
+  return 1 - ((rg - rp).pow(2).sum() / rg.pow(2).sum().clamp_min(1e-12)).item<double>();
+}
+
+// The tiny model, from random weights, fitted to one clip (2 frames × 2 cameras at 112×56 — 8×4
+// patches a view — rig scale, no augmentation) for 120 steps. Its metric depth on that clip
+// (normalised prediction × the prior's scale) must both be close (Abs Rel) and follow the scene:
+// show the buildings and objects beyond the per-row road layout (structure_beyond_layout). Measured
+// (docs/learning.md, "Fit first"): Abs Rel 0.87 -> 0.25 and structure 0.00 -> 0.36 after these 120
+// steps (a 240-step schedule: Abs Rel 0.14). The structure bound holds only for a model that fits the
+// image, not for the smooth layout a broken depth loss, gradient path or optimizer (or a model that
+// ignores the image) leaves; the 40 steps this test used to run reached Abs Rel 0.40.
 TEST(Trainer, TinyModelOverfitsOneClip) {
   test::ScratchDir tmp;
   const auto cfg = Config::from_string(on_test_scenes(test::source_dir() / "configs/model/tiny.yaml",
                                                       "model: {backbone: {frozen: false}, prior: {scale: rig}}\n"
-                                                      "train: {steps: 40, optim: {lr: 2.0e-3}}\n"),
+                                                      "train: {steps: 120, optim: {lr: 2.0e-3}}\n"),
                                        "overfit.yaml");
   Trainer t(cfg, run_options(tmp.path()));
   auto loader = data::make_training_loader(read_options<data::DataOptions>(cfg, "data"));
   const auto batch = data::collate({*loader->next()});
-  const auto abs_rel = [&] {
+  const auto evaluate = [&] {
     t.model()->eval();
     at::NoGradGuard no_grad;
     const auto targets = make_targets(batch, LossOptions{}, c10::kCPU, "rig");
     const auto out = t.model()->forward(targets.images, targets.frames, targets.prior);
-    const auto gt = batch.depth.reshape({-1}).to(at::kFloat);
-    const auto pred = out.metric_depth().reshape({-1}).to(at::kFloat);
+    const auto gt = batch.depth.reshape({-1, batch.depth.size(-2), batch.depth.size(-1)}).to(at::kFloat);
+    const auto pred = out.metric_depth().reshape(gt.sizes()).to(at::kFloat);
     const auto valid = gt > 0;
     t.model()->train();
-    return ((pred - gt).abs() / gt).masked_select(valid).mean().item<double>();
+    return std::make_pair(((pred - gt).abs() / gt).masked_select(valid).mean().item<double>(), structure_beyond_layout(pred, gt));
   };
-  const double before = abs_rel();
-  for (int i = 0; i < 40; ++i) ASSERT_FALSE(t.train_step({batch}).skipped) << "step " << i;
-  const double after = abs_rel();
-  std::cout << "[overfit] depth Abs Rel on the clip: " << before << " -> " << after << "\n";
-  EXPECT_LT(after, 0.5);
-  EXPECT_LT(after, 0.7 * before);
+  const auto [before, structure_before] = evaluate();
+  for (int i = 0; i < 120; ++i) ASSERT_FALSE(t.train_step({batch}).skipped) << "step " << i;
+  const auto [after, structure] = evaluate();
+  std::cout << "[overfit] depth Abs Rel on the clip: " << before << " -> " << after << "; structure beyond the layout "
+            << structure_before << " -> " << structure << "\n";
+  EXPECT_LT(after, 0.33);
+  EXPECT_LT(after, 0.4 * before);
+  EXPECT_GT(structure, 0.2);
+  // The measure can fail: one map for every view (here the first view's ground truth) scores 0.
+  const auto gt = batch.depth.reshape({-1, batch.depth.size(-2), batch.depth.size(-1)}).to(at::kFloat);
+  EXPECT_NEAR(structure_beyond_layout(gt.narrow(0, 0, 1).expand_as(gt).clamp_min(1.0), gt), 0.0, 1e-9);
+  EXPECT_NEAR(structure_beyond_layout(gt, gt), 1.0, 1e-9);
 }
 
 TEST(Trainer, ConfigErrorsNameTheKey) {

@@ -313,7 +313,7 @@ TEST(TrainConfigs, EveryRecipeParsesAndThePaperMixIsThePapers) {
     EXPECT_FALSE(d.datasets.empty()) << e.path();
     parsed[e.path().stem().string()] = {m, t};
   }
-  ASSERT_EQ(parsed.size(), 10u);
+  ASSERT_EQ(parsed.size(), 11u);
   // The causal fine-tune: the causal mode on, a window its clips evict from, the rig scale it needs.
   const auto& causal = parsed.at("synthetic_causal").first;
   EXPECT_TRUE(causal.causal.enabled);
@@ -322,6 +322,9 @@ TEST(TrainConfigs, EveryRecipeParsesAndThePaperMixIsThePapers) {
   EXPECT_EQ(causal.prior.scale, "rig");
   EXPECT_GT(causal.prior.traj_dropout, 0);
   EXPECT_GT(parsed.at("synthetic_causal").second.distill.camera, 0);
+  // The long learning recipe is the short one for longer (docs/learning.md, "The two recipes").
+  EXPECT_EQ(parsed.at("synthetic_learn_long").second.steps, 3000);
+  EXPECT_EQ(parsed.at("synthetic_learn_long").second.optim.lr, parsed.at("synthetic_learn").second.optim.lr);
   // Paper, appendix "Training Details" and the dataset table.
   const auto cfg = Config::load((dir / "paper_mix.yaml").string());
   const auto& [m, t] = parsed.at("paper_mix");

@@ -12,6 +12,13 @@
 # is kept in OUT/eval/results.md with one row per scene in OUT/eval/scenes.csv, the mean ± sd over the
 # scenes in OUT/eval/spread.md (printed), the point head's scores in OUT/eval_point_head/, and, where
 # .venv has numpy and Pillow, the held-out views as image | ground truth | prediction in OUT/depth.png.
+# The lever runs of docs/learning.md change one thing through the environment:
+#   TRIG_LEARN_SCENES / TRIG_LEARN_FRAMES  training scenes and frames per scene (default 8 / 12, --long 64 / 12)
+#   TRIG_LEARN_SET="key=value ..."         extra trig_train --set overrides, space-separated, no spaces inside
+#                                          one (e.g. data.augment.flip_probability=0.5)
+#   TRIG_LEARN_EVAL_SIZE=WxH               the scoring resolution (default 168x98, the recipe's input)
+#   TRIG_LEARN_STEPS, TRIG_LEARN_CONFIG    the step count, another config
+#   TRIG_LEARN_HELDOUT                     held-out scenes (default 8)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 LONG=0
@@ -32,6 +39,13 @@ if [[ $LONG == 1 ]]; then
   CONFIG=configs/train/synthetic_learn_long.yaml
 fi
 CONFIG=${TRIG_LEARN_CONFIG:-$CONFIG}
+TRAIN_SCENES=${TRIG_LEARN_SCENES:-$TRAIN_SCENES}
+TRAIN_FRAMES=${TRIG_LEARN_FRAMES:-12}
+EVAL_SIZE=${TRIG_LEARN_EVAL_SIZE:-168x98}
+[[ $EVAL_SIZE =~ ^([0-9]+)x([0-9]+)$ ]] || { echo "$0: TRIG_LEARN_EVAL_SIZE must be WxH, got $EVAL_SIZE" >&2; exit 2; }
+EVAL_W=${BASH_REMATCH[1]} EVAL_H=${BASH_REMATCH[2]}
+EXTRA_SETS=()
+for assignment in ${TRIG_LEARN_SET:-}; do EXTRA_SETS+=(--set "$assignment"); done
 STEPS=${TRIG_LEARN_STEPS:-}
 HELDOUT_SCENES=${TRIG_LEARN_HELDOUT:-8}
 for tool in trig_synth trig_train trig_eval; do
@@ -39,8 +53,8 @@ for tool in trig_synth trig_train trig_eval; do
 done
 start=$SECONDS
 mkdir -p "$OUT"
-echo "learn: rendering $TRAIN_SCENES training scenes (seed 100), 1 validation scene (seed 900), $HELDOUT_SCENES held-out scenes (seed 2000)"
-"$T/trig_synth" --threads 2 --log-level warn --output "$OUT/scenes/train" --scenes "$TRAIN_SCENES" --first-scene 0 --frames 12 \
+echo "learn: rendering $TRAIN_SCENES training scenes x $TRAIN_FRAMES frames (seed 100), 1 validation scene (seed 900), $HELDOUT_SCENES held-out scenes (seed 2000)"
+"$T/trig_synth" --threads 2 --log-level warn --output "$OUT/scenes/train" --scenes "$TRAIN_SCENES" --first-scene 0 --frames "$TRAIN_FRAMES" \
   --seed 100 --width 336 --height 196
 "$T/trig_synth" --threads 2 --log-level warn --output "$OUT/scenes/val" --scenes 1 --frames 4 --seed 900 --width 336 --height 196
 "$T/trig_synth" --threads 2 --log-level warn --output "$OUT/heldout/synthetic" --scenes "$HELDOUT_SCENES" --frames 4 --seed 2000 \
@@ -48,7 +62,7 @@ echo "learn: rendering $TRAIN_SCENES training scenes (seed 100), 1 validation sc
 echo "learn: rendered in $((SECONDS - start)) s; training ($CONFIG) -> $OUT/train"
 "$T/trig_train" --threads 2 --config "$CONFIG" --output "$OUT/train" \
   --set "data.datasets=[{type: prepared, root: $OUT/scenes/train}]" \
-  --set "val_data.datasets=[{type: prepared, root: $OUT/scenes/val}]" ${STEPS:+--set train.steps=$STEPS}
+  --set "val_data.datasets=[{type: prepared, root: $OUT/scenes/val}]" ${STEPS:+--set train.steps=$STEPS} ${EXTRA_SETS[@]+"${EXTRA_SETS[@]}"}
 last=$(ls -d "$OUT"/train/checkpoints/step_* | sort | tail -n 1)
 rm -rf "$OUT/checkpoint"
 cp -r "$last" "$OUT/checkpoint"
@@ -59,8 +73,8 @@ for points in head depth; do
   extra=(--save-predictions "$OUT/predictions")
   [[ $points == head ]] && out=$OUT/eval_point_head && extra=()
   "$T/trig_eval" --threads 2 --log-level warn --config "$OUT/config.yaml" --checkpoint "$OUT/checkpoint" --benchmark synthetic \
-    --data-root "$OUT/heldout" --output "$out" --set eval.clip_frames=2 --set eval.resize.width=168 \
-    --set eval.resize.height=98 --set eval.points=$points --method "recipe, points from the $points" "${extra[@]}"
+    --data-root "$OUT/heldout" --output "$out" --set eval.clip_frames=2 --set eval.resize.width=$EVAL_W \
+    --set eval.resize.height=$EVAL_H --set eval.points=$points --method "recipe, points from the $points" "${extra[@]}"
 done
 echo "learn: the point head's Acc/Comp (eval.points: head):"
 grep -A4 "^### Reconstruction" "$OUT/eval_point_head/results.md" | tail -1

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The learning recipes end to end (docs/learning.md):
 #   bash scripts/learn_synthetic.sh [--long] OUT      (BUILD_DIR=build by default; the build is not part of it)
-# Default, about 15 minutes on 2 cores: configs/train/synthetic_learn.yaml on 8 training scenes × 12
-# frames (trig_synth seed 100, scenes 0-7). --long, about 55 minutes: configs/train/synthetic_learn_long.yaml
+# Default, 9–13 minutes on 2 cores (549 s measured): configs/train/synthetic_learn.yaml on 8 training scenes × 12
+# frames (trig_synth seed 100, scenes 0-7). --long, about 40 minutes (estimated): configs/train/synthetic_learn_long.yaml
 # on 64 scenes × 12 frames (seed 100, scenes 0-63). Both validate on one scene of seed 900 and are
 # scored on 8 held-out scenes of seed 2000 that they never train or validate on.
 # Leaves the final checkpoint at OUT/checkpoint (a training checkpoint folder, which trig_infer and

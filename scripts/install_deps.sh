@@ -66,7 +66,7 @@ else
   # The wheels are kept in a cache of their own, so that another checkout (CI's clone) installs from
   # disk: downloading torch with its CUDA libraries is about 3 GB.
   WHEELS="${TRIG_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/trig/wheels}"
-  REQS=("torch==${TORCH_VERSION}" numpy pillow "onnxruntime==${ORT_VERSION}")  # pillow: the figures (scripts/*figures.py)
+  REQS=("torch==${TORCH_VERSION}" numpy "onnxruntime==${ORT_VERSION}")
   PIP=("$VENV/bin/python" -m pip --disable-pip-version-check)
   if ! "${PIP[@]}" download -q --no-index --find-links "$WHEELS" -d "$WHEELS" "${REQS[@]}" > /dev/null 2>&1; then
     echo "install_deps: downloading torch==${TORCH_VERSION} (LibTorch ${TORCH_VERSION} with CUDA, about 3 GB) and onnxruntime into ${WHEELS}"
@@ -76,5 +76,11 @@ else
   echo "install_deps: installing torch==${TORCH_VERSION} and onnxruntime==${ORT_VERSION} from ${WHEELS} into ${VENV}"
   "${PIP[@]}" install -q --no-index --find-links "$WHEELS" "${REQS[@]}"
   has_torch || { echo "install_deps: torch ${TORCH_VERSION} or onnxruntime ${ORT_VERSION} did not install into ${VENV}" >&2; exit 1; }
+  # Optional: Pillow for the figures (scripts/*figures.py); the scripts skip their figures without it.
+  if ! "$VENV/bin/python" -c "import PIL" 2>/dev/null; then
+    { "${PIP[@]}" download -q -d "$WHEELS" pillow > /dev/null 2>&1 || true; } &&
+      "${PIP[@]}" install -q --no-index --find-links "$WHEELS" pillow > /dev/null 2>&1 ||
+      echo "install_deps: Pillow not installed (optional: the figures of scripts/*figures.py are skipped)"
+  fi
 fi
 echo "install_deps: done (configure with: cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release)"

@@ -63,6 +63,8 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 # The ONNX exporter (trig/model/onnx_export.cpp, docs/export.md): Debian's libonnx-dev 1.12 for the
 # protobuf classes, the checker and shape inference, and the protobuf it is built with.
+# The stream's pose graph (trig/geometry/pose_graph.h): Debian's Ceres Solver 2.1.
+find_package(Ceres 2.1 REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(ONNX REQUIRED CONFIG)
 

@@ -28,6 +28,8 @@ PACKAGES=(
   # libraries
   libeigen3-dev libopencv-dev libyaml-cpp-dev libspdlog-dev libcli11-dev nlohmann-json3-dev
   libnanoflann-dev libgloo-dev zlib1g-dev libzip-dev
+  # the stream's pose graph over drifting odometry (trig/geometry/pose_graph.h)
+  libceres-dev
   # the ONNX exporter: ONNX 1.12's protobuf classes, checker and shape inference (docs/export.md)
   libonnx-dev libprotobuf-dev protobuf-compiler
   # tests and benchmarks; clang with its sanitizer and libFuzzer runtimes for the fuzz build (fuzz/)
@@ -81,6 +83,12 @@ else
     { "${PIP[@]}" download -q -d "$WHEELS" pillow > /dev/null 2>&1 || true; } &&
       "${PIP[@]}" install -q --no-index --find-links "$WHEELS" pillow > /dev/null 2>&1 ||
       echo "install_deps: Pillow not installed (optional: the figures of scripts/*figures.py are skipped)"
+  fi
+  # Optional: viser (pinned) for the drive viewer, scripts/view_drive.py and its test (docs/viewer.md).
+  if ! "$VENV/bin/python" -c "import sys, viser; sys.exit(viser.__version__ != '1.1.1')" 2>/dev/null; then
+    { "${PIP[@]}" download -q -d "$WHEELS" "viser==1.1.1" > /dev/null 2>&1 || true; } &&
+      "${PIP[@]}" install -q --no-index --find-links "$WHEELS" "viser==1.1.1" > /dev/null 2>&1 ||
+      echo "install_deps: viser not installed (optional: scripts/view_drive.py and tests/python/test_view_drive.py need it)"
   fi
 fi
 echo "install_deps: done (configure with: cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release)"

@@ -42,29 +42,59 @@ for ((r = 0; r < N; r++)); do
   fi
   pids+=($!)
 done
-trap 'kill -INT "${pids[@]}" 2>/dev/null || true' INT TERM
-# As torchrun: the first rank to fail, whichever it is, stops the others (SIGTERM, then SIGKILL after
-# TRIG_KILL_GRACE_S seconds), and the launcher exits with that rank's status.
+# A signal to the launcher (Ctrl-C, scancel, a job's SIGTERM) goes to every rank (trig_train then
+# finishes its step and writes a checkpoint); the launcher waits for them (SIGKILL after
+# TRIG_STOP_GRACE_S seconds, 30) and exits 128 + the signal's number, never 0.
+signalled=0
+signal_name=""
+on_signal() {  # on_signal NAME NUMBER
+  signalled=$2
+  signal_name=$1
+  kill -"$1" "${pids[@]}" 2>/dev/null || true
+}
+trap 'on_signal INT 2' INT
+trap 'on_signal TERM 15' TERM
 rank_of() { for ((r = 0; r < N; r++)); do [[ "${pids[r]}" == "$1" ]] && echo "$r"; done; }
+# stop_ranks SIGNAL GRACE_S: sends SIGNAL to the ranks still alive, SIGKILL after GRACE_S seconds;
+# reaps them all.
+stop_ranks() {
+  kill -"$1" "${pids[@]}" 2>/dev/null || true
+  for ((i = 0; i < $2 * 10; i++)); do
+    alive=0
+    for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
+    (( alive )) || break
+    sleep 0.1
+  done
+  kill -KILL "${pids[@]}" 2>/dev/null || true
+  wait 2>/dev/null || true
+}
+# As torchrun: the first rank to fail, whichever it is, stops the others and the launcher exits with
+# that rank's status. `wait -n` (bash >= 4.3) reaps one rank without saying which (`-p` needs 5.1):
+# the reaped one is the rank whose pid is gone; one that exited meanwhile stays a zombie, which
+# `kill -0` still finds, until a later `wait -n` reaps it.
 status=0
-left=$N
-while (( left > 0 )); do
+declare -A reaped=()
+while (( ${#reaped[@]} < N )); do
   s=0
-  wait -n -p done_pid "${pids[@]}" || s=$?
-  [[ -n "${done_pid:-}" ]] || break  # nothing left to wait for
-  left=$((left - 1))
+  wait -n 2>/dev/null || s=$?  # the ranks are its only children
+  if (( signalled )); then
+    echo "$0: interrupted (signal $signalled); stopping the ranks" >&2
+    stop_ranks "$signal_name" "${TRIG_STOP_GRACE_S:-30}"
+    exit $((128 + signalled))
+  fi
+  gone=""
+  for p in "${pids[@]}"; do
+    [[ -z "${reaped[$p]:-}" ]] && ! kill -0 "$p" 2>/dev/null && { gone=$p; break; }
+  done
+  if [[ -z "$gone" ]]; then
+    (( s == 127 )) && break  # no child left to wait for
+    continue
+  fi
+  reaped[$gone]=1
   if (( s != 0 )); then
     status=$s
-    echo "$0: rank $(rank_of "$done_pid") exited with status $s; stopping the other ranks" >&2
-    kill -TERM "${pids[@]}" 2>/dev/null || true
-    for ((i = 0; i < ${TRIG_KILL_GRACE_S:-5} * 10; i++)); do
-      alive=0
-      for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
-      (( alive )) || break
-      sleep 0.1
-    done
-    kill -KILL "${pids[@]}" 2>/dev/null || true
-    wait 2>/dev/null || true
+    echo "$0: rank $(rank_of "$gone") exited with status $s; stopping the other ranks" >&2
+    stop_ranks TERM "${TRIG_KILL_GRACE_S:-5}"
     break
   fi
 done

@@ -4,7 +4,7 @@ target_link_libraries(trig_test_support PUBLIC trig_core GTest::gtest)
 target_compile_definitions(trig_test_support PRIVATE TRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 trig_use_pch(trig_test_support)
 
-trig_add_test_binary(trig_core_tests
+trig_add_test_binary(trig_core_tests COMPAT
   SOURCES core/error_test.cpp core/config_test.cpp core/runtime_test.cpp core/utf8_test.cpp
   LIBS trig_core)
 if(TARGET trig_info)
@@ -15,11 +15,12 @@ if(TARGET trig_info)
 endif()
 trig_add_test_binary(trig_geometry_tests
   SOURCES geometry/transform_test.cpp geometry/pose_encoding_test.cpp geometry/camera_test.cpp geometry/umeyama_test.cpp
+          geometry/pose_graph_test.cpp
   LIBS trig_geometry)
 trig_add_test_binary(trig_io_tests
   SOURCES io/safetensors_test.cpp io/pickle_test.cpp io/torch_checkpoint_test.cpp io/image_test.cpp io/geometry_files_test.cpp io/file_test.cpp
   LIBS trig_io)
-trig_add_test_binary(trig_model_tests
+trig_add_test_binary(trig_model_tests COMPAT
   SOURCES model/layers_test.cpp model/heads_test.cpp model/aggregator_test.cpp model/parity_test.cpp model/export_test.cpp model/part_profiler_test.cpp
           model/winograd_test.cpp model/causal_test.cpp model/onnx_export_test.cpp
   LIBS trig_onnx)
@@ -52,7 +53,7 @@ if(TARGET trig_eval_tool)
   add_dependencies(trig_eval_tests trig_eval_tool)
   target_compile_definitions(trig_eval_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_eval_tool>")
 endif()
-trig_add_test_binary(trig_train_tests
+trig_add_test_binary(trig_train_tests COMPAT
   SOURCES train/losses_test.cpp train/optim_test.cpp train/trainer_test.cpp train/scalar_log_test.cpp
           train/distributed_test.cpp
   LIBS trig_train)

@@ -23,7 +23,7 @@ trig_use_pch(trig_eval_tool)
 set_target_properties(trig_eval_tool PROPERTIES OUTPUT_NAME trig_eval)
 # As trig_eval: the library is trig_infer, the executable target trig_infer_tool (binary: trig_infer).
 add_executable(trig_infer_tool trig_infer.cpp)
-target_link_libraries(trig_infer_tool PRIVATE trig_tools_common trig_eval)
+target_link_libraries(trig_infer_tool PRIVATE trig_tools_common trig_eval trig_train_dist)
 target_compile_definitions(trig_infer_tool PRIVATE TRIG_VERSION="${PROJECT_VERSION}")
 trig_use_pch(trig_infer_tool)
 set_target_properties(trig_infer_tool PROPERTIES OUTPUT_NAME trig_infer)

@@ -242,6 +242,10 @@ int main(int argc, char** argv) {
           options.use_prior = prior_name != "none";
           options.prior_trajectory = prior_name == "full";
         }
+        // What the model actually gets: a model without a prior input gets none whatever is asked.
+        options.prior_fed = !options.use_prior || model_options.prior.type == "none" ? "none"
+                            : options.prior_trajectory                             ? "full"
+                                                                                   : "rig";
         options.check();
         const auto scenes = eval::open_benchmark_scenes(options, data_root);
         std::vector<data::ClipRef> refs;
@@ -277,7 +281,9 @@ int main(int argc, char** argv) {
           }
           if (!save_predictions.empty())
             infer::write_prediction(fs::path(save_predictions) / clip->scene / ("clip_" + std::to_string(clip_in_scene[k]) + ".safetensors"), pred);
-          auto r = eval::evaluate_clip(*clip, pred, options, clip->scene);
+          // The prior fed in, scored beside the model: the clip's ground-truth rig and trajectory.
+          auto r = eval::evaluate_clip(*clip, pred, options, clip->scene,
+                                       eval::scores_prior(options) ? data::cam_from_ref(*clip) : at::Tensor());
           r.clip = clip_in_scene[k];
           views += r.images;
           clips.push_back(std::move(r));

@@ -24,6 +24,7 @@
 
 #include <ATen/ATen.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <memory>
@@ -40,7 +41,10 @@
 #include "trig/data/sampler.h"
 #include "trig/infer/drive_writer.h"
 #include "trig/infer/predict.h"
+#include "trig/geometry/odometry_drift.h"
 #include "trig/infer/stream.h"
+#include "trig/eval/protocol.h"
+#include "trig/train/distributed.h"
 #include "trig/geometry/camera.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/colormap.h"
@@ -213,7 +217,8 @@ int run_drive(trig::model::TrigModel& model, const std::string& scene_dir, const
   const auto plan = causal ? trig::infer::plan_causal_segments(frames_total, a.stream)
                            : trig::infer::plan_segments(frames_total, a.stream);
   const fs::path out = fs::path(output) / scene->info().scene;
-  const char* how = a.stream.prior == PriorMode::kFull ? " (metres, placed by the ego poses)"
+  const char* how = a.stream.fuses_odometry() ? " (metres; the model's motion with the rig alone, fused with the drifting ego poses)"
+                    : a.stream.prior == PriorMode::kFull ? " (metres, placed by the ego poses)"
                     : a.stream.prior == PriorMode::kRig
                         ? (causal ? " (metres through the rig; segments chained by the predicted ego poses)"
                                   : " (metres through the rig; segments chained by SE(3) on their overlaps)")
@@ -246,6 +251,102 @@ int run_drive(trig::model::TrigModel& model, const std::string& scene_dir, const
   return 0;
 }
 
+// Which part of a data-set run this process takes: every N-th scene from k.
+struct Shard {
+  int64_t index = 0, count = 1;
+};
+
+// --shard k/N, else the launcher's RANK / WORLD_SIZE (or SLURM_PROCID / SLURM_NTASKS), as trig_train
+// reads them; errors name the option or the variable.
+Shard shard_of(const std::string& text) {
+  Shard s;
+  if (text.empty()) {
+    const auto env = trig::train::DistributedEnv::from_environment();
+    s.index = env.rank;
+    s.count = env.world_size;
+    return s;
+  }
+  const auto slash = text.find('/');
+  char* end = nullptr;
+  const std::string k = slash == std::string::npos ? "" : text.substr(0, slash), n = slash == std::string::npos ? "" : text.substr(slash + 1);
+  TRIG_CHECK(!k.empty() && !n.empty() && k.find_first_not_of("0123456789") == std::string::npos &&
+                 n.find_first_not_of("0123456789") == std::string::npos,
+             "", "--shard", "expected k/N (this process takes every N-th scene from the k-th, 0 <= k < N), got '", text, "'");
+  s.index = std::strtoll(k.c_str(), &end, 10);
+  s.count = std::strtoll(n.c_str(), &end, 10);
+  TRIG_CHECK(s.count >= 1 && s.index < s.count, "", "--shard", "k/N needs 0 <= k < N, got ", text);
+  return s;
+}
+
+// The scene folders of a data-set run: every folder under `root` with a scene.json or rig.yaml, by
+// name, or those a split list names (in its order); errors name the root or the split file.
+std::vector<std::filesystem::path> dataset_scenes(const std::string& root, const std::string& split) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  TRIG_CHECK(fs::is_directory(root, ec), root, "--scenes", "not a folder");
+  auto is_scene = [](const fs::path& d) { return fs::exists(d / "scene.json") || fs::exists(d / "rig.yaml"); };
+  std::vector<fs::path> out;
+  if (!split.empty()) {
+    for (const auto& name : trig::eval::read_split_list(split)) {
+      const auto dir = fs::path(root) / name;
+      TRIG_CHECK(is_scene(dir), split, name, "scene listed in the split is not a scene folder under ", root,
+                 " (no scene.json or rig.yaml)");
+      out.push_back(dir);
+    }
+    TRIG_CHECK(!out.empty(), split, "--split", "the split list names no scene");
+    return out;
+  }
+  for (const auto& e : fs::directory_iterator(root))
+    if (e.is_directory() && is_scene(e.path())) out.push_back(e.path());
+  std::sort(out.begin(), out.end());
+  TRIG_CHECK(!out.empty(), root, "--scenes", "holds no scene folder (a folder with scene.json or rig.yaml)");
+  return out;
+}
+
+// --stream --scenes ROOT: every scene of the run that falls to this shard, each into OUTPUT/<scene>/
+// with done.json written last (atomically). A rerun skips the scenes whose done.json exists and redoes
+// the others; a scene that fails is logged and the run goes on. Returns the number of failed scenes.
+int64_t run_dataset(trig::model::TrigModel& model, const std::vector<std::filesystem::path>& all, const Shard& shard,
+                    const std::string& output, const StreamArgs& a, c10::Device device) {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> mine;
+  for (size_t i = static_cast<size_t>(shard.index); i < all.size(); i += static_cast<size_t>(shard.count)) mine.push_back(all[i]);
+  spdlog::info("data set: {} scene(s), shard {}/{} takes {}", all.size(), shard.index, shard.count, mine.size());
+  int64_t failed = 0, skipped = 0, done = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (size_t i = 0; i < mine.size(); ++i) {
+    const auto& dir = mine[i];
+    const auto ts = std::chrono::steady_clock::now();
+    try {
+      const auto name = open_scene_folder(dir.string()).scene->info().scene;
+      const auto marker = fs::path(output) / name / "done.json";
+      if (fs::exists(marker)) {
+        ++skipped;
+        spdlog::info("{}: done already ({}), skipped", name, marker.string());
+      } else {
+        fs::remove_all(fs::path(output) / name);  // a partial run of it: start over
+        run_drive(model, dir.string(), output, a, device);
+        const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count();
+        trig::io::write_file_atomic(marker, nlohmann::json{{"scene", name}, {"source", dir.string()}, {"seconds", seconds},
+                                                           {"shard", {shard.index, shard.count}}}
+                                                .dump() +
+                                                "\n");
+        ++done;
+      }
+    } catch (const std::exception& e) {
+      ++failed;
+      spdlog::error("{}: failed: {}", dir.string(), e.what());
+    }
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double rate = s > 0 ? (done + failed) / s : 0;
+    const double left = static_cast<double>(mine.size() - i - 1);
+    spdlog::info("data set: {}/{} scenes ({} streamed, {} skipped as done, {} failed), {:.3f} scenes/s, ETA {:.0f} s", i + 1,
+                 mine.size(), done, skipped, failed, rate, rate > 0 ? left / rate : 0.0);
+  }
+  if (failed > 0) spdlog::error("data set: {} of {} scene(s) failed (their errors above); rerun to retry them", failed, mine.size());
+  return failed;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -266,6 +367,16 @@ int main(int argc, char** argv) {
   auto* tensors_opt = app.add_option("--tensors", tensors, "Input safetensors with `images` (B,S,3,H,W)");
   auto* scene_opt = app.add_option("--scene", scene_dir, "A prepared scene folder (scene.json) or a rig folder (rig.yaml)");
   tensors_opt->excludes(scene_opt);
+  std::string scenes_root, split_file, shard_text;
+  auto* scenes_opt = app.add_option("--scenes", scenes_root,
+                                    "--stream over a data set: every scene folder under ROOT (or --split's), each into "
+                                    "OUTPUT/<scene>/, resumable, sharded (docs/streaming.md, \"Data sets\")");
+  scenes_opt->excludes(scene_opt);
+  scenes_opt->excludes(tensors_opt);
+  app.add_option("--split", split_file, "--scenes: a split list (scene folder names, one per line)");
+  app.add_option("--shard", shard_text,
+                 "--scenes: k/N, this process takes every N-th scene from the k-th (default: RANK/WORLD_SIZE or "
+                 "SLURM_PROCID/SLURM_NTASKS, else 0/1)");
   app.add_option("--output", output, "Output safetensors (--tensors) or folder (--scene)")->required();
   app.add_option("--height", scene_args.height, "--scene: model input height (multiple of 14)");
   app.add_option("--width", scene_args.width, "--scene: model input width (multiple of 14)");
@@ -296,23 +407,43 @@ int main(int argc, char** argv) {
                  "--stream: also write clip_<k>.safetensors of T timestamps each (trig_eval --predictions)");
   app.add_option("--voxel-memory", stream_args.writer.voxel_memory, "--stream: timestamps a drive.ply voxel is remembered");
   app.add_flag("--no-maps", no_maps, "--stream: no per-view depth and confidence PNGs");
+  std::string odometry_drift, model_sigma;
+  app.add_option("--odometry-drift", odometry_drift,
+                 "--stream: PCT,DEG, how far the scene's ego poses may drift (translation in % of distance, heading in "
+                 "degrees per 100 m; default 0,0: exact). With a drift, the model's own motion (rig prior) is fused with "
+                 "the odometry in a pose graph (docs/streaming.md)");
+  app.add_flag("--simulate-drift", stream_args.stream.simulate_drift,
+               "--stream: first drift the scene's (exact) poses by --odometry-drift, to measure the fusion");
+  app.add_option("--drift-seed", stream_args.stream.odometry_drift.seed, "--simulate-drift: the seed of the drift's signs");
+  app.add_option("--model-motion-sigma", model_sigma,
+                 "--odometry-drift: M,DEG, the model's error per timestamp of relative motion (default 0.05,0.1)");
+  app.add_option("--fusion-window", stream_args.stream.fusion_window, "--odometry-drift: timestamps the pose graph re-optimises");
   app.add_option("--stream-mode", stream_args.mode,
                  "--stream: chunked (overlapping segments through the batch model) or causal (one timestamp at a time "
                  "through a causal model's step path; docs/streaming.md)")
       ->check(CLI::IsMember({"chunked", "causal"}));
   return trig::tools::run_tool(app, common, argc, argv, [&](c10::Device device) {
+    // A data-set run under a launcher: one GPU per process, the one of its LOCAL_RANK (as trig_train).
+    if (!scenes_root.empty() && device.is_cuda()) {
+      const auto env = trig::train::DistributedEnv::from_environment();
+      if (env.distributed()) device = c10::Device(c10::kCUDA, static_cast<c10::DeviceIndex>(env.local_rank));
+    }
     const auto config = trig::Config::load(config_path, overrides);
     const auto options = trig::read_options<trig::model::ModelOptions>(config, "model");
     trig::model::TrigModel model(options);
     trig::model::load_state_dict(*model, trig::model::read_weights(weights), weights);
     model->eval();
     model->to(device);
-    TRIG_CHECK(!stream || !scene_dir.empty(), "", "--stream", "--stream needs --scene DIR");
+    TRIG_CHECK(!stream || !scene_dir.empty() || !scenes_root.empty(), "", "--stream", "--stream needs --scene DIR or --scenes ROOT");
+    TRIG_CHECK(scenes_root.empty() || stream, "", "--scenes", "a data-set run streams each scene: add --stream");
+    for (const char* opt : {"--split", "--shard"})
+      TRIG_CHECK(app.count(opt) == 0 || !scenes_root.empty(), "", opt, opt, " is an option of --scenes ROOT");
     TRIG_CHECK(!no_prior || app.count("--prior") == 0 || prior_name == "none", "", "--no-prior",
                "--no-prior contradicts --prior ", prior_name);
     const auto prior_mode = no_prior ? trig::infer::PriorMode::kNone : trig::infer::parse_prior_mode(prior_name);
     for (const char* opt : {"--segment", "--overlap", "--start", "--max-frames", "--export-clips", "--voxel-memory", "--no-maps",
-                            "--stream-mode"})
+                            "--stream-mode", "--odometry-drift", "--simulate-drift", "--drift-seed", "--model-motion-sigma",
+                            "--fusion-window"})
       TRIG_CHECK(stream || app.count(opt) == 0, "", "--stream", opt, " is an option of --stream; add --stream");
     if (stream) {
       // The segment length and input size default to the config's clip when it has a data: section.
@@ -324,6 +455,16 @@ int main(int argc, char** argv) {
       }
       stream_args.stream.overlap = overlap;
       stream_args.stream.prior = prior_mode;
+      if (!odometry_drift.empty()) {
+        const auto seed = stream_args.stream.odometry_drift.seed;
+        stream_args.stream.odometry_drift = trig::geometry::parse_odometry_drift(odometry_drift);
+        stream_args.stream.odometry_drift.seed = seed;
+      }
+      if (!model_sigma.empty()) {
+        const auto sigma = trig::geometry::parse_odometry_drift(model_sigma, "--model-motion-sigma");
+        stream_args.stream.model_sigma_m = sigma.scale_pct;
+        stream_args.stream.model_sigma_deg = sigma.heading_deg_per_100m;
+      }
       stream_args.stream.resize.height = scene_args.height;
       stream_args.stream.resize.width = scene_args.width;
       if (app.count("--height") == 0 && config.has("data.resize.height"))
@@ -335,6 +476,12 @@ int main(int argc, char** argv) {
       stream_args.writer.voxel = voxel_opt->count() > 0 ? scene_args.voxel : 0.2;
       stream_args.writer.maps = !no_maps;
       stream_args.bf16 = bf16;
+      if (!scenes_root.empty()) {
+        const auto shard = shard_of(shard_text);
+        const auto scenes = dataset_scenes(scenes_root, split_file);
+        // The exit status counts the failed scenes (capped: a status is one byte).
+        return static_cast<int>(std::min<int64_t>(run_dataset(model, scenes, shard, output, stream_args, device), 100));
+      }
       return run_drive(model, scene_dir, output, stream_args, device);
     }
     if (!scene_dir.empty()) {

@@ -17,8 +17,9 @@ target_include_directories(trig_core PUBLIC ${YAML_CPP_INCLUDE_DIR})
 set_source_files_properties(core/record_inputs.cpp PROPERTIES COMPILE_DEFINITIONS NDEBUG SKIP_PRECOMPILE_HEADERS ON)
 
 trig_library(trig_geometry
-  SOURCES geometry/transform.cpp geometry/pose_encoding.cpp geometry/camera.cpp geometry/umeyama.cpp
-  PUBLIC_LIBS trig_core Eigen3::Eigen)
+  SOURCES geometry/transform.cpp geometry/pose_encoding.cpp geometry/camera.cpp geometry/umeyama.cpp geometry/odometry_drift.cpp
+          geometry/pose_graph.cpp
+  PUBLIC_LIBS trig_core Eigen3::Eigen PRIVATE_LIBS Ceres::ceres)
 
 trig_library(trig_io
   SOURCES io/file.cpp io/json.cpp io/safetensors.cpp io/pickle.cpp io/torch_checkpoint.cpp io/image.cpp io/resample.cpp io/geometry_files.cpp io/colormap.cpp io/plot.cpp io/stream_files.cpp

@@ -117,6 +117,27 @@ TEST_F(Augment, FlipWithTheRigMirroredKeepsDepthPosesAndIntrinsicsConsistent) {
   EXPECT_TRUE(at::equal(twice.images, clip.images));
 }
 
+// A skewed K (rig folders accept K[0][1] != 0): the mirror image of pixel (u, v) is (W−1−u, v) only if
+// the flip negates the skew with cx. Back-projected through the skewed K and projected into another
+// view, the flipped clip must land at the mirrored pixels, as without skew.
+TEST_F(Augment, FlipNegatesTheSkewOfK) {
+  Clip skewed = *clip_;
+  skewed.intrinsics = clip_->intrinsics.clone();
+  skewed.intrinsics.select(-2, 0).select(-1, 1).fill_(7.5);
+  const auto flipped = mirror_clip(skewed);
+  EXPECT_LT((flipped.intrinsics.select(-2, 0).select(-1, 1) + 7.5).abs().max().item<double>(), 1e-12);
+  const int64_t w = skewed.images.size(-1);
+  const auto a = project(skewed, 0, 0, 1, 0), b = project(flipped, 0, 0, 1, 0);
+  ASSERT_EQ(a.source.size(0), b.source.size(0));
+  const auto v = a.source.div(w, "floor"), u = a.source.remainder(w);
+  const auto mirrored_index = v * w + (w - 1 - u);
+  const auto order = at::argsort(b.source);
+  const auto pos = at::searchsorted(b.source.index_select(0, order), mirrored_index);
+  const auto bt = b.target.index_select(0, order.index_select(0, pos));
+  EXPECT_LT((bt.select(1, 0) - (static_cast<double>(w - 1) - a.target.select(1, 0))).abs().max().item<double>(), 1e-3);
+  EXPECT_LT((bt.select(1, 1) - a.target.select(1, 1)).abs().max().item<double>(), 1e-3);
+}
+
 // A random camera subset keeps camera 0 (the reference) and the others' order, and is a plain
 // selection: its depth, K and cam_from_ref are the selected ones of the full clip.
 TEST_F(Augment, CameraSubsetsKeepTheReferenceAndSelectExactly) {

@@ -224,6 +224,39 @@ TEST(RigFolder, ImagesPlusRigYamlGiveTheSameScene) {
   expect_error([&] { open_rig_folder(dir.path()); }, "rig.yaml", "lists 2 frames but every camera folder holds 3");
 }
 
+// Cameras with unequal image counts: paired by the timestamps in their names (the back camera fires
+// 30 ms after the front and missed one frame), else refused with one line naming every camera's count.
+TEST(RigFolder, UnequalImageCountsArePairedByTimestampOrRefused) {
+  ScratchDir dir;
+  std::vector<at::Tensor> images, depths;
+  write_scene(dir.path(), images, depths);
+  const auto prepared = PreparedScene::open(dir.path());
+  const auto& info = prepared->info();
+  std::string yaml = "cameras:\n";
+  for (const auto& c : info.cameras)
+    yaml += "  - {name: " + c.name + ", K: " + matrix_yaml(c.K) + ", ego_from_cam: " + matrix_yaml(c.ego_from_cam) + "}\n";
+  ScratchDir rig;
+  test::write_bytes(rig / "rig.yaml", yaml);
+  const std::string front = info.cameras[0].name, back = info.cameras[1].name;
+  std::filesystem::create_directories(rig / "images" / front);
+  std::filesystem::create_directories(rig / "images" / back);
+  const auto img = at::rand({3, info.cameras[0].height, info.cameras[0].width});
+  for (int64_t k = 0; k < 4; ++k) {
+    const int64_t t = 1533151603000000 + k * 500000;
+    io::write_image(rig / "images" / front / (std::to_string(t) + ".png"), img);
+    if (k != 2) io::write_image(rig / "images" / back / (std::to_string(t + 30000) + ".png"), img * 0.5);
+  }
+  auto r = open_rig_folder(rig.path());
+  const auto& frames = r.scene->info().frames;
+  ASSERT_EQ(frames.size(), 3u);  // the frame the back camera missed is left out, not paired with a neighbour
+  EXPECT_EQ(frames[2].images[0], "images/" + front + "/1533151604500000.png");
+  EXPECT_EQ(frames[2].images[1], "images/" + back + "/1533151604530000.png");
+  EXPECT_EQ(frames[1].images[1], "images/" + back + "/1533151603530000.png");
+  // Names without a timestamp: refused, naming each camera's count.
+  std::filesystem::rename(rig / "images" / back / "1533151603030000.png", rig / "images" / back / "first.png");
+  expect_error([&] { open_rig_folder(rig.path()); }, "rig.yaml", front + ": 4, " + back + ": 3");
+}
+
 TEST(Prepared, WriterRejectsBadFrames) {
   ScratchDir dir;
   PreparedSceneWriter writer(dir.path(), two_camera_info());

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <complex>
 #include <cstdio>
 #include <nlohmann/json.hpp>
 
@@ -13,6 +14,7 @@
 #include "trig/data/synth.h"
 #include "trig/infer/drive_writer.h"
 #include "trig/eval/drive.h"
+#include "trig/geometry/odometry_drift.h"
 #include "trig/geometry/transform.h"
 
 namespace trig::eval {
@@ -96,6 +98,107 @@ TEST(DriveMetrics, RpeOfAStraightLineWithAKnownDrift) {
   test::expect_error([&] { relative_pose_error(gt, straight(3), lengths); }, "", "as many");
 }
 
+namespace {
+
+// A planar drive in the ego's x–y plane (FLU, yaw about +z): n frames, each step a chord `step` at
+// angle `turn`/2 followed by a yaw of `turn` (turn 0: a straight line along x).
+std::vector<Eigen::Matrix4d> planar_drive(int n, double step, double turn) {
+  std::vector<Eigen::Matrix4d> out{Eigen::Matrix4d::Identity()};
+  for (int i = 1; i < n; ++i) {
+    Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+    m.topLeftCorner<3, 3>() = Eigen::AngleAxisd(turn, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    m.topRightCorner<3, 1>() = step * Eigen::Vector3d(std::cos(turn / 2), std::sin(turn / 2), 0);
+    out.push_back(out.back() * m);
+  }
+  return out;
+}
+
+// m constant planar steps (chord v at angle a, then yaw ψ) compose to the position Σ_k R(kψ)·v: the
+// geometric series e^{i(m−1)ψ/2} sin(mψ/2) / sin(ψ/2) times v (m for ψ = 0), as a complex number.
+std::complex<double> composed(int m, double v, double a, double psi) {
+  const std::complex<double> step = std::polar(v, a);
+  if (std::abs(psi) < 1e-15) return step * static_cast<double>(m);
+  return step * std::polar(std::sin(m * psi / 2) / std::sin(psi / 2), (m - 1) * psi / 2);
+}
+
+// KITTI's RPE of the drifted odometry in closed form: on a drive of constant steps every sub-sequence
+// of m steps has the same error; m is the first step count whose ground-truth length exceeds ℓ; the
+// means over (i, ℓ) weight each ℓ by its n − m first frames.
+std::pair<double, double> closed_form_rpe(int n, double step, double turn, const geometry::OdometryDrift& d,
+                                          const std::vector<double>& lengths) {
+  const double b = d.scale_sign() * d.scale_pct / 100, kappa = d.heading_sign() * d.heading_deg_per_100m / 100 * M_PI / 180;
+  double t_sum = 0, r_sum = 0;
+  int64_t pairs = 0;
+  for (double l : lengths) {
+    const int m = static_cast<int>(std::floor(l / step)) + 1;
+    const auto g = composed(m, step, turn / 2, turn), p = composed(m, (1 + b) * step, turn / 2, turn + kappa * step);
+    t_sum += (n - m) * std::abs(g - p) / l;
+    r_sum += (n - m) * std::abs(m * kappa * step) / l;
+    pairs += n - m;
+  }
+  return {100 * t_sum / pairs, 100 * r_sum / pairs * 180 / M_PI};
+}
+
+}  // namespace
+
+// The drift model gives the RPE it states: the closed form of its bias on a straight line and on a
+// circle; scale bias alone is p·(ℓ + step)/ℓ % on a line (KITTI's sub-sequence overshoots ℓ by one
+// step); seeded, deterministic, and the exact drift changes nothing.
+TEST(OdometryDrift, GivesTheStatedRpeOnALineAndACircle) {
+  const std::vector<double> lengths{25, 50, 100};
+  for (const double turn : {0.0, 0.02}) {
+    const auto gt = planar_drive(400, 1.0, turn);
+    for (const auto& [pct, deg] : std::vector<std::pair<double, double>>{{5, 0}, {0, 1}, {5, 0.25}, {1, 0.1}}) {
+      for (const uint64_t seed : {0u, 1u, 7u}) {
+        geometry::OdometryDrift d{pct, deg, seed};
+        const auto odo = geometry::drift_odometry(gt, d);
+        ASSERT_EQ(odo.size(), gt.size());
+        EXPECT_TRUE(odo[0].isApprox(gt[0]));
+        const auto r = relative_pose_error(odo, gt, lengths);
+        const auto [t, rot] = closed_form_rpe(400, 1.0, turn, d, lengths);
+        SCOPED_TRACE(testing::Message() << "turn " << turn << ", drift " << pct << " %, " << deg << " deg/100 m, seed " << seed);
+        EXPECT_NEAR(r.translation_pct, t, 1e-6 * std::max(1.0, t));
+        EXPECT_NEAR(r.rotation_deg_per_100m, rot, 1e-6 * std::max(1.0, rot));
+        if (deg == 0 && turn == 0) {
+          double expect = 0;
+          int64_t pairs = 0;
+          for (double l : lengths) expect += (400 - l - 1) * pct * (l + 1) / l, pairs += static_cast<int64_t>(400 - l - 1);
+          EXPECT_NEAR(r.translation_pct, expect / pairs, 1e-9);
+        }
+        if (pct == 0 && turn == 0) {
+          double expect = 0;
+          int64_t pairs = 0;
+          for (double l : lengths) expect += (400 - l - 1) * deg * (l + 1) / l, pairs += static_cast<int64_t>(400 - l - 1);
+          EXPECT_NEAR(r.rotation_deg_per_100m, expect / pairs, 1e-9);
+        }
+        // Deterministic: the same seed, the same odometry.
+        EXPECT_TRUE(geometry::drift_odometry(gt, d).back().isApprox(odo.back(), 1e-15));
+      }
+    }
+    EXPECT_TRUE(geometry::drift_odometry(gt, {}).back().isApprox(gt.back(), 0));
+  }
+  // Some seed flips each sign.
+  bool minus_scale = false, minus_heading = false;
+  for (uint64_t seed = 0; seed < 16; ++seed) {
+    minus_scale |= geometry::OdometryDrift{1, 1, seed}.scale_sign() < 0;
+    minus_heading |= geometry::OdometryDrift{1, 1, seed}.heading_sign() < 0;
+  }
+  EXPECT_TRUE(minus_scale && minus_heading);
+}
+
+// --odometry-drift PCT,DEG: one clear line for each bad form.
+TEST(OdometryDrift, ParsesPctDegAndNamesTheOption) {
+  const auto d = geometry::parse_odometry_drift("5,0.25");
+  EXPECT_DOUBLE_EQ(d.scale_pct, 5);
+  EXPECT_DOUBLE_EQ(d.heading_deg_per_100m, 0.25);
+  EXPECT_TRUE(geometry::parse_odometry_drift("0,0").exact());
+  for (const auto& [text, word] : std::vector<std::pair<std::string, std::string>>{
+           {"-1,0", "must be >= 0"}, {"1,-0.5", "must be >= 0"}, {"5", "expected PCT,DEG"}, {"5,0.25,1", "expected PCT,DEG"},
+           {"five,1", "not a number"}, {"1,", "not a number"}, {"nan,1", "not a number"}, {"150,0", "is not odometry"}})
+    test::expect_error([&] { geometry::parse_odometry_drift(text); }, "", word);
+  test::expect_error([&] { geometry::parse_odometry_drift("x,1"); }, "", "--odometry-drift");
+}
+
 TEST(DriveMetrics, BadOptionsNameTheField) {
   DriveEvalOptions o;
   o.rpe_lengths = {};
@@ -141,6 +244,10 @@ TEST(DriveEval, AnOracleStreamScoresPerfectly) {
   const auto r = evaluate_drive(*scene, out, o);
   EXPECT_EQ(r.mode, "prior");
   EXPECT_TRUE(r.metric);
+  // The scene's own poses were the input (prior mode): the odometry's error is 0, the echo reads as one.
+  ASSERT_TRUE(r.has_odometry);
+  EXPECT_LT(r.odometry_ate.unaligned, 1e-5);
+  EXPECT_LT(r.odometry_rpe.translation_pct, 1e-4);
   EXPECT_EQ(r.frames, 24);
   EXPECT_EQ(r.views, 48);
   EXPECT_LT(r.ate.unaligned, 1e-9);
@@ -162,6 +269,40 @@ TEST(DriveEval, AnOracleStreamScoresPerfectly) {
   const auto files = write_drive_reports(dir / "eval", {r}, "oracle");
   EXPECT_EQ(files.size(), 5u);
   EXPECT_TRUE(std::filesystem::exists(dir / "eval" / ("topdown_" + scene->info().scene + ".png")));
+  // Units follow the mode: metres for a metric stream, the stream's units ("u") for one that is not.
+  const auto metric_md = test::read_bytes(dir / "eval" / "drive.md");
+  EXPECT_NE(metric_md.find(" m | "), std::string::npos) << metric_md;
+  auto aligned = r;
+  aligned.metric = false;
+  aligned.mode = "aligned";
+  write_drive_reports(dir / "eval_aligned", {aligned}, "oracle");
+  const auto aligned_md = test::read_bytes(dir / "eval_aligned" / "drive.md");
+  const auto row = aligned_md.substr(aligned_md.find("| " + scene->info().scene));
+  EXPECT_NE(row.find(" u | "), std::string::npos) << row;
+  EXPECT_EQ(row.substr(0, row.find('\n')).find(" m | "), std::string::npos) << row;
+}
+
+// The grid that indexes the fused cloud once: a box query equals the brute-force box filter (cells
+// straddling the box, negative coordinates, empty boxes), and touches only the cells of the box.
+TEST(PointGrid, BoxQueriesEqualTheBruteForceFilter) {
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(3);
+  const auto pts = (at::rand({20000, 3}, gen, at::kDouble) - 0.5) * 400;  // ±200 m
+  const PointGrid grid(pts, 20.0);
+  EXPECT_EQ(grid.size(), 20000);
+  const auto p32 = pts.to(at::kFloat).to(at::kDouble);
+  for (int q = 0; q < 20; ++q) {
+    const auto centre = (at::rand({3}, gen, at::kDouble) - 0.5) * 400;
+    const auto half = at::rand({3}, gen, at::kDouble) * 60;
+    const auto lo = centre - half, hi = centre + half;
+    const auto expected = p32.index({((p32 >= lo) & (p32 <= hi)).all(-1)});
+    const auto got = grid.in_box(lo, hi);
+    ASSERT_EQ(got.size(0), expected.size(0)) << q;
+    if (got.size(0) == 0) continue;
+    // Same set: compare sorted by a key.
+    auto key = [](const at::Tensor& t) { return std::get<0>((t.select(1, 0) * 1e6 + t.select(1, 1) * 1e3 + t.select(1, 2)).sort()); };
+    EXPECT_TRUE(at::allclose(key(got), key(expected), 0, 1e-6)) << q;
+  }
+  EXPECT_EQ(grid.in_box(at::full({3}, 500.0, at::kDouble), at::full({3}, 600.0, at::kDouble)).size(0), 0);
 }
 
 TEST(DriveEval, CorruptedStreamFilesAreErrorsNamingTheFile) {

@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <ATen/ATen.h>
 
 #include <cmath>
@@ -125,6 +127,32 @@ TEST(Protocol, OneFrameRotated) {
   EXPECT_NEAR(r.metrics.at("auc@30"), 100.0 * (2.0 / 3.0 + 28.0) / 30.0, 1e-9);
   EXPECT_DOUBLE_EQ(r.metrics.at("rra@30"), 100.0);
   EXPECT_NEAR(r.metrics.at("acc"), 0.0, 1e-5);
+}
+
+// The prior fed in is scored beside the model (prior_fed "full"): a ground-truth prior scores 100 (its
+// error is 0), a prior with frame 1 yawed by 2.5° scores what a prediction with those poses scores, and
+// the prior's columns exist only when a trajectory was fed in.
+TEST(Protocol, ThePriorFedInIsScoredBesideTheModel) {
+  const auto clip = synthetic_clip();
+  const auto p = ground_truth_prediction(clip);
+  auto o = small_options();
+  const auto plain = metric_names(o);
+  EXPECT_EQ(std::count(plain.begin(), plain.end(), "prior_auc@30"), 0);
+  o.prior_fed = "full";
+  const auto names = metric_names(o);
+  EXPECT_EQ(std::count(names.begin(), names.end(), "prior_auc@30"), 1);
+  auto r = evaluate_clip(clip, p, o, "clip", data::cam_from_ref(clip));
+  for (const char* m : {"prior_auc@5", "prior_auc@30", "prior_rra@30", "prior_rta@30"}) EXPECT_DOUBLE_EQ(r.metrics.at(m), 100.0) << m;
+  // A drifted prior: frame 1's ego yawed by 2.5°, the model exact.
+  auto drifted = data::cam_from_ref(clip);
+  const auto e0 = clip.ego_from_cam[0];
+  const auto rot = at::matmul(at::matmul(geometry::invert_rigid(e0), geometry::make_transform(yaw(2.5), at::zeros({3}, at::kDouble))), e0);
+  drifted[1][0] = at::matmul(rot, drifted[1][0]);
+  r = evaluate_clip(clip, p, o, "clip", drifted);
+  EXPECT_NEAR(r.metrics.at("prior_auc@30"), 100.0 * (2.0 / 3.0 + 28.0) / 30.0, 1e-9);
+  EXPECT_DOUBLE_EQ(r.metrics.at("auc@30"), 100.0);
+  // Scoring the prior needs it.
+  test::expect_error([&] { evaluate_clip(clip, p, o, "clip.safetensors"); }, "clip.safetensors", "prior");
 }
 
 TEST(Protocol, Sim3AlignmentUndoesAScale) {

@@ -3,10 +3,13 @@
 // scoring the stream both as a drive and through its exported clips.
 
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 
 #include <cstdio>
 #include <cstdlib>
 #include <map>
+#include <set>
+#include <sstream>
 #include <nlohmann/json.hpp>
 
 #include "tests/support/shared_data.h"
@@ -26,6 +29,15 @@
 #ifdef TRIG_TOOLS_DIR
 namespace trig::infer {
 namespace {
+
+// One JSON value per line of a .jsonl file.
+std::vector<nlohmann::json> read_jsonl(const std::filesystem::path& path) {
+  std::vector<nlohmann::json> out;
+  std::istringstream lines(test::read_bytes(path));
+  for (std::string line; std::getline(lines, line);)
+    if (!line.empty()) out.push_back(nlohmann::json::parse(line));
+  return out;
+}
 namespace fs = std::filesystem;
 
 int run(const std::string& tool, const std::string& args, const fs::path& log) {
@@ -124,7 +136,9 @@ TEST(StreamCli, WritesTheDriveAndTrigEvalScoresIt) {
     EXPECT_EQ(stats["mode"], mode.empty() ? "prior" : "aligned");
     EXPECT_EQ(stats["metric"], mode.empty());
     EXPECT_EQ(stats["segments"], 3);
-    EXPECT_EQ(stats["seams"].size(), 2u);
+    // The seams are appended to seams.jsonl, one line each; stream_stats.json holds their count.
+    EXPECT_EQ(stats["seams"], 2);
+    EXPECT_EQ(read_jsonl(so / "seams.jsonl").size(), 2u);
     EXPECT_EQ(io::read_tum_trajectory(so / "trajectory_CAM_01.tum").size(), 9u);
     EXPECT_GT(io::read_ply(so / "drive.ply").points.size(0), 0);
     EXPECT_EQ(io::read_depth_png(so / "depth/CAM_01/000008.png").sizes(), (at::IntArrayRef{56, 112}));
@@ -210,8 +224,10 @@ TEST(StreamCli, CausalStreamEqualsTheCausalClipPathAndRunsInEveryPriorMode) {
   stats = nlohmann::json::parse(test::read_bytes(rig_out / name / "stream_stats.json"));
   EXPECT_EQ(stats["mode"], "rig");
   EXPECT_EQ(stats["metric"], true);
-  ASSERT_EQ(stats["seams"].size(), 2u);
-  for (const auto& seam : stats["seams"]) EXPECT_DOUBLE_EQ(seam["align_scale"].get<double>(), 1.0);
+  EXPECT_EQ(stats["seams"], 2);
+  const auto seams = read_jsonl(rig_out / name / "seams.jsonl");
+  ASSERT_EQ(seams.size(), 2u);
+  for (const auto& seam : seams) EXPECT_DOUBLE_EQ(seam["align_scale"].get<double>(), 1.0);
   // A non-causal model is refused with one line naming the option.
   const auto log = d.dir / "refused.txt";
   EXPECT_NE(run("trig_infer", d.base + " --stream --stream-mode causal --output " + (d.dir / "x").string(), log), 0);
@@ -287,23 +303,128 @@ TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
   fails_naming(rig_base, "--no-prior");
   EXPECT_EQ(run("trig_infer", rig_base + " --no-prior" + out, d.dir / "ok.txt"), 0) << d.log(d.dir / "ok.txt");
   fails_naming(d.base + " --segment 4", "--stream");  // a stream option without --stream
+  // --odometry-drift: malformed, negative, without --stream, with --prior rig or none.
+  fails_naming(d.base + " --stream --segment 3 --odometry-drift 5", "expected PCT,DEG");
+  fails_naming(d.base + " --stream --segment 3 --odometry-drift -1,0.2", "must be >= 0");
+  fails_naming(d.base + " --odometry-drift 5,0.25", "--stream");
+  fails_naming(d.base + " --stream --segment 3 --odometry-drift 5,0.25 --prior rig", "needs --prior full");
+  fails_naming(d.base + " --stream --segment 3 --odometry-drift 5,0.25 --no-prior", "needs --prior full");
+  fails_naming(rig_base + " --odometry-drift 5,0.25", "no ego poses");  // the fusion needs the scene's poses
+}
+
+namespace {
+// Five small scenes under one root, and the tiny model's command line for a data-set run.
+struct TinyDataSet {
+  test::ScratchDir dir;
+  std::vector<std::string> names;
+  std::string base;
+  TinyDataSet() {
+    fs::create_directories(dir / "root");
+    for (int64_t k = 0; k < 5; ++k) {
+      auto so = test::one_scene(4, 2, 30 + k);
+      const auto written = data::write_synthetic_scenes(dir / "tmp", so, 1).at(0);
+      const auto name = "scene_" + std::to_string(k);
+      fs::rename(written, dir / "root" / name);
+      names.push_back(data::read_scene_json(dir / "root" / name / "scene.json").scene);
+    }
+    const std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
+    model::TrigModel tiny(read_options<model::ModelOptions>(Config::load(config), "model"));
+    model::save_weights(dir / "tiny.safetensors", *tiny);
+    base = "--config " + config + " --checkpoint " + (dir / "tiny.safetensors").string() +
+           " --height 56 --width 112 --stream --segment 3 --overlap 1 --no-maps";
+  }
+  // The exit status of trig_infer (not the shell's encoding), on the data set's root unless `args` names one.
+  int exit_status(const std::string& args, const fs::path& log) const {
+    const bool own_root = args.find("--scenes ") != std::string::npos;
+    const int rc = run("trig_infer", base + (own_root ? "" : " --scenes " + (dir / "root").string()) + " " + args, log);
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  }
+};
+}  // namespace
+
+// A data set through the stream: two shards cover every scene exactly once; a rerun skips the scenes
+// whose done.json exists (their files untouched) and redoes a partial one; a scene whose scene.json is
+// corrupted is reported while the others finish, and the exit status counts the failures.
+TEST(StreamDataSet, ShardsCoverEverySceneOnceResumeAndCountFailures) {
+  TinyDataSet d;
+  const auto out = d.dir / "out";
+  for (const char* shard : {"0/2", "1/2"})
+    ASSERT_EQ(d.exit_status(std::string("--shard ") + shard + " --output " + out.string(), d.dir / "shard.txt"), 0)
+        << test::read_bytes(d.dir / "shard.txt");
+  std::set<std::string> seen;
+  for (const auto& name : d.names) {
+    ASSERT_TRUE(fs::exists(out / name / "done.json")) << name;
+    const auto done = nlohmann::json::parse(test::read_bytes(out / name / "done.json"));
+    seen.insert(done["scene"].get<std::string>());
+    EXPECT_EQ(done["shard"][1], 2);
+    EXPECT_EQ(io::read_tum_trajectory(out / name / ("trajectory_" + nlohmann::json::parse(test::read_bytes(out / name / "stream_stats.json"))["cameras"][0].get<std::string>() + ".tum")).size(), 4u);
+  }
+  EXPECT_EQ(seen.size(), 5u);
+  // Shard k takes scenes k, k + 2, ...: scene_1 and scene_3 by shard 1.
+  EXPECT_EQ(nlohmann::json::parse(test::read_bytes(out / d.names[1] / "done.json"))["shard"][0], 1);
+  EXPECT_EQ(nlohmann::json::parse(test::read_bytes(out / d.names[2] / "done.json"))["shard"][0], 0);
+
+  // A run killed after two scenes: scenes 0 and 1 done, scene 2 partial (no done.json).
+  const auto resumed = d.dir / "resumed";
+  ASSERT_EQ(d.exit_status("--output " + resumed.string(), d.dir / "first.txt"), 0) << test::read_bytes(d.dir / "first.txt");
+  for (int k = 2; k < 5; ++k) fs::remove(resumed / d.names[k] / "done.json");
+  for (int k = 3; k < 5; ++k) fs::remove_all(resumed / d.names[k]);
+  test::write_bytes(resumed / d.names[2] / "stale.txt", "left by the killed run");
+  const auto before = fs::last_write_time(resumed / d.names[0] / "drive.ply");
+  const auto stats_before = test::read_bytes(resumed / d.names[1] / "stream_stats.json");
+  const auto done_before = test::read_bytes(resumed / d.names[0] / "done.json");
+  ASSERT_EQ(d.exit_status("--output " + resumed.string(), d.dir / "resume.txt"), 0) << test::read_bytes(d.dir / "resume.txt");
+  EXPECT_EQ(fs::last_write_time(resumed / d.names[0] / "drive.ply"), before);
+  EXPECT_EQ(test::read_bytes(resumed / d.names[1] / "stream_stats.json"), stats_before);
+  EXPECT_EQ(test::read_bytes(resumed / d.names[0] / "done.json"), done_before);  // skipped, not redone
+  EXPECT_FALSE(fs::exists(resumed / d.names[2] / "stale.txt"));  // the partial scene was redone
+  for (const auto& name : d.names) EXPECT_TRUE(fs::exists(resumed / name / "done.json")) << name;
+
+  // A corrupted scene.json: reported, the other four finish, the exit status is 1.
+  test::write_bytes(d.dir / "root" / "scene_3" / "scene.json", "{\"format\": \"trig-scene\", ");
+  const auto broken = d.dir / "broken";
+  EXPECT_EQ(d.exit_status("--output " + broken.string(), d.dir / "broken.txt"), 1);
+  const auto log = test::read_bytes(d.dir / "broken.txt");
+  EXPECT_NE(log.find("scene_3"), std::string::npos) << log;
+  EXPECT_NE(log.find("1 of 5 scene(s) failed"), std::string::npos) << log;
+  for (int k : {0, 1, 2, 4}) EXPECT_TRUE(fs::exists(broken / d.names[k] / "done.json")) << k;
+}
+
+TEST(StreamDataSet, BadInputsAreOneClearLine) {
+  TinyDataSet d;
+  const auto out = " --output " + (d.dir / "out").string();
+  auto fails_naming = [&](const std::string& args, const std::string& word) {
+    const auto log = d.dir / "err.txt";
+    const int status = d.exit_status(args + out, log);
+    EXPECT_NE(status, 0) << args;
+    EXPECT_NE(test::read_bytes(log).find(word), std::string::npos) << args << "\n" << test::read_bytes(log);
+  };
+  fails_naming("--scenes " + (d.dir / "root").string() + " --scene " + (d.dir / "root" / "scene_0").string(), "--scene");
+  fs::create_directories(d.dir / "empty");
+  fails_naming("--scenes " + (d.dir / "empty").string(), "holds no scene folder");
+  test::write_bytes(d.dir / "split.txt", "scene_0\nscene_9\n");
+  fails_naming("--split " + (d.dir / "split.txt").string(), "scene_9");
+  fails_naming("--shard 3/2", "0 <= k < N");
+  fails_naming("--shard 1", "expected k/N");
 }
 
 // The figure itself belongs in docs/benchmarks.md (scripts/bench_stream.sh); this guards the property:
-// nothing of the drive is held beyond the current segment and the writers' bounded state.
-TEST(SlowStream, PeakMemoryIsFlatInTheDriveLength) {
+// nothing of the drive is held beyond the current segment and the writers' bounded state. Peak RSS of
+// a stream of `longer` timestamps within 5 % of one of `shorter`.
+void expect_flat_peak_memory(int64_t shorter, int64_t longer, int64_t cameras, int64_t width, int64_t height) {
   test::ScratchDir dir;
-  const auto so = test::one_scene(400, 6, 11, 168, 98);
+  const auto so = test::one_scene(longer, cameras, 11, width, height);
   const auto scene = data::write_synthetic_scenes(dir / "drive", so, 2).at(0);
   const std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
   model::TrigModel tiny(read_options<model::ModelOptions>(Config::load(config), "model"));
   model::save_weights(dir / "tiny.safetensors", *tiny);
-  std::map<int, double> rss;
-  for (int n : {100, 400}) {
+  std::map<int64_t, double> rss;
+  for (int64_t n : {shorter, longer}) {
     const auto out = dir / ("out_" + std::to_string(n));
     ASSERT_EQ(run("trig_infer", "--config " + config + " --checkpoint " + (dir / "tiny.safetensors").string() + " --scene " +
-                                    scene.string() + " --height 98 --width 168 --stream --segment 4 --overlap 1 --no-maps --max-frames " +
-                                    std::to_string(n) + " --output " + out.string(),
+                                    scene.string() + " --height " + std::to_string(height) + " --width " + std::to_string(width) +
+                                    " --stream --segment 4 --overlap 1 --no-maps --max-frames " + std::to_string(n) +
+                                    " --output " + out.string(),
                   dir / "log.txt"),
               0)
         << test::read_bytes(dir / "log.txt");
@@ -311,9 +432,18 @@ TEST(SlowStream, PeakMemoryIsFlatInTheDriveLength) {
     EXPECT_EQ(stats["frames_emitted"], n);
     rss[n] = stats["peak_rss_mb"].get<double>();
   }
-  std::printf("peak RSS: N=100 %.1f MB, N=400 %.1f MB\n", rss[100], rss[400]);
-  EXPECT_LT(rss[400], rss[100] * 1.05) << "N=100: " << rss[100] << " MB, N=400: " << rss[400] << " MB";
+  std::printf("peak RSS: N=%lld %.1f MB, N=%lld %.1f MB\n", static_cast<long long>(shorter), rss[shorter],
+              static_cast<long long>(longer), rss[longer]);
+  EXPECT_LT(rss[longer], rss[shorter] * 1.05) << "N=" << shorter << ": " << rss[shorter] << " MB, N=" << longer << ": "
+                                               << rss[longer] << " MB";
 }
+
+// The default tier: 2 × 160 against 2 × 40 at 112×56 (a sixth of the cameras, 40 % of the timestamps
+// and 38 % of the pixels of the slow tier): per-timestamp growth would show the same way.
+TEST(StreamCli, PeakMemoryIsFlatInTheDriveLength) { expect_flat_peak_memory(40, 160, 2, 112, 56); }
+
+// The slow tier (ctest -L slow, scripts/test_slow.sh): 6 × 400 against 6 × 100 at the recipe's 168×98.
+TEST(SlowStream, PeakMemoryIsFlatInTheDriveLength) { expect_flat_peak_memory(100, 400, 6, 168, 98); }
 
 }  // namespace trig::infer
 #endif

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
 #include <random>
 #include <set>
 
@@ -270,6 +271,16 @@ TEST(CausalStream, SegmentPlanEmitsEveryTimestampOnceFromTheOlderSegment) {
   EXPECT_EQ(plan_causal_segments(3, o).size(), 1u);
   o.overlap = 4;
   test::expect_error([&] { plan_causal_segments(10, o); }, "", "--overlap");
+  // O > L/2 would keep three segments live: refused, while O = L/2 holds two.
+  o.overlap = 3;
+  test::expect_error([&] { plan_causal_segments(10, o); }, "", "--overlap <= --segment / 2 = 2, got 3");
+  EXPECT_NO_THROW(plan_segments(10, o));  // the chunked stream has no such bound
+  o.overlap = 2;
+  EXPECT_NO_THROW(plan_causal_segments(10, o));
+  // Only -1 means the default: any other negative overlap is an error, not the default.
+  o.overlap = -3;
+  test::expect_error([&] { plan_causal_segments(10, o); }, "", "--overlap");
+  test::expect_error([&] { plan_segments(10, o); }, "", "--overlap");
 }
 
 // The causal runner with the oracle, in all three prior modes: every timestamp emitted once, in order,
@@ -334,21 +345,101 @@ TEST(CausalStream, EveryModePlacesTheOracleAtTheGroundTruth) {
   }
 }
 
-TEST(Stream, RobustSim3IgnoresGrossOutliersAndNamesADegenerateOverlap) {
-  const auto src = at::rand({500, 3}, at::kDouble) * 10;
-  geometry::Sim3 t;
-  t.scale = 2.5;
-  t.rotation = geometry::rotation_from_axis_angle(at::tensor({0.0, 0.6, 0.8}, at::kDouble), at::tensor(1.1, at::kDouble)).reshape({3, 3});
-  t.translation = at::tensor({1.0, -2.0, 3.0}, at::kDouble);
-  auto dst = t.apply(src);
-  dst.narrow(0, 0, 40) += 30;  // 8 % outliers
-  const auto fit = robust_sim3(src, dst, at::ones({500}, at::kDouble), 8);
-  EXPECT_NEAR(fit.transform.scale, 2.5, 1e-9);
-  EXPECT_LT((fit.transform.translation - t.translation).abs().max().item<double>(), 1e-8);
-  EXPECT_EQ(fit.inliers, 460);
-  // A plain (non-robust) Umeyama fit is pulled away by the same outliers.
-  EXPECT_GT(std::abs(geometry::umeyama_alignment(src, dst).scale - 2.5), 1e-3);
-  test::expect_error([&] { robust_sim3(src.narrow(0, 0, 2), dst.narrow(0, 0, 2), {}, 4); }, "", "fewer than 3");
+// A seam whose overlap carries no confident point cannot be fitted: the stream goes on, chaining that
+// segment to where the previous one placed its first view (exact for the oracle), flags the seam, and
+// fails only when every seam failed. The same in both runners.
+TEST(Stream, ADegenerateSeamIsChainedAndFlaggedNotFatal) {
+  for (const bool causal : {false, true}) {
+    for (const bool every : {false, true}) {
+      Drive d(10);
+      d.options.prior = PriorMode::kNone;
+      d.options.overlap = 2;
+      const auto blind = [&](int64_t k, ClipPrediction& p) {
+        if (k == 0 || (!every && k != 2)) return;
+        // The overlap views: the first 2 timestamps of a chunked segment, the warm-up steps of a causal one.
+        if (causal) {
+          if (p.frame_index[0].item<int64_t>() < (k * 2) + 2) p.points_conf.zero_();
+        } else {
+          p.points_conf.narrow(0, 0, 2).zero_();
+        }
+      };
+      CaptureSink capture;
+      const auto what = std::string(causal ? "causal" : "chunked") + (every ? ", every seam" : ", seam 2");
+      auto run = [&] {
+        if (causal) {
+          test::OracleStepPredictor oracle;
+          oracle.transform = blind;
+          return run_causal_stream(*d.scene, oracle, d.options, {&capture});
+        }
+        OraclePredictor oracle;
+        oracle.transform = blind;
+        return run_stream(*d.scene, oracle, d.options, {&capture});
+      };
+      if (every) {
+        test::expect_error(run, d.scene->info().scene, "every seam");
+        continue;
+      }
+      const auto summary = run();
+      ASSERT_EQ(capture.frames.size(), 10u) << what;
+      ASSERT_GE(summary.seams.size(), 3u) << what;
+      for (const auto& s : summary.seams)
+        EXPECT_EQ(s.failure.empty(), s.segment != 2) << what << ": seam " << s.segment << " " << s.failure;
+      double worst = 0;
+      for (const auto& f : capture.frames)
+        for (int64_t c = 0; c < 2; ++c)
+          worst = std::max(worst, max_abs(geometry::to_matrix4d(f.world_from_cam[c]), d.gt_drive_from_cam(f.frame, c)));
+      EXPECT_LT(worst, 1e-6) << what;
+    }
+  }
+}
+
+// Fused mode: the scene's poses drifted by 5 % and 1 °/100 m are the odometry, the oracle's motion is
+// exact: the pose graph puts every view back on the ground truth while the odometry alone is metres
+// off; the writer reports the odometry's own error beside the output's; the options are checked.
+TEST(Stream, FusedModeCorrectsADriftingOdometryWithExactModelMotion) {
+  Drive d(24);
+  d.options.overlap = 1;
+  d.options.odometry_drift = {5, 1, 0};
+  d.options.simulate_drift = true;
+  d.options.model_sigma_m = 1e-5;
+  d.options.model_sigma_deg = 1e-5;
+  d.options.fusion_window = 8;
+  OraclePredictor oracle;
+  CaptureSink capture;
+  test::ScratchDir out;
+  DriveWriter writer(out / "w", DriveWriterOptions{});
+  const auto summary = run_stream(*d.scene, oracle, d.options, {&capture, &writer});
+  EXPECT_EQ(summary.info.mode, "fused");
+  EXPECT_TRUE(summary.info.metric);
+  ASSERT_EQ(capture.frames.size(), 24u);
+  double worst = 0, odometry_worst = 0;
+  for (const auto& f : capture.frames) {
+    for (int64_t c = 0; c < 2; ++c)
+      worst = std::max(worst, (geometry::to_matrix4d(f.world_from_cam[c]) - d.gt_drive_from_cam(f.frame, c)).cwiseAbs().maxCoeff());
+    ASSERT_TRUE(f.odometry_drive_from_cam0.has_value());
+    odometry_worst = std::max(odometry_worst, (f.odometry_drive_from_cam0->topRightCorner<3, 1>() -
+                                               d.gt_drive_from_cam(f.frame, 0).topRightCorner<3, 1>()).norm());
+  }
+  std::printf("fused: worst pose error %.2e; the drifting odometry's worst position error %.3f m\n", worst, odometry_worst);
+  EXPECT_GT(odometry_worst, 1.0);
+  EXPECT_LT(worst, 1e-4);
+  const auto stats = nlohmann::json::parse(test::read_bytes(out / "w" / "stream_stats.json"));
+  EXPECT_EQ(stats["mode"], "fused");
+  EXPECT_GT(stats["odometry"]["ate_vs_scene_m"].get<double>(), 0.5);
+  EXPECT_LT(stats["odometry"]["output_ate_vs_scene_m"].get<double>(), 1e-3);
+  EXPECT_EQ(io::read_tum_trajectory(out / "w" / ("odometry_" + summary.info.cameras[0] + ".tum")).size(), 24u);
+  // Exact odometry (0,0) is prior mode, unchanged; a drift needs the full prior and the chunked stream.
+  StreamOptions bad = d.options;
+  bad.prior = PriorMode::kRig;
+  test::expect_error([&] { plan_segments(24, bad); }, "", "--odometry-drift");
+  bad = d.options;
+  bad.fusion_window = 2;
+  test::expect_error([&] { plan_segments(24, bad); }, "", "--fusion-window");
+  bad = d.options;
+  bad.odometry_drift = {};
+  test::expect_error([&] { plan_segments(24, bad); }, "", "--simulate-drift");
+  test::OracleStepPredictor stepper;
+  test::expect_error([&] { run_causal_stream(*d.scene, stepper, d.options, {}); }, d.scene->info().scene, "chunked");
 }
 
 TEST(Stream, QuantileOfLargeInputsMatchesATenOnSmallOnes) {

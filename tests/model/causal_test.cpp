@@ -262,7 +262,9 @@ TEST(CausalBatch, ChangingTimestampTPlusOneLeavesEarlierOutputsBitIdentical) {
 
 // The cache is allocated once: after 50, 100 and 200 steps (K = 8) its bytes equal the formula and
 // the buffers are the same allocations.
-TEST(CausalStep, TheCacheHasAFixedSizeThatEqualsItsFormula) {
+// `steps` timestamps through a window of 8 (10 slots): the cache keeps its formula's size and its
+// buffers' addresses however often the ring wraps.
+void expect_fixed_cache(int64_t steps) {
   const int64_t window = 8;
   const auto o = causal_options(window);
   auto net = random_model(o, at::kFloat);
@@ -286,15 +288,19 @@ TEST(CausalStep, TheCacheHasAFixedSizeThatEqualsItsFormula) {
   const void* first = state.aggregator.rings[0][1].keys.data_ptr();
   const auto images = make_images(1, 4, at::kFloat);
   const auto drive = make_drive(1);
-  for (int64_t t = 1; t <= 200; ++t) {
+  for (int64_t t = 1; t <= steps; ++t) {
     (void)net->step(images, state, prior_of(drive, at::kFloat));
-    if (t == 50 || t == 100 || t == 200) {
+    if (t == steps / 4 || t == steps / 2 || t == steps) {
       EXPECT_EQ(state.cache_bytes(), expected) << t;
       EXPECT_EQ(state.aggregator.rings[0][1].keys.data_ptr(), first) << t;
       EXPECT_EQ(state.timestamps(), t);
     }
   }
 }
+
+// The default tier: 60 timestamps (the ring wraps 6 times); the slow tier: 200.
+TEST(CausalStep, TheCacheHasAFixedSizeThatEqualsItsFormula) { expect_fixed_cache(60); }
+TEST(SlowCausalStep, TheCacheHasAFixedSizeThatEqualsItsFormula) { expect_fixed_cache(200); }
 
 // With the trajectory dropped, no input carries the ego poses: perturbing every view after
 // timestamp 0 changes nothing, while perturbing the trajectory with it kept does (so the check can
@@ -353,6 +359,17 @@ TEST(CausalConfig, BadSettingsAreErrorsNamingTheKey) {
     ADD_FAILURE() << "a non-causal model began a stream";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("model.causal.enabled"), std::string::npos) << e.what();
+  }
+  // A window that would not fit in memory (a typo: 10⁸ timestamps) is refused before any allocation,
+  // with the bytes it would take; the meta-tensor estimate equals the real cache's size.
+  auto huge = causal_options(100000000);
+  TrigModel typo(huge);
+  try {
+    (void)typo->begin_stream(1, kCameras, kHeight, kWidth);
+    ADD_FAILURE() << "a window of 1e8 timestamps was allocated";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("model.causal.window"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("MiB of key/value cache"), std::string::npos) << e.what();
   }
   // A rig-only prior on a model with the clip scale.
   o.prior.scale = "clip";

@@ -68,9 +68,16 @@ std::optional<std::map<std::string, at::Tensor>> run_ort(const std::filesystem::
   return out;
 }
 
-#define TRIG_RUN_ORT(var, path, inputs, dir)                                                     \
-  auto var##_opt = run_ort(path, inputs, dir);                                                   \
-  if (!var##_opt) GTEST_SKIP() << "needs onnxruntime in " TRIG_ONNX_PYTHON " (scripts/install_deps.sh)"; \
+// Without onnxruntime the ONNX checks skip, except where TRIG_REQUIRE_ONNXRUNTIME=1 (.ci/run sets it:
+// CI's .venv has the runtime, so a missing one is a broken install, not a reason to pass).
+bool onnxruntime_required() {
+  const char* v = std::getenv("TRIG_REQUIRE_ONNXRUNTIME");
+  return v != nullptr && std::string(v) == "1";
+}
+#define TRIG_RUN_ORT(var, path, inputs, dir)                                                                       \
+  auto var##_opt = run_ort(path, inputs, dir);                                                                     \
+  if (!var##_opt && onnxruntime_required()) FAIL() << "TRIG_REQUIRE_ONNXRUNTIME=1 but " TRIG_ONNX_PYTHON " has no onnxruntime"; \
+  if (!var##_opt) GTEST_SKIP() << "needs onnxruntime in " TRIG_ONNX_PYTHON " (scripts/install_deps.sh)";          \
   auto& var = *var##_opt
 
 double relative_error(const at::Tensor& a, const at::Tensor& b) {

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <iostream>
 #include <limits>
+#include <sstream>
 #include <thread>
 
 #include "tests/support/process.h"
@@ -453,15 +454,19 @@ double structure_beyond_layout(const at::Tensor& pred, const at::Tensor& gt) {
 // steps (a 240-step schedule: Abs Rel 0.14). The structure bound holds only for a model that fits the
 // image, not for the smooth layout a broken depth loss, gradient path or optimizer (or a model that
 // ignores the image) leaves; the 40 steps this test used to run reached Abs Rel 0.40.
-TEST(Trainer, TinyModelOverfitsOneClip) {
+// The tiny model fits one clip: depth Abs Rel well under its start and structure beyond the layout (a
+// map that ignores the image scores 0, the ground truth 1). `frames` of the 2-camera test scenes.
+void expect_overfits_one_clip(int64_t frames) {
   test::ScratchDir tmp;
-  const auto cfg = Config::from_string(on_test_scenes(test::source_dir() / "configs/model/tiny.yaml",
-                                                      "model: {backbone: {frozen: false}, prior: {scale: rig}}\n"
-                                                      "train: {steps: 120, optim: {lr: 2.0e-3}}\n"),
-                                       "overfit.yaml");
+  auto cfg = Config::from_string(on_test_scenes(test::source_dir() / "configs/model/tiny.yaml",
+                                                "model: {backbone: {frozen: false}, prior: {scale: rig}}\n"
+                                                "train: {steps: 120, optim: {lr: 2.0e-3}}\n"),
+                                 "overfit.yaml");
+  cfg.set("data.clip.frames=" + std::to_string(frames));
   Trainer t(cfg, run_options(tmp.path()));
   auto loader = data::make_training_loader(read_options<data::DataOptions>(cfg, "data"));
   const auto batch = data::collate({*loader->next()});
+  ASSERT_EQ(batch.depth.size(1), frames);
   const auto evaluate = [&] {
     t.model()->eval();
     at::NoGradGuard no_grad;
@@ -476,8 +481,8 @@ TEST(Trainer, TinyModelOverfitsOneClip) {
   const auto [before, structure_before] = evaluate();
   for (int i = 0; i < 120; ++i) ASSERT_FALSE(t.train_step({batch}).skipped) << "step " << i;
   const auto [after, structure] = evaluate();
-  std::cout << "[overfit] depth Abs Rel on the clip: " << before << " -> " << after << "; structure beyond the layout "
-            << structure_before << " -> " << structure << "\n";
+  std::cout << "[overfit] " << frames << " frames x 2 cameras: depth Abs Rel on the clip: " << before << " -> " << after
+            << "; structure beyond the layout " << structure_before << " -> " << structure << "\n";
   EXPECT_LT(after, 0.33);
   EXPECT_LT(after, 0.4 * before);
   EXPECT_GT(structure, 0.2);
@@ -486,6 +491,12 @@ TEST(Trainer, TinyModelOverfitsOneClip) {
   EXPECT_NEAR(structure_beyond_layout(gt.narrow(0, 0, 1).expand_as(gt).clamp_min(1.0), gt), 0.0, 1e-9);
   EXPECT_NEAR(structure_beyond_layout(gt, gt), 1.0, 1e-9);
 }
+
+// The default tier: a 2-frame clip (4 views), half the views of the slow tier's, the same bounds.
+TEST(Trainer, TinyModelOverfitsOneClip) { expect_overfits_one_clip(2); }
+
+// The slow tier (ctest -L slow, scripts/test_slow.sh): the 4-frame clip.
+TEST(SlowTrainer, TinyModelOverfitsOneClip) { expect_overfits_one_clip(4); }
 
 TEST(Trainer, ConfigErrorsNameTheKey) {
   const auto text = config_text(5) + "trian: {steps: 3}\n";
@@ -728,6 +739,43 @@ void expect_launcher_stops_the_job(const std::string& how) {
 
 TEST(TrainerDistributed, LaunchLocalStopsTheJobWhenAnyRankDies) {
   for (const char* how : {"kill_at_start", "kill_mid_run", "throw_at_start"}) expect_launcher_stops_the_job(how);
+}
+
+// A signal to the launcher (Ctrl-C, scancel) reaches every rank, the launcher waits for them (SIGKILL
+// after the grace period for a rank that ignores it) and exits 128 + the signal, never 0. The ranks are
+// stand-ins (no training), so this checks the launcher alone.
+TEST(TrainerDistributed, InterruptedLauncherStopsEveryRankAndFails) {
+  for (const int sig : {SIGINT, SIGTERM}) {
+    for (const bool stubborn : {false, true}) {
+      test::ScratchDir tmp;
+      const auto pids = tmp.path() / "pids";
+      const auto rank = tmp.path() / "rank.sh";
+      // Rank 1 of the stubborn run ignores INT and TERM, so only the launcher's SIGKILL ends it.
+      io::write_file_atomic(rank, "#!/usr/bin/env bash\necho $$ >> " + pids.string() + "\n" +
+                                      (stubborn ? "if [[ $RANK == 1 ]]; then trap '' INT TERM; fi\n" : "") +
+                                      "sleep 60 & wait; sleep 60 & wait\n");
+      fs::permissions(rank, fs::perms::owner_all);
+      auto env = test::environment_without_launcher();
+      env.push_back("TRIG_TRAIN=" + rank.string());
+      env.push_back("TRIG_STOP_GRACE_S=1");
+      const pid_t pid = test::spawn_process("/bin/bash", {(test::source_dir() / "scripts/launch_local.sh").string(), "2",
+                                                          "--output", (tmp.path() / "run").string()},
+                                            env, tmp.path() / "launch.log");
+      ASSERT_GT(pid, 0);
+      for (int i = 0; i < 100 && test::read_text(pids).size() < 4; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the launcher reaches its wait
+      ::kill(pid, sig);
+      int status = 0;
+      ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+      const auto log = test::read_text(tmp.path() / "launch.log");
+      ASSERT_TRUE(WIFEXITED(status)) << log;
+      EXPECT_EQ(WEXITSTATUS(status), 128 + sig) << "signal " << sig << (stubborn ? ", stubborn rank\n" : "\n") << log;
+      std::istringstream ids(test::read_text(pids));
+      int n = 0;
+      for (pid_t p; ids >> p; ++n) EXPECT_NE(::kill(p, 0), 0) << "rank pid " << p << " outlived the launcher\n" << log;
+      EXPECT_EQ(n, 2) << log;
+    }
+  }
 }
 
 // The default collective timeout (300 s) stays: the survivor must notice the dead rank by itself

@@ -18,6 +18,7 @@
 
 #if defined(__GLIBC__)
 #include <malloc.h>
+#include <unistd.h>
 #endif
 
 #include "trig/core/error.h"
@@ -105,6 +106,11 @@ double resident_peak_mb() {
     if (std::sscanf(line, "VmHWM: %lf kB", &kb) == 1) break;
   std::fclose(f);
   return kb / 1024.0;
+}
+
+int64_t physical_memory_bytes() {
+  const long pages = ::sysconf(_SC_PHYS_PAGES), size = ::sysconf(_SC_PAGESIZE);
+  return pages > 0 && size > 0 ? static_cast<int64_t>(pages) * size : 0;
 }
 
 double device_peak_allocated_mb(c10::Device device) {

@@ -50,6 +50,8 @@ std::string torch_cuda_runtime_version();
 
 // The resident-memory high-water mark of this process (VmHWM), MB; 0 where unreadable.
 double resident_peak_mb();
+// This machine's physical memory in bytes (0 where unknown).
+int64_t physical_memory_bytes();
 // The peak of the caching allocator's allocated bytes on an accelerator (torch.cuda.max_memory_allocated),
 // MB, and its reset; -1 / no-op on the CPU and on LibTorch < 2.9 (no device-generic allocator stats).
 double device_peak_allocated_mb(c10::Device device);

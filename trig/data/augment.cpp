@@ -31,6 +31,8 @@ Clip mirror_clip(const Clip& clip) {
   out.intrinsics = clip.intrinsics.clone();
   auto cx = out.intrinsics.select(-2, 0).select(-1, 2);
   cx.copy_(static_cast<double>(w - 1) - clip.intrinsics.select(-2, 0).select(-1, 2));
+  // u' = (w − 1) − u with x' = −x: u' = fx·x'/z − s·y/z + (w − 1 − cx), so the skew changes sign too.
+  out.intrinsics.select(-2, 0).select(-1, 1).neg_();
   return out;
 }
 

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <optional>
 
 #include "trig/core/config.h"
 #include "trig/core/error.h"
@@ -66,6 +68,69 @@ Eigen::Matrix<double, R, R> square(const std::vector<std::vector<double>>& rows,
   return m;
 }
 
+// The integer a file name's stem spells (a timestamp such as nuScenes' or a frame number), if it is
+// all digits.
+std::optional<int64_t> stem_number(const std::string& path) {
+  const auto stem = fs::path(path).stem().string();
+  if (stem.empty() || stem.size() > 18 || !std::all_of(stem.begin(), stem.end(), [](char ch) { return ch >= '0' && ch <= '9'; }))
+    return std::nullopt;
+  return std::stoll(stem);
+}
+
+// Cameras with unequal image counts: paired by the timestamps their names carry. Camera 0's images
+// are the frames; each other camera contributes its image nearest in time, within half camera 0's
+// median interval (a camera that fired at other times, or missed a frame, leaves that frame out).
+// Without numeric names there is nothing to pair by: an error naming every camera and its count.
+std::vector<std::vector<std::string>> pair_by_timestamp(const std::vector<std::vector<std::string>>& files,
+                                                        const std::vector<CameraInfo>& cameras, const std::string& file) {
+  std::vector<std::vector<int64_t>> stamps(files.size());
+  bool numeric = true;
+  for (size_t c = 0; c < files.size() && numeric; ++c)
+    for (const auto& f : files[c]) {
+      const auto n = stem_number(f);
+      if (!n) {
+        numeric = false;
+        break;
+      }
+      stamps[c].push_back(*n);
+    }
+  std::string counts;
+  for (size_t c = 0; c < files.size(); ++c)
+    counts += (c ? ", " : "") + cameras[c].name + ": " + std::to_string(files[c].size());
+  TRIG_CHECK(numeric, file, "images",
+             "the cameras hold unequal image counts (", counts,
+             ") and their file names carry no timestamp to pair them by: give every camera the same number of images, "
+             "or name each image by its timestamp (digits only)");
+  const auto& ref = stamps[0];
+  std::vector<int64_t> gaps;
+  for (size_t k = 1; k < ref.size(); ++k) gaps.push_back(ref[k] - ref[k - 1]);
+  TRIG_CHECK(gaps.empty() || *std::min_element(gaps.begin(), gaps.end()) > 0, file, "images",
+             "camera ", cameras[0].name, "'s image names are not increasing timestamps");
+  std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
+  const int64_t tolerance = gaps.empty() ? 0 : gaps[gaps.size() / 2] / 2;
+  std::vector<std::vector<std::string>> out(files.size());
+  for (size_t k = 0; k < ref.size(); ++k) {
+    std::vector<size_t> pick(files.size(), k);
+    bool complete = true;
+    for (size_t c = 1; c < files.size() && complete; ++c) {
+      const auto& st = stamps[c];
+      const auto it = std::lower_bound(st.begin(), st.end(), ref[k]);
+      size_t best = st.size();
+      for (auto j : {it - st.begin() - 1, it - st.begin()})
+        if (j >= 0 && j < static_cast<std::ptrdiff_t>(st.size()) &&
+            (best == st.size() || std::llabs(st[j] - ref[k]) < std::llabs(st[best] - ref[k])))
+          best = static_cast<size_t>(j);
+      complete = best < st.size() && std::llabs(st[best] - ref[k]) <= tolerance;
+      pick[c] = best;
+    }
+    if (!complete) continue;
+    for (size_t c = 0; c < files.size(); ++c) out[c].push_back(files[c][pick[c]]);
+  }
+  TRIG_CHECK(!out[0].empty(), file, "images", "no timestamp of camera ", cameras[0].name,
+             " has an image of every camera within half a frame interval (", counts, ")");
+  return out;
+}
+
 }  // namespace
 
 RigFolderScene open_rig_folder(const fs::path& dir) {
@@ -108,8 +173,9 @@ RigFolderScene open_rig_folder(const fs::path& dir) {
     info.cameras.push_back(cam);
     files.push_back(std::move(names));
   }
-  size_t n = files[0].size();
-  for (const auto& f : files) n = std::min(n, f.size());
+  const bool equal = std::all_of(files.begin(), files.end(), [&](const auto& f) { return f.size() == files[0].size(); });
+  if (!equal) files = pair_by_timestamp(files, info.cameras, file);
+  const size_t n = files[0].size();
   const bool has_poses = !rig.frames.empty();
   if (has_poses) {
     TRIG_CHECK(rig.frames.size() == n, file, "frames", "lists ", rig.frames.size(), " frames but every camera folder holds ",

@@ -29,6 +29,13 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
+// A cell's key: 21 bits per axis (cells of 1 m reach ±1,000 km), x major, then y, then z, so the
+// cells of one (x, y) column are one contiguous run of keys.
+constexpr int64_t kCellBits = 21, kCellOffset = int64_t{1} << (kCellBits - 1);
+int64_t cell_key(int64_t x, int64_t y, int64_t z) {
+  return ((x + kCellOffset) << (2 * kCellBits)) | ((y + kCellOffset) << kCellBits) | (z + kCellOffset);
+}
+
 double rmse(const at::Tensor& a, const at::Tensor& b) { return (a - b).square().sum(-1).mean().sqrt().item<double>(); }
 
 // The angle of R: KITTI devkit's rotationError is acos((tr R − 1) / 2); the same angle from atan2 of the
@@ -46,6 +53,40 @@ at::Tensor centres(const std::vector<Eigen::Matrix4d>& world_from_cam) {
 }
 
 }  // namespace
+
+PointGrid::PointGrid(const at::Tensor& points, double cell) : cell_(cell) {
+  TRIG_CHECK(cell > 0, "", "PointGrid", "cell must be > 0, got ", cell);
+  const auto p = points.to(at::kFloat).reshape({-1, 3}).contiguous();
+  const auto cells = (p.to(at::kDouble) / cell).floor().clamp(-kCellOffset, kCellOffset - 1).to(at::kLong).contiguous();
+  const int64_t n = p.size(0);
+  const int64_t* c = cells.data_ptr<int64_t>();
+  std::vector<std::pair<int64_t, int64_t>> order(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) order[i] = {cell_key(c[3 * i], c[3 * i + 1], c[3 * i + 2]), i};
+  std::sort(order.begin(), order.end());
+  std::vector<int64_t> index(static_cast<size_t>(n));
+  keys_.resize(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) keys_[i] = order[i].first, index[i] = order[i].second;
+  points_ = n > 0 ? p.index_select(0, at::tensor(index, at::kLong)) : p;
+}
+
+at::Tensor PointGrid::in_box(const at::Tensor& lo, const at::Tensor& hi) const {
+  const auto l = lo.to(at::kDouble).contiguous(), h = hi.to(at::kDouble).contiguous();
+  int64_t a[3], b[3];
+  for (int k = 0; k < 3; ++k) {
+    a[k] = std::max(-kCellOffset, static_cast<int64_t>(std::floor(l[k].item<double>() / cell_)));
+    b[k] = std::min(kCellOffset - 1, static_cast<int64_t>(std::floor(h[k].item<double>() / cell_)));
+  }
+  std::vector<at::Tensor> parts;
+  for (int64_t x = a[0]; x <= b[0]; ++x)
+    for (int64_t y = a[1]; y <= b[1]; ++y) {
+      const auto first = std::lower_bound(keys_.begin(), keys_.end(), cell_key(x, y, a[2]));
+      const auto last = std::upper_bound(first, keys_.end(), cell_key(x, y, b[2]));
+      if (last > first) parts.push_back(points_.narrow(0, first - keys_.begin(), last - first));
+    }
+  if (parts.empty()) return at::zeros({0, 3}, at::kDouble);
+  const auto p = at::cat(parts).to(at::kDouble);
+  return p.index({((p >= l) & (p <= h)).all(-1)});
+}
 
 void DriveEvalOptions::check() const {
   TRIG_CHECK(!rpe_lengths.empty(), "", "rpe_lengths", "must not be empty");
@@ -210,11 +251,25 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
   r.rpe = relative_pose_error(p_rpe, g_cam0, options.rpe_lengths, options.rpe_step);
   r.pred_track = centres(p_rpe);
   r.gt_track = centres(g_cam0);
+  // The odometry that was fed in, on the same frames.
+  const auto odometry_file = stream_dir / ("odometry_" + info.cameras[cams[0]].name + ".tum");
+  if (fs::exists(odometry_file)) {
+    const auto odo = io::read_tum_trajectory(odometry_file);
+    TRIG_CHECK(odo.size() == g_cam0.size(), odometry_file.string(), "poses", "holds ", odo.size(), " poses for ",
+               g_cam0.size(), " streamed timestamps");
+    std::vector<Eigen::Matrix4d> p_odo;
+    for (const auto& tp : odo) p_odo.push_back(tp.world_from_cam);
+    r.has_odometry = true;
+    r.odometry_ate = absolute_trajectory_error(centres(p_odo), centres(g_cam0));
+    r.odometry_rpe = relative_pose_error(p_odo, g_cam0, options.rpe_lengths, options.rpe_step);
+  }
 
   // The fused cloud, in GT units and the drive frame.
   const auto cloud_file = stream_dir / "drive.ply";
-  auto cloud = io::read_ply(cloud_file).points.to(at::kDouble);
-  if (scale != 1.0 || !align.isIdentity()) cloud = geometry::transform_points(geometry::to_tensor(align), cloud * scale);
+  auto cloud = io::read_ply(cloud_file).points;
+  if (scale != 1.0 || !align.isIdentity())
+    cloud = geometry::transform_points(geometry::to_tensor(align), cloud.to(at::kDouble) * scale).to(at::kFloat);
+  const PointGrid cloud_grid(cloud, std::max(options.crop_radius, 1.0));
 
   // Per timestamp: depth maps and the GT points of its views (voxel-down-sampled, kept while a block
   // may need them); per block: Acc/Comp of the cloud near the block's trajectory.
@@ -243,12 +298,12 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
     // The region: within crop_radius of the block's camera-0 track (a box first, then the distance).
     const auto track = cam0_centres.narrow(0, b0, b1 - b0);
     const auto lo = std::get<0>(track.min(0)) - options.crop_radius, hi = std::get<0>(track.max(0)) + options.crop_radius;
-    auto region = [&](const at::Tensor& pts) {
-      auto p = pts.index({((pts >= lo) & (pts <= hi)).all(-1)});
+    auto near_track = [&](const at::Tensor& p) {
       if (p.size(0) == 0) return p;
       return p.index({nearest_distances(p, track, static_cast<int>(options.threads)) <= options.crop_radius});
     };
-    const auto ac = accuracy_completeness(region(cloud), region(gt), static_cast<int>(options.threads));
+    const auto gt_box = gt.index({((gt >= lo) & (gt <= hi)).all(-1)});
+    const auto ac = accuracy_completeness(near_track(cloud_grid.in_box(lo, hi)), near_track(gt_box), static_cast<int>(options.threads));
     if (std::isfinite(ac.accuracy) && std::isfinite(ac.completeness)) {
       acc += ac.accuracy;
       comp += ac.completeness;
@@ -304,7 +359,8 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
   r.comp = r.blocks ? comp / r.blocks : kNaN;
   // A sample of the cloud for the picture.
   const int64_t keep = 200000;
-  r.cloud = cloud.size(0) > keep ? cloud.index_select(0, at::linspace(0, cloud.size(0) - 1, keep).to(at::kLong)) : cloud;
+  r.cloud = (cloud.size(0) > keep ? cloud.index_select(0, at::linspace(0, cloud.size(0) - 1, keep).to(at::kLong)) : cloud)
+                .to(at::kDouble);
   return r;
 }
 
@@ -359,8 +415,9 @@ std::vector<fs::path> write_drive_reports(const fs::path& out, const std::vector
   nlohmann::json all = nlohmann::json::array();
   std::string csv = "scene,mode,metric,frames,ate,ate_se3,ate_sim3,sim3_scale,rpe_t_pct,rpe_r_deg_100m,abs_rel,delta_1.25,acc,comp\n";
   std::string md = "# Drive evaluation: " + method + "\n\n"
-                   "| scene | mode | frames | ATE (m) | ATE SE(3) | ATE Sim(3) | RPE t (%) | RPE r (°/100 m) | Abs Rel | δ<1.25 | Acc (m) | Comp (m) |\n"
-                   "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+                   "| scene | mode | frames | ATE | ATE SE(3) | ATE Sim(3) (m) | RPE t (%) | RPE r (°/100 m) | Abs Rel | δ<1.25 | Acc (m) | Comp (m) "
+                   "| odometry fed in: ATE cam 0 (m) | RPE t (%) | RPE r (°/100 m) |\n"
+                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& r : results) {
     nlohmann::json per_length = nlohmann::json::object();
     for (const auto& [l, v] : r.rpe.per_length)
@@ -380,13 +437,24 @@ std::vector<fs::path> write_drive_reports(const fs::path& out, const std::vector
                    {"comp", num(r.comp)},
                    {"blocks", r.blocks},
                    {"stream", stream}});
+    if (r.has_odometry)
+      all.back()["odometry"] = {{"ate_cam0", {{"unaligned", num(r.odometry_ate.unaligned)}, {"se3", num(r.odometry_ate.se3)}}},
+                                {"rpe", {{"translation_pct", num(r.odometry_rpe.translation_pct)},
+                                         {"rotation_deg_per_100m", num(r.odometry_rpe.rotation_deg_per_100m)}}},
+                                {"note", "the odometry fed in, scored as the output on camera 0"}};
     auto f = [](double v, int d) { return io::format_fixed(v, d); };
     csv += r.scene + "," + r.mode + "," + (r.metric ? "true" : "false") + "," + std::to_string(r.frames) + "," + f(r.ate.unaligned, 4) +
            "," + f(r.ate.se3, 4) + "," + f(r.ate.sim3, 4) + "," + f(r.ate.sim3_scale, 4) + "," + f(r.rpe.translation_pct, 3) + "," +
            f(r.rpe.rotation_deg_per_100m, 3) + "," + f(r.abs_rel, 4) + "," + f(r.delta, 4) + "," + f(r.acc, 3) + "," + f(r.comp, 3) + "\n";
-    md += "| " + r.scene + " | " + r.mode + " | " + std::to_string(r.frames) + " | " + f(r.ate.unaligned, 3) + " | " + f(r.ate.se3, 3) +
+    // Unaligned and SE(3)-aligned errors are in the stream's own units: metres only for a metric stream.
+    const std::string unit = r.metric ? " m" : " u";
+    md += "| " + r.scene + " | " + r.mode + " | " + std::to_string(r.frames) + " | " + f(r.ate.unaligned, 3) + unit + " | " + f(r.ate.se3, 3) + unit +
           " | " + f(r.ate.sim3, 3) + " | " + f(r.rpe.translation_pct, 2) + " | " + f(r.rpe.rotation_deg_per_100m, 2) + " | " +
-          f(r.abs_rel, 3) + " | " + f(100 * r.delta, 1) + " % | " + f(r.acc, 2) + " | " + f(r.comp, 2) + " |\n";
+          f(r.abs_rel, 3) + " | " + f(100 * r.delta, 1) + " % | " + f(r.acc, 2) + " | " + f(r.comp, 2) + " | " +
+          (r.has_odometry ? f(r.odometry_ate.unaligned, 3) + " | " + f(r.odometry_rpe.translation_pct, 2) + " | " +
+                                f(r.odometry_rpe.rotation_deg_per_100m, 2)
+                          : std::string("— | — | —")) +
+          " |\n";
     std::string frames_csv = "frame,abs_rel,delta_1.25,pixels\n";
     for (const auto& pf : r.per_frame)
       frames_csv += std::to_string(pf.frame) + "," + f(pf.abs_rel, 5) + "," + f(pf.delta, 5) + "," + std::to_string(pf.pixels) + "\n";
@@ -398,7 +466,10 @@ std::vector<fs::path> write_drive_reports(const fs::path& out, const std::vector
     files.push_back(png);
   }
   md += "\nATE over every view's camera centre; RPE (KITTI) on the first camera; Abs Rel / δ per timestamp; "
-        "Acc/Comp of drive.ply per block of timestamps. A stream that is not metric is scored after its Sim(3).\n";
+        "Acc/Comp of drive.ply per block of timestamps. A stream that is not metric is scored after its Sim(3). "
+        "Units: m, metres; u, the normalised units of a stream that is not metric (its unaligned and SE(3) ATE). "
+        "The odometry columns score the ego poses the stream was fed (prior and fused modes): with the scene's own "
+        "poses fed unchanged they are 0, and the output's pose errors are echoes of that input.\n";
   for (const auto& [name, text] : std::vector<std::pair<std::string, std::string>>{
            {"results.json", nlohmann::json{{"method", method}, {"drives", all}}.dump(1) + "\n"}, {"drives.csv", csv}, {"drive.md", md}}) {
     io::write_file_atomic(out / name, text);

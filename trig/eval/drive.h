@@ -95,8 +95,28 @@ struct DriveResult {
   int64_t blocks = 0;
   std::vector<DriveFrameResult> per_frame;
   std::map<std::string, double> stream;  // from stream_stats.json: timestamps_per_s, peak_rss_mb, seam means
+  // The odometry fed in (odometry_<CAM0>.tum, prior and fused modes), scored as the output is, on
+  // camera 0: beside the output's, so that an output equal to its input reads as an echo.
+  bool has_odometry = false;
+  AteResult odometry_ate;  // camera-0 centres
+  RpeResult odometry_rpe;
   // For the picture (drive frame, GT units): centres of camera 0, and a sample of the fused cloud.
   at::Tensor pred_track, gt_track, cloud;
+};
+
+// The fused cloud indexed once by a uniform grid of `cell` metres, so that a block's box gathers only
+// the points of the cells it overlaps: the work per block is bounded by the block, not the drive.
+class PointGrid {
+ public:
+  PointGrid(const at::Tensor& points, double cell);  // points [N,3] (stored float32)
+  // The points with lo <= p <= hi on every axis, [M,3] float64 (lo, hi [3]).
+  at::Tensor in_box(const at::Tensor& lo, const at::Tensor& hi) const;
+  int64_t size() const { return points_.size(0); }
+
+ private:
+  at::Tensor points_;          // [N,3] float32, sorted by cell key
+  std::vector<int64_t> keys_;  // sorted cell keys of points_
+  double cell_;
 };
 
 // Scores the stream written under `stream_dir` (OUTPUT/<scene>: stream_stats.json, poses.jsonl,

@@ -27,7 +27,8 @@ std::string shape_string(const at::Tensor& t) {
   return os.str();
 }
 
-// Scene names of a split list: one per line, '#' starts a comment, blank lines ignored.
+}  // namespace
+
 std::vector<std::string> read_split_list(const std::filesystem::path& file) {
   const std::string text = io::read_file(file);
   std::vector<std::string> names;
@@ -44,7 +45,6 @@ std::vector<std::string> read_split_list(const std::filesystem::path& file) {
   return names;
 }
 
-}  // namespace
 
 void EvalOptions::check() const {
   check_choice(align, {"none", "sim3"}, "align");
@@ -58,12 +58,23 @@ void EvalOptions::check() const {
   for (auto t : auc_thresholds) TRIG_CHECK(t >= 1 && t <= 180, "", "auc_thresholds", "must be in [1, 180], got ", t);
 }
 
-std::vector<std::string> metric_names(const EvalOptions& options) {
-  std::vector<std::string> names{"acc", "comp", "abs_rel", "delta_1.25"};
+std::vector<std::string> pose_metric_names(const EvalOptions& options) {
+  std::vector<std::string> names;
   for (auto t : options.auc_thresholds) names.push_back("auc@" + std::to_string(t));
   const auto tmax = *std::max_element(options.auc_thresholds.begin(), options.auc_thresholds.end());
   names.push_back("rra@" + std::to_string(tmax));
   names.push_back("rta@" + std::to_string(tmax));
+  return names;
+}
+
+bool scores_prior(const EvalOptions& options) { return options.prior_fed == "full"; }
+
+std::vector<std::string> metric_names(const EvalOptions& options) {
+  std::vector<std::string> names{"acc", "comp", "abs_rel", "delta_1.25"};
+  const auto pose = pose_metric_names(options);
+  names.insert(names.end(), pose.begin(), pose.end());
+  if (scores_prior(options))
+    for (const auto& n : pose) names.push_back("prior_" + n);
   return names;
 }
 
@@ -119,8 +130,30 @@ std::vector<data::ScenePtr> open_benchmark_scenes(const EvalOptions& options, co
   return scenes;
 }
 
+namespace {
+
+// The protocol's pose metrics of cam_from_ref [T,C,4,4] against the ground truth, over the frames
+// with enough valid pixels, into metrics[prefix + name].
+void score_poses(const at::Tensor& cam_from_ref, const at::Tensor& gt_cam_from_ref, const at::Tensor& ego_from_cam,
+                 const std::vector<int64_t>& frames, const EvalOptions& options, const std::string& prefix,
+                 std::map<std::string, double>& metrics, std::vector<double>* pair_errors) {
+  if (frames.size() < 2) return;
+  const auto rdf_ego0 = at::matmul(geometry::rdf_from_flu(), ego_from_cam[0]);
+  const auto pred_ego = at::matmul(rdf_ego0, cam_from_ref.to(at::kDouble).select(1, 0));  // [T,4,4]
+  const auto gt_ego = at::matmul(rdf_ego0, gt_cam_from_ref.select(1, 0));
+  const auto errors = relative_pose_errors(pred_ego, gt_ego, frames);
+  const auto max_deg = errors.max_deg();
+  for (auto tau : options.auc_thresholds) metrics[prefix + "auc@" + std::to_string(tau)] = pose_auc(max_deg, tau);
+  const auto tmax = *std::max_element(options.auc_thresholds.begin(), options.auc_thresholds.end());
+  metrics[prefix + "rra@" + std::to_string(tmax)] = accuracy_below(errors.rotation_deg, static_cast<double>(tmax));
+  metrics[prefix + "rta@" + std::to_string(tmax)] = accuracy_below(errors.translation_deg, static_cast<double>(tmax));
+  if (pair_errors) *pair_errors = max_deg;
+}
+
+}  // namespace
+
 ClipResult evaluate_clip(const data::Clip& gt, const ClipPrediction& pred, const EvalOptions& options,
-                         const std::string& source) {
+                         const std::string& source, const at::Tensor& prior_cam_from_ref) {
   ClipResult r;
   r.scene = gt.scene;
   const int64_t T = gt.depth.size(0), C = gt.depth.size(1), H = gt.depth.size(2), W = gt.depth.size(3);
@@ -206,20 +239,15 @@ ClipResult evaluate_clip(const data::Clip& gt, const ClipPrediction& pred, const
   r.metrics["delta_1.25"] = dm.delta;
 
   // ---- pose: ego poses (ego_t_from_ref in RDF) over frame pairs -----------------------------------
-  const auto rdf_ego0 = at::matmul(geometry::rdf_from_flu(), ego_from_cam[0]);
-  const auto pred_ego = at::matmul(rdf_ego0, pred.cam_from_ref.to(at::kDouble).select(1, 0));  // [T,4,4]
-  const auto gt_ego = at::matmul(rdf_ego0, gt_cam_from_ref.select(1, 0));
   std::vector<int64_t> frames;
   const auto per_frame = valid.sum({1, 2});
   for (int64_t t = 0; t < T; ++t)
     if (per_frame[t].item<int64_t>() > options.min_pose_pixels) frames.push_back(t);
-  if (frames.size() >= 2) {
-    const auto errors = relative_pose_errors(pred_ego, gt_ego, frames);
-    r.pair_errors = errors.max_deg();
-    for (auto tau : options.auc_thresholds) r.metrics["auc@" + std::to_string(tau)] = pose_auc(r.pair_errors, tau);
-    const auto tmax = *std::max_element(options.auc_thresholds.begin(), options.auc_thresholds.end());
-    r.metrics["rra@" + std::to_string(tmax)] = accuracy_below(errors.rotation_deg, static_cast<double>(tmax));
-    r.metrics["rta@" + std::to_string(tmax)] = accuracy_below(errors.translation_deg, static_cast<double>(tmax));
+  score_poses(pred.cam_from_ref, gt_cam_from_ref, ego_from_cam, frames, options, "", r.metrics, &r.pair_errors);
+  if (scores_prior(options)) {
+    TRIG_CHECK(prior_cam_from_ref.defined() && prior_cam_from_ref.sizes() == pred.cam_from_ref.sizes(), source, "prior",
+               "the prior fed in is needed to score it: expected [", T, ",", C, ",4,4]");
+    score_poses(prior_cam_from_ref, gt_cam_from_ref, ego_from_cam, frames, options, "prior_", r.metrics, nullptr);
   }
   return r;
 }

@@ -58,6 +58,11 @@ struct EvalOptions {
   std::string points = "head";          // --checkpoint: head | depth (depth + cameras; trig/infer/predict.h)
   int64_t threads = 0;                  // nearest-neighbour threads; 0 = hardware threads
   data::ResizeOptions resize;           // --checkpoint: the model input size
+  // Not a config key: the pose prior the scored predictions were made with, set by trig_eval —
+  // "full" (rig + ego trajectory), "rig", "none", or "" (saved predictions: not known). With "full" the
+  // prior's own pose metrics (prior_auc@τ, ...) are scored beside the model's, so an echo of the
+  // input reads as one.
+  std::string prior_fed;
   template <class V>
   void visit(V&& v) {
     v("benchmark", benchmark);
@@ -82,8 +87,14 @@ struct EvalOptions {
   void check() const;  // trig::Error naming the field
 };
 
-// Metric names in report order: acc, comp, abs_rel, delta_1.25, auc@τ…, rra@τmax, rta@τmax.
+// Metric names in report order: acc, comp, abs_rel, delta_1.25, auc@τ…, rra@τmax, rta@τmax, and with
+// a trajectory prior fed in (prior_fed "full") the same pose metrics of that prior: prior_auc@τ…,
+// prior_rra@τmax, prior_rta@τmax.
 std::vector<std::string> metric_names(const EvalOptions& options);
+// The pose metrics alone (auc@τ…, rra@τmax, rta@τmax).
+std::vector<std::string> pose_metric_names(const EvalOptions& options);
+// Whether the prior's own pose metrics are scored.
+bool scores_prior(const EvalOptions& options);
 // Whether a larger value is better (for table arrows).
 bool higher_is_better(const std::string& metric);
 
@@ -93,6 +104,9 @@ using infer::ClipPrediction;
 // Non-overlapping clips of a scene: starts clip_frames·frame_stride apart, the last clip shorter when
 // the scene does not divide evenly.
 std::vector<data::ClipRef> evaluation_clips(const data::Scene& scene, const EvalOptions& options, int64_t scene_index = 0);
+
+// Scene names of a split list file: one per line, '#' starts a comment, blank lines ignored.
+std::vector<std::string> read_split_list(const std::filesystem::path& file);
 
 // The benchmark's scenes: data::open_scenes on root (under data_root when relative) with the split
 // list applied by scene name (a listed scene that is missing is a trig::Error naming the split file).
@@ -111,8 +125,10 @@ struct ClipResult {
 
 // Scores one clip. `gt` is the clip as data::load_clip gives it at the prediction's H×W; shapes that
 // disagree with it are a trig::Error naming `source`.
+// `prior_cam_from_ref` [T,C,4,4]: the poses fed to the model as its prior, scored as prior_* metrics
+// by the same pose protocol (exactly 100 for a ground-truth prior); required when scores_prior().
 ClipResult evaluate_clip(const data::Clip& gt, const ClipPrediction& prediction, const EvalOptions& options,
-                         const std::string& source = "");
+                         const std::string& source = "", const at::Tensor& prior_cam_from_ref = {});
 
 struct SceneResult {
   std::string scene;

@@ -40,7 +40,8 @@ std::string label(const std::string& name) {
 }
 
 std::string table(const std::string& title, const std::vector<std::string>& metrics,
-                  const std::vector<BenchmarkResult>& results, const ReportOptions& report) {
+                  const std::vector<BenchmarkResult>& results, const ReportOptions& report,
+                  const std::string& prior_row = "") {
   std::ostringstream os;
   os << "### " << title << "\n\n| Method | Sim(3) |";
   for (const auto& r : results)
@@ -50,8 +51,30 @@ std::string table(const std::string& title, const std::vector<std::string>& metr
   os << "\n| " << report.method << " | " << (results.empty() || results[0].align == "none" ? "✗" : "✓") << " |";
   for (const auto& r : results)
     for (const auto& m : metrics) os << " " << table_value(m, r.metrics.at(m)) << " |";
+  // The prior fed in, scored the same way: a model row equal to it echoes its input.
+  if (!prior_row.empty()) {
+    os << "\n| " << prior_row << " | ✗ |";
+    for (const auto& r : results)
+      for (const auto& m : metrics) {
+        const auto it = r.metrics.find("prior_" + m);
+        os << " " << (it == r.metrics.end() ? std::string("—") : table_value(m, it->second)) << " |";
+      }
+  }
   os << "\n\n";
   return os.str();
+}
+
+// What the pose numbers mean, by the prior that was fed in.
+std::string prior_sentence(const std::string& prior) {
+  if (prior == "full")
+    return "Prior fed in: full (the ground-truth rig and ego trajectory): the model's poses can echo their input, so "
+           "the row \"prior fed in\" scores that input by the same protocol (100 = exact); a model row equal to it is "
+           "an echo, not an estimate.";
+  if (prior == "rig")
+    return "Prior fed in: rig (the calibration only, no ego poses): the pose numbers are the model's own ego-motion "
+           "estimate.";
+  if (prior == "none") return "Prior fed in: none: the pose numbers are the model's own estimate, in normalised units.";
+  return "Prior fed in: not recorded (saved predictions): check how they were made before reading the pose numbers.";
 }
 
 void write_text(const std::filesystem::path& file, const std::string& text) { io::write_file_atomic(file, text); }
@@ -84,12 +107,14 @@ nlohmann::json results_json(const std::vector<BenchmarkResult>& results, const E
                    {"max_ray_depth", options.max_ray_depth},
                    {"min_pose_pixels", options.min_pose_pixels},
                    {"auc_thresholds", options.auc_thresholds},
-                   {"frame", "first-frame ego, RDF axes"}};
+                   {"frame", "first-frame ego, RDF axes"},
+                   {"prior", options.prior_fed.empty() ? "not recorded" : options.prior_fed}};
   j["benchmarks"] = nlohmann::json::array();
   for (const auto& r : results) {
     nlohmann::json b;
     b["benchmark"] = r.benchmark;
     b["dataset"] = r.dataset;
+    b["prior"] = options.prior_fed.empty() ? "not recorded" : options.prior_fed;
     b["metrics"] = metrics_json(r.metrics);
     b["scenes"] = r.scenes.size();
     b["clips"] = r.clips.size();
@@ -119,7 +144,8 @@ std::string markdown_tables(const std::vector<BenchmarkResult>& results, const E
      << (options.points == "depth" ? "; points: depth map + predicted cameras" : "") << ". Acc/Comp in metres, δ and AUC in %. " << note_of(results, report) << "\n\n";
   os << table("Reconstruction", {"acc", "comp"}, results, report);
   os << table("Depth", {"abs_rel", "delta_1.25"}, results, report);
-  os << table("Pose", pose, results, report);
+  os << table("Pose", pose, results, report, scores_prior(options) ? "prior fed in (full)" : "");
+  os << prior_sentence(options.prior_fed) << "\n\n";
   bool any_nan = false;
   for (const auto& r : results) any_nan |= !r.nan_clips.empty();
   if (any_nan) {

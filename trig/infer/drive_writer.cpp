@@ -38,6 +38,7 @@ nlohmann::json seam_json(const SeamStats& s) {
                    {"rotation_deg", s.rotation_deg},
                    {"translation", s.translation},
                    {"depth_rel", std::isfinite(s.depth_rel) ? nlohmann::json(s.depth_rel) : nlohmann::json(nullptr)}};
+  if (!s.failure.empty()) j["failure"] = s.failure;
   if (s.align_inliers >= 0) {
     j["align_inliers"] = s.align_inliers;
     j["align_rms"] = s.align_rms;
@@ -94,6 +95,10 @@ void DriveWriter::begin(const DriveInfo& info) {
   tum_.clear();
   for (const auto& cam : info.cameras) tum_.emplace_back(out_ / ("trajectory_" + cam + ".tum"), io::tum_header());
   poses_ = io::AppendFile(out_ / "poses.jsonl");
+  seams_file_ = io::AppendFile(out_ / "seams.jsonl");
+  odometry_ = io::AppendFile();  // opened at the first frame that carries the odometry
+  odometry_sq_ = output_sq_ = 0;
+  odometry_frames_ = 0;
   ply_ = io::PlyAppender(out_ / "drive.ply");
   write_stats(false, nullptr);
 }
@@ -104,6 +109,16 @@ void DriveWriter::frame(const EmittedFrame& f) {
   if (options_.maps)
     for (int64_t ci = 0; ci < c; ++ci)
       write_view_maps(out_, info_.cameras[ci], f.frame, f.depth[ci], f.depth_conf.defined() ? f.depth_conf[ci] : at::Tensor());
+  // The odometry fed in (camera 0), and its own error against the scene's poses.
+  if (f.odometry_drive_from_cam0) {
+    if (!odometry_.is_open())
+      odometry_ = io::AppendFile(out_ / ("odometry_" + info_.cameras[0] + ".tum"), io::tum_header());
+    odometry_.append(io::tum_line({static_cast<double>(f.timestamp_us) * 1e-6, *f.odometry_drive_from_cam0}));
+    odometry_sq_ += (f.odometry_drive_from_cam0->topRightCorner<3, 1>() - f.scene_drive_from_cam0.topRightCorner<3, 1>()).squaredNorm();
+    output_sq_ += (geometry::to_matrix4d(f.world_from_cam[0]).topRightCorner<3, 1>() - f.scene_drive_from_cam0.topRightCorner<3, 1>())
+                      .squaredNorm();
+    ++odometry_frames_;
+  }
   // Poses.
   std::string lines;
   for (int64_t ci = 0; ci < c; ++ci) {
@@ -198,7 +213,16 @@ void DriveWriter::flush_clip() {
   clip_.clear();
 }
 
-void DriveWriter::seam(const SeamStats& seam) { seams_.push_back(seam); }
+// One line per seam, appended: stream_stats.json keeps only their running means, so neither file is
+// rewritten with the whole history (bytes on disk stay linear in the drive).
+void DriveWriter::seam(const SeamStats& seam) {
+  seams_file_.append(seam_json(seam).dump() + "\n");
+  ++seam_count_;
+  if (!seam.failure.empty()) ++seams_failed_;
+  seam_rotation_sum_ += seam.rotation_deg;
+  seam_translation_sum_ += seam.translation;
+  if (std::isfinite(seam.depth_rel)) seam_depth_sum_ += seam.depth_rel, ++seam_depth_count_;
+}
 
 void DriveWriter::end(const StreamSummary& summary) {
   flush_clip();  // a last, shorter clip (as the evaluation protocol allows)
@@ -207,8 +231,6 @@ void DriveWriter::end(const StreamSummary& summary) {
 
 void DriveWriter::write_stats(bool complete, const StreamSummary* summary) {
   const double seconds = summary ? summary->seconds : now_s() - started_;
-  nlohmann::json seams = nlohmann::json::array();
-  for (const auto& s : seams_) seams.push_back(seam_json(s));
   nlohmann::json j{{"format", "trig-stream"},
                    {"scene", info_.scene},
                    {"mode", info_.mode},
@@ -231,8 +253,22 @@ void DriveWriter::write_stats(bool complete, const StreamSummary* summary) {
                    {"peak_rss_mb", resident_peak_mb()},
                    {"points_written", ply_.vertices()},
                    {"voxels_remembered", voxels_.size()},
-                   {"seams", seams}};
+                   {"seams", seam_count_},
+                   {"seams_failed", seams_failed_},
+                   {"seams_file", "seams.jsonl"}};
   if (info_.window >= 0) j["causal_window"] = info_.window;
+  if (odometry_frames_ > 0) {
+    // Against the scene's own poses: with the scene's poses fed in unchanged, the odometry's error is 0
+    // and every pose number scored against them is an echo of the input.
+    const double n = static_cast<double>(odometry_frames_);
+    const auto& d = info_.odometry_drift;
+    j["odometry"] = {{"fed", info_.simulated_drift ? "the scene's poses, drifted (--simulate-drift)" : "the scene's poses"},
+                     {"stated_drift", {{"translation_pct", d.scale_pct}, {"heading_deg_per_100m", d.heading_deg_per_100m}}},
+                     {"file", "odometry_" + info_.cameras[0] + ".tum"},
+                     {"ate_vs_scene_m", std::sqrt(odometry_sq_ / n)},
+                     {"output_ate_vs_scene_m", std::sqrt(output_sq_ / n)},
+                     {"note", "camera 0, unaligned, against the scene's poses (its ground truth where the scene has exact poses)"}};
+  }
   if (!options_.device.is_cpu()) j["device_peak_allocated_mb"] = device_peak_allocated_mb(options_.device);
   if (summary) {
     j["predict_seconds"] = summary->predict_seconds;
@@ -243,16 +279,11 @@ void DriveWriter::write_stats(bool complete, const StreamSummary* summary) {
     auto pct = [&](double q) { return times.empty() ? 0.0 : times[std::min(times.size() - 1, static_cast<size_t>(q * (times.size() - 1) + 0.5))]; };
     j["latency_s"] = {{"p50", pct(0.5)}, {"p95", pct(0.95)}, {"max", times.empty() ? 0.0 : times.back()}};
   }
-  if (!seams_.empty()) {
-    double r = 0, t = 0, d = 0;
-    int64_t nd = 0;
-    for (const auto& s : seams_) {
-      r += s.rotation_deg;
-      t += s.translation;
-      if (std::isfinite(s.depth_rel)) d += s.depth_rel, ++nd;
-    }
-    const double n = static_cast<double>(seams_.size());
-    j["seam_mean"] = {{"rotation_deg", r / n}, {"translation", t / n}, {"depth_rel", nd ? nlohmann::json(d / nd) : nlohmann::json(nullptr)}};
+  if (seam_count_ > 0) {
+    const double n = static_cast<double>(seam_count_);
+    j["seam_mean"] = {{"rotation_deg", seam_rotation_sum_ / n},
+                      {"translation", seam_translation_sum_ / n},
+                      {"depth_rel", seam_depth_count_ ? nlohmann::json(seam_depth_sum_ / seam_depth_count_) : nlohmann::json(nullptr)}};
   }
   io::write_file_atomic(out_ / "stream_stats.json", j.dump(1) + "\n");
 }

@@ -4,12 +4,14 @@
 //   depth/<CAM>/<frame>.png          16-bit depth, output units × 256 (KITTI's convention), + _color.png
 //   confidence/<CAM>/<frame>.png     depth confidence, 8-bit, (conf − 1) / max
 //   trajectory_<CAM>.tum             world_from_cam per timestamp (drive frame; metres in prior mode)
+//   odometry_<CAM0>.tum              prior and fused modes: camera 0 by the odometry that was fed in
 //   poses.jsonl                      one line per view: frame, timestamp_us, camera, segment,
 //                                    world_from_cam, cam_from_ref (as predicted in its segment)
 //   drive.ply                        the fused cloud: per timestamp the points (of positive depth) above the confidence
 //                                    quantile, kept only where their voxel is new (voxels remembered
 //                                    for `voxel_memory` timestamps: the cloud in memory is bounded)
-//   stream_stats.json                mode, units, timestamps/s, peak RSS, segments, seam errors
+//   seams.jsonl                      one line per seam (appended): pose and depth disagreement, alignment
+//   stream_stats.json                mode, units, timestamps/s, peak RSS, segments, seam count and means
 //   clip_<k>.safetensors             with export_clips = T: DESIGN §7 prediction files of consecutive
 //                                    T-timestamp clips, so `trig_eval --predictions OUTPUT` scores a stream
 //                                    exactly as it scores clips
@@ -70,7 +72,12 @@ class DriveWriter : public StreamSink {
   io::AppendFile poses_;
   io::PlyAppender ply_;
   std::unordered_map<uint64_t, int64_t> voxels_;  // voxel key -> last timestamp index it was seen
-  std::vector<SeamStats> seams_;
+  io::AppendFile seams_file_;  // seams.jsonl
+  io::AppendFile odometry_;    // odometry_<CAM0>.tum: the odometry fed in (prior and fused modes)
+  double odometry_sq_ = 0, output_sq_ = 0;  // camera-0 squared position errors against the scene's poses
+  int64_t odometry_frames_ = 0;
+  int64_t seam_count_ = 0, seams_failed_ = 0, seam_depth_count_ = 0;
+  double seam_rotation_sum_ = 0, seam_translation_sum_ = 0, seam_depth_sum_ = 0;
   std::vector<EmittedFrame> clip_;  // the export clip being filled
   int64_t clips_written_ = 0, emitted_ = 0, last_segment_ = -1;
   double started_ = 0;  // steady-clock seconds at begin

@@ -7,10 +7,13 @@
 #include <memory>
 #include <optional>
 
+#include <spdlog/spdlog.h>
+
 #include "trig/core/compat.h"
 #include "trig/core/error.h"
 #include "trig/core/runtime.h"
 #include "trig/data/sampler.h"
+#include "trig/geometry/pose_graph.h"
 #include "trig/geometry/transform.h"
 #include "trig/infer/predict.h"
 
@@ -137,7 +140,10 @@ const char* mode_name(PriorMode prior) {
 
 // Places a segment by its overlap with the previous one: points [H,W,3] (and confidences) of the
 // overlap timestamps, in order from `first`, fitted against the previous segment's placed frames.
-void fit_overlap(const std::vector<at::Tensor>& points, const std::vector<at::Tensor>& conf, int64_t first,
+// A degenerate overlap (fewer than 3 confident points, zero variance) is no reason to lose the drive:
+// the fit's error goes into `alignment.failure` and false is returned, so the caller chains the
+// placement instead.
+bool fit_overlap(const std::vector<at::Tensor>& points, const std::vector<at::Tensor>& conf, int64_t first,
                  const std::map<int64_t, EmittedFrame>& previous, PriorMode prior, int64_t iterations,
                  const std::string& scene, int64_t segment, Placement& p, SeamStats& alignment) {
   std::vector<at::Tensor> src, dst, w;
@@ -157,18 +163,125 @@ void fit_overlap(const std::vector<at::Tensor>& points, const std::vector<at::Te
   try {
     fit = robust_sim3(at::cat(src), at::cat(dst), at::cat(w), iterations, with_scale);
   } catch (const Error& e) {
-    throw Error(scene, with_scale ? "--no-prior" : "--prior rig", "seam " + std::to_string(segment) + ": " + e.reason());
+    alignment.failure = e.reason();
+    return false;
   }
   p.matrix = fit.transform.matrix();
   p.scale = fit.transform.scale;
   alignment.align_inliers = fit.inliers;
   alignment.align_rms = fit.rms;
   alignment.align_scale = fit.transform.scale;
+  return true;
+}
+
+// A segment whose seam could not be fitted: its reference (camera 0 at `anchor`'s timestamp) is put
+// where the previous segment placed that view, in the previous segment's scale.
+Placement chained_placement(const EmittedFrame& anchor) {
+  Placement p;
+  p.scale = anchor.scale;
+  p.matrix = anchor.world_from_cam[0].clone();
+  p.matrix.narrow(0, 0, 3).narrow(1, 0, 3).mul_(anchor.scale);
+  return p;
+}
+
+// One line naming the scene when every seam of a drive failed (a drive of one segment has none).
+void check_some_seam_fitted(const StreamSummary& summary, const std::string& scene) {
+  int64_t failed = 0;
+  for (const auto& s : summary.seams) failed += s.failure.empty() ? 0 : 1;
+  TRIG_CHECK(summary.seams.empty() || failed < static_cast<int64_t>(summary.seams.size()), scene,
+             summary.info.mode == "aligned" ? "--no-prior" : "--prior rig", "every seam (", failed,
+             ") failed to align, the first: ", summary.seams.front().failure);
 }
 
 Eigen::Matrix4d world_from_cam0(const data::Scene& scene, int64_t frame, int64_t camera) {
   return scene.info().frames[frame].world_from_ego * scene.info().cameras[camera].ego_from_cam;
 }
+
+// The odometry the stream is fed: the scene's ego poses, or (simulate_drift) those poses drifted by
+// the stated model from the first streamed frame on; camera 0's pose per frame, asked in order.
+class OdometrySource {
+ public:
+  OdometrySource(const data::Scene& scene, int64_t camera0, int64_t first, const StreamOptions& options)
+      : scene_(scene), camera0_(camera0), first_(first), next_(first), drift_(options.odometry_drift),
+        simulate_(options.simulate_drift) {}
+
+  Eigen::Matrix4d world_from_cam0_at(int64_t frame) {
+    const auto& info = scene_.info();
+    TRIG_CHECK(frame >= first_ && frame < static_cast<int64_t>(info.frames.size()), info.scene, "odometry", "frame ", frame,
+               " is outside the stream");
+    if (!simulate_) return world_from_cam0(scene_, frame, camera0_);
+    for (; next_ <= frame; ++next_) {
+      const Eigen::Matrix4d& truth = info.frames[next_].world_from_ego;
+      drifted_ = next_ == first_ ? truth : Eigen::Matrix4d(drifted_ * geometry::drift_step(geometry::invert_rigid(last_truth_) * truth, drift_));
+      last_truth_ = truth;
+      cache_[next_] = drifted_;
+      for (auto it = cache_.begin(); it != cache_.end() && it->first + 64 < next_;) it = cache_.erase(it);
+    }
+    const auto it = cache_.find(frame);
+    TRIG_CHECK(it != cache_.end(), info.scene, "odometry", "frame ", frame, " was asked after it was forgotten");
+    return it->second * info.cameras[camera0_].ego_from_cam;
+  }
+
+ private:
+  const data::Scene& scene_;
+  int64_t camera0_, first_, next_;
+  geometry::OdometryDrift drift_;
+  bool simulate_;
+  Eigen::Matrix4d drifted_ = Eigen::Matrix4d::Identity(), last_truth_ = Eigen::Matrix4d::Identity();
+  std::map<int64_t, Eigen::Matrix4d> cache_;  // the last 64 frames' drifted ego poses
+};
+
+// The fixed-lag fusion of the odometry with the model's relative motion (fused mode): one node per
+// timestamp (camera 0's pose in the drive frame, the first one fixed), an odometry edge and one model
+// edge per segment between consecutive timestamps.
+class MotionFusion {
+ public:
+  MotionFusion(const StreamOptions& options, int64_t first) : options_(options), first_(first) {}
+
+  // Adds segment `clip`'s timestamps (odometry edges from `odometry`, drive frame) and its predicted
+  // camera-0 motion, then re-optimises the window ending at the segment's last timestamp.
+  void add_segment(const data::Clip& clip, const ClipPrediction& pred, const std::function<Eigen::Matrix4d(int64_t)>& odometry) {
+    const auto& frames = clip.frame_indices;
+    for (size_t t = 0; t < frames.size(); ++t) {
+      const int64_t f = frames[t];
+      if (graph_.has_node(f)) continue;
+      const Eigen::Matrix4d odo = odometry(f);
+      if (f == first_) {
+        graph_.add_node(f, Eigen::Matrix4d::Identity(), true);
+      } else {
+        const Eigen::Matrix4d step = geometry::invert_rigid(last_odometry_) * odo;
+        graph_.add_node(f, graph_.pose(f - 1) * step);
+        const double metres = step.topRightCorner<3, 1>().norm();
+        const double st = std::max(options_.odometry_drift.scale_pct / 100.0 * metres, 1e-4);
+        const double sr = std::max(options_.odometry_drift.heading_deg_per_100m / 100.0 * M_PI / 180.0 * metres, 1e-6);
+        graph_.add_edge({f - 1, f, step, {sr, sr, sr, st, st, st}});
+      }
+      last_odometry_ = odo;
+    }
+    const double sr = options_.model_sigma_deg * M_PI / 180.0, st = options_.model_sigma_m;
+    const auto cam_from_ref = pred.cam_from_ref.select(1, 0).to(at::kDouble);  // [T,4,4]
+    for (size_t t = 1; t < frames.size(); ++t) {
+      const Eigen::Matrix4d a = geometry::to_matrix4d(cam_from_ref[static_cast<int64_t>(t) - 1]);
+      const Eigen::Matrix4d b = geometry::to_matrix4d(cam_from_ref[static_cast<int64_t>(t)]);
+      graph_.add_edge({frames[t - 1], frames[t], a * geometry::invert_rigid(b), {sr, sr, sr, st, st, st}});
+    }
+    const int64_t window_begin = frames.back() + 1 - options_.fusion_window;
+    graph_.fix_before(std::max(first_ + 1, window_begin));
+    graph_.solve(50);
+    graph_.forget_before(window_begin - 1);
+  }
+
+  // drive_from_ref of timestamp t of the segment: its camera 0 lands on the fused pose.
+  at::Tensor drive_from_ref(const ClipPrediction& pred, int64_t t, int64_t frame) const {
+    return geometry::to_tensor(graph_.pose(frame) * geometry::to_matrix4d(pred.cam_from_ref[t][0].to(at::kDouble)));
+  }
+
+ private:
+  const StreamOptions& options_;
+  int64_t first_;
+  geometry::PoseGraph graph_;
+  Eigen::Matrix4d last_odometry_ = Eigen::Matrix4d::Identity();
+};
 
 DriveInfo drive_info(const data::Scene& scene, const std::vector<int64_t>& cameras, const std::vector<Segment>& plan,
                      const StreamOptions& options, PriorMode prior, bool metric) {
@@ -197,6 +310,17 @@ void StreamOptions::check() const {
   TRIG_CHECK(start >= 0, "", "--start", "must be >= 0, got ", start);
   TRIG_CHECK(max_frames >= 0, "", "--max-frames", "must be >= 0 (0 = to the end), got ", max_frames);
   TRIG_CHECK(align_iterations >= 1, "", "align_iterations", "must be >= 1, got ", align_iterations);
+  TRIG_CHECK(odometry_drift.scale_pct >= 0 && odometry_drift.heading_deg_per_100m >= 0, "", "--odometry-drift",
+             "must be >= 0, got ", odometry_drift.scale_pct, ",", odometry_drift.heading_deg_per_100m);
+  TRIG_CHECK(!simulate_drift || fuses_odometry(), "", "--simulate-drift", "needs a drift: give --odometry-drift PCT,DEG");
+  if (fuses_odometry()) {
+    TRIG_CHECK(prior == PriorMode::kFull, "", "--odometry-drift",
+               "fuses the scene's ego poses with the model's motion: it needs --prior full (the default), not --prior ",
+               prior == PriorMode::kRig ? "rig" : "none");
+    TRIG_CHECK(model_sigma_m > 0 && model_sigma_deg > 0, "", "--model-motion-sigma", "must be > 0, got ", model_sigma_m, ",",
+               model_sigma_deg);
+    TRIG_CHECK(fusion_window >= segment, "", "--fusion-window", "must be >= --segment (", segment, "), got ", fusion_window);
+  }
 }
 
 namespace {
@@ -240,44 +364,6 @@ ClipPrediction ModelPredictor::predict(const data::Clip& segment, PriorMode prio
 
 bool ModelPredictor::has_prior() const { return net_->options().prior.type != "none"; }
 
-RobustAlignment robust_sim3(const at::Tensor& src, const at::Tensor& dst, const at::Tensor& weights, int64_t iterations,
-                            bool with_scale) {
-  TRIG_CHECK(src.dim() == 2 && src.size(1) == 3 && dst.sizes() == src.sizes(), "", "alignment",
-             "expected src and dst [N,3] of one shape, got ", src.sizes(), " and ", dst.sizes());
-  const auto s = src.to(at::kDouble), d = dst.to(at::kDouble);
-  auto w0 = weights.defined() ? weights.to(at::kDouble).clamp_min(0) : at::ones({s.size(0)}, at::kDouble);
-  w0 = at::where(s.isfinite().all(-1) & d.isfinite().all(-1) & w0.isfinite(), w0, at::zeros_like(w0));
-  const auto active = w0 > 0;
-  TRIG_CHECK(active.sum().item<int64_t>() >= 3, "", "alignment", "fewer than 3 finite, confident point pairs on the overlap");
-  const auto ds = at::where(active.unsqueeze(-1), d, at::zeros_like(d));
-  const auto da = d.index({active});
-  const double spread = std::sqrt(std::max((da - da.mean(0)).square().sum(-1).mean().item<double>(), 1e-300));
-  auto fit_with = [&](const at::Tensor& w) {
-    try {
-      return geometry::umeyama_alignment(at::where(active.unsqueeze(-1), s, at::zeros_like(s)), ds, w, with_scale);
-    } catch (const c10::Error& e) {
-      throw Error("", "alignment", std::string("the overlap is degenerate: ") + e.what_without_backtrace());
-    }
-  };
-  auto w = w0;
-  RobustAlignment out;
-  out.transform = fit_with(w);
-  for (int64_t it = 0; it < iterations; ++it) {
-    const auto r = (out.transform.apply(at::where(active.unsqueeze(-1), s, at::zeros_like(s))) - ds).norm(2, -1);
-    const double median = r.index({active}).median().item<double>();
-    const double c = 4.685 * std::max(1.4826 * median, 1e-9 * spread);
-    const auto u = r / c;
-    w = w0 * at::where(u < 1, (1 - u * u).square(), at::zeros_like(u));
-    if (w.count_nonzero().item<int64_t>() < 3) break;  // keep the last fit with at least 3 points
-    out.transform = fit_with(w);
-  }
-  const auto r = (out.transform.apply(at::where(active.unsqueeze(-1), s, at::zeros_like(s))) - ds).norm(2, -1);
-  out.inliers = (w > 0).sum().item<int64_t>();
-  const double wsum = w.sum().item<double>();
-  out.rms = wsum > 0 ? std::sqrt((w * r.square()).sum().item<double>() / wsum) : 0;
-  return out;
-}
-
 StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, const StreamOptions& options,
                          const std::vector<StreamSink*>& sinks, const std::function<void(int64_t, int64_t)>& progress) {
   const auto t0 = Clock::now();
@@ -286,13 +372,26 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
   data::ClipOptions copt;
   copt.cameras = options.cameras;
   const auto cameras = data::select_cameras(scene, copt);
-  const PriorMode prior = predictor.has_prior() ? options.prior : PriorMode::kNone;
+  const bool fused = options.fuses_odometry();
+  TRIG_CHECK(!fused || predictor.has_prior(), info.scene, "--odometry-drift",
+             "the fusion needs a model with a prior input (the rig makes its motion metric)");
+  // Fused mode: the model gets the rig alone and estimates the motion; the odometry enters the pose graph.
+  const PriorMode prior = !predictor.has_prior() ? PriorMode::kNone : fused ? PriorMode::kRig : options.prior;
   const bool use_prior = prior == PriorMode::kFull;
 
   StreamSummary summary;
   auto& di = summary.info;
   di = drive_info(scene, cameras, plan, options, prior, predictor.metric(prior));
+  OdometrySource odometry(scene, cameras[0], plan.front().begin, options);
+  if (fused) {
+    di.mode = "fused";
+    di.odometry_drift = options.odometry_drift;
+    di.simulated_drift = options.simulate_drift;
+  }
   const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(di.world_from_drive);
+  // Camera 0 by the odometry that is fed in (prior and fused modes), in the drive frame.
+  auto odometry_drive_from_cam0 = [&](int64_t f) { return Eigen::Matrix4d(drive_from_world * odometry.world_from_cam0_at(f)); };
+  MotionFusion fusion(options, plan.front().begin);
   for (auto* s : sinks) s->begin(di);
 
   FrameCache cache(scene, cameras, options.resize);
@@ -309,10 +408,11 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
 
     Placement p;
     SeamStats alignment;
-    if (use_prior) {
+    if (fused) {
+      fusion.add_segment(clip, pred, odometry_drive_from_cam0);  // each timestamp placed by its fused pose below
+    } else if (use_prior) {
       // The segment's reference is camera 0 at its first timestamp, known from the odometry and the rig.
-      if (seg.begin != plan.front().begin)
-        p.matrix = geometry::to_tensor(drive_from_world * world_from_cam0(scene, seg.begin, cameras[0]));
+      if (seg.begin != plan.front().begin) p.matrix = geometry::to_tensor(odometry_drive_from_cam0(seg.begin));
     } else if (k > 0) {
       // Fit drive_from_seg on the overlap views: this segment's points against segment k−1's as placed
       // (a Sim(3) in normalised units; an SE(3) with the rig, whose outputs are metric).
@@ -322,8 +422,12 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
         pts.push_back(pred.points[f - seg.begin]);
         conf.push_back(pred.points_conf.defined() ? pred.points_conf[f - seg.begin] : at::Tensor());
       }
-      fit_overlap(pts, conf, seg.begin, previous, prior, options.align_iterations, info.scene, static_cast<int64_t>(k), p,
-                  alignment);
+      if (!fit_overlap(pts, conf, seg.begin, previous, prior, options.align_iterations, info.scene, static_cast<int64_t>(k),
+                       p, alignment)) {
+        p = chained_placement(previous.at(seg.begin));
+        spdlog::warn("{}: seam {} not aligned ({}); segment {} placed where segment {} put its first view", info.scene, k,
+                     alignment.failure, k, k - 1);
+      }
     }
 
     std::map<int64_t, EmittedFrame> placed;
@@ -331,13 +435,21 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
     for (int64_t f = seg.begin; f < seg.end; ++f) {
       const bool emit = f >= seg.emit_begin, keep = f >= next_begin, compare = previous.count(f) > 0;
       if (!emit && !keep && !compare) continue;
-      placed.emplace(f, place(clip, pred, f - seg.begin, p, static_cast<int64_t>(k)));
+      Placement pf = p;
+      if (fused) pf.matrix = fusion.drive_from_ref(pred, f - seg.begin, f);
+      auto e = place(clip, pred, f - seg.begin, pf, static_cast<int64_t>(k));
+      if (use_prior || fused) {
+        e.odometry_drive_from_cam0 = odometry_drive_from_cam0(f);
+        e.scene_drive_from_cam0 = drive_from_world * world_from_cam0(scene, f, cameras[0]);
+      }
+      placed.emplace(f, std::move(e));
     }
     if (k > 0) {
       auto seam = seam_stats(previous, placed, static_cast<int64_t>(k));
       seam.align_inliers = alignment.align_inliers;
       seam.align_rms = alignment.align_rms;
       seam.align_scale = alignment.align_scale;
+      seam.failure = alignment.failure;
       for (auto* s : sinks) s->seam(seam);
       summary.seams.push_back(seam);
     }
@@ -354,6 +466,7 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
   summary.seconds = seconds_since(t0);
   summary.peak_rss_mb = resident_peak_mb();
   for (auto* s : sinks) s->end(summary);
+  check_some_seam_fitted(summary, info.scene);
   return summary;
 }
 
@@ -431,6 +544,9 @@ int64_t CausalModelPredictor::window() const { return net_->options().causal.win
 std::vector<Segment> plan_causal_segments(int64_t scene_frames, const StreamOptions& options) {
   const int64_t stop = stream_stop(scene_frames, options);
   const int64_t l = options.segment, o = options.overlap_or_default();
+  // At most two segments are live (the newer one warms up while the older one emits): with O > L/2 a
+  // third would start before the oldest retires, and its warm-up frames would be gone.
+  TRIG_CHECK(2 * o <= l, "", "--overlap", "the causal stream needs --overlap <= --segment / 2 = ", l / 2, ", got ", o);
   std::vector<Segment> out;
   for (int64_t b = options.start;; b += l - o) {
     Segment s;
@@ -452,6 +568,8 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
   copt.cameras = options.cameras;
   const auto cameras = data::select_cameras(scene, copt);
   const PriorMode prior = predictor.has_prior() ? options.prior : PriorMode::kNone;
+  TRIG_CHECK(!options.fuses_odometry(), info.scene, "--odometry-drift",
+             "the fusion with drifting odometry runs in --stream-mode chunked only (docs/streaming.md)");
 
   StreamSummary summary;
   auto& di = summary.info;
@@ -507,8 +625,12 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
             conf.push_back(p.points_conf.defined() ? p.points_conf[0] : at::Tensor());
           }
           SeamStats alignment;
-          fit_overlap(pts, conf, seg.range.begin, live[i - 1]->overlap, prior, options.align_iterations, info.scene,
-                      seg.index, seg.placement, alignment);
+          if (!fit_overlap(pts, conf, seg.range.begin, live[i - 1]->overlap, prior, options.align_iterations, info.scene,
+                           seg.index, seg.placement, alignment)) {
+            seg.placement = chained_placement(live[i - 1]->overlap.at(seg.range.begin));
+            spdlog::warn("{}: seam {} not aligned ({}); segment {} placed where segment {} put its first view", info.scene,
+                         seg.index, alignment.failure, seg.index, seg.index - 1);
+          }
           seg.placed = true;
           for (const auto& [c, p] : seg.pending)
             seg.overlap.emplace(c.frame_indices[0], place(c, p, 0, seg.placement, seg.index));
@@ -517,12 +639,17 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
           seam.align_inliers = alignment.align_inliers;
           seam.align_rms = alignment.align_rms;
           seam.align_scale = alignment.align_scale;
+          seam.failure = alignment.failure;
           for (auto* s : sinks) s->seam(seam);
           summary.seams.push_back(seam);
         }
         continue;
       }
       auto placed = place(clip, pred, 0, seg.placement, seg.index);
+      if (prior == PriorMode::kFull) {
+        placed.scene_drive_from_cam0 = drive_from_world * world_from_cam0(scene, f, cameras[0]);
+        placed.odometry_drive_from_cam0 = placed.scene_drive_from_cam0;
+      }
       // Kept while a neighbour shares the timestamp: this segment's warm-up, or the newer one's.
       const bool keep = (i > 0 && f < seg.range.emit_begin) || i + 1 < live.size();
       const bool emits = f >= seg.range.emit_begin && (i + 1 == live.size() || f < live[i + 1]->range.emit_begin);
@@ -554,6 +681,7 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
   summary.seconds = seconds_since(t0);
   summary.peak_rss_mb = resident_peak_mb();
   for (auto* s : sinks) s->end(summary);
+  check_some_seam_fitted(summary, info.scene);
   return summary;
 }
 

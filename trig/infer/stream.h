@@ -37,10 +37,12 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "trig/data/scene.h"
+#include "trig/geometry/odometry_drift.h"
 #include "trig/geometry/umeyama.h"
 #include "trig/infer/predict.h"
 #include "trig/infer/prediction.h"
@@ -50,14 +52,25 @@ namespace trig::infer {
 
 struct StreamOptions {
   int64_t segment = 4;       // L, timestamps per segment (>= 2)
-  int64_t overlap = -1;      // O, timestamps shared by consecutive segments (1 <= O < L); -1 = max(1, L/4)
+  int64_t overlap = -1;      // O, timestamps shared by consecutive segments (1 <= O < L; causal: O <= L/2); -1 = max(1, L/4)
   int64_t start = 0;         // first scene frame streamed
   int64_t max_frames = 0;    // timestamps streamed from `start`; 0 = to the end of the drive
   PriorMode prior = PriorMode::kFull;  // full: prior mode (needs ego poses); rig; none: aligned mode
   std::vector<std::string> cameras;  // subset by name, in this order; empty = all
   data::ResizeOptions resize;        // the model input size
   int64_t align_iterations = 8;      // robust re-weighting rounds of the seam alignment
-  int64_t overlap_or_default() const { return overlap >= 0 ? overlap : std::max<int64_t>(1, segment / 4); }
+  // Drifting odometry (docs/streaming.md, "Drifting odometry"): how far the scene's ego poses may
+  // drift. 0,0 (the default) is exact odometry, placed as in prior mode. With a drift stated (prior
+  // full only), the model gets the rig alone, and its relative motion between consecutive timestamps
+  // is fused with the odometry's in a fixed-lag pose graph: odometry edges with σ_t = PCT/100 and
+  // σ_θ = DEG/100 (radians) per metre travelled, model edges with the σ below.
+  geometry::OdometryDrift odometry_drift;
+  bool simulate_drift = false;        // first drift the scene's own poses by odometry_drift (experiments)
+  double model_sigma_m = 0.05;        // the model's relative motion per timestamp: translation σ, metres
+  double model_sigma_deg = 0.1;       // ... and rotation σ, degrees
+  int64_t fusion_window = 32;         // timestamps the pose graph re-optimises (older ones are held)
+  bool fuses_odometry() const { return !odometry_drift.exact(); }
+  int64_t overlap_or_default() const { return overlap == -1 ? std::max<int64_t>(1, segment / 4) : overlap; }
   void check() const;  // trig::Error naming the option (--segment, --overlap, --start, --max-frames)
 };
 
@@ -133,17 +146,8 @@ class CausalModelPredictor : public StepPredictor {
   bool bf16_;
 };
 
-// A confidence-weighted Sim(3) (or SE(3)) fit dst ≈ s·R·src + t, re-weighted robustly: each round
-// refits with weights w_i·ρ(r_i), ρ Tukey's biweight with c = 4.685 · 1.4826 · median(r) (floored
-// at 1e-9 of the points' spread), so gross outliers end with weight 0 and exact inliers are fitted
-// exactly.
-struct RobustAlignment {
-  geometry::Sim3 transform;
-  int64_t inliers = 0;     // points with a non-zero final weight
-  double rms = 0;          // weighted RMS residual of the inliers, dst units
-};
-RobustAlignment robust_sim3(const at::Tensor& src, const at::Tensor& dst, const at::Tensor& weights, int64_t iterations,
-                            bool with_scale = true);
+using geometry::RobustAlignment;
+using geometry::robust_sim3;
 
 // One emitted timestamp, placed in the drive frame (what the writers and the drive evaluation read).
 struct EmittedFrame {
@@ -161,6 +165,10 @@ struct EmittedFrame {
   at::Tensor cam_from_ref;         // [C,4,4] float64, as predicted within the segment
   at::Tensor points_in_ref;        // [C,H,W,3] as predicted within the segment (its units)
   double scale = 1.0;              // output units per segment unit (aligned mode; 1 with the prior)
+  // Prior mode: camera 0's pose from the odometry that was fed in (drive frame), for the reports of the
+  // odometry's own error; undefined in the rig and aligned modes.
+  std::optional<Eigen::Matrix4d> odometry_drive_from_cam0;
+  Eigen::Matrix4d scene_drive_from_cam0 = Eigen::Matrix4d::Identity();  // the scene's own pose (its ground truth, if any)
 };
 
 struct SeamStats {
@@ -171,6 +179,9 @@ struct SeamStats {
   int64_t align_inliers = -1;            // aligned mode: points kept by the robust fit (-1 = prior mode)
   double align_rms = 0;
   double align_scale = 1;
+  // Why the seam's fit failed (a degenerate overlap); empty when it was fitted or needs none. A failed
+  // seam's segment is chained: placed where the previous segment put its first view.
+  std::string failure;
 };
 
 struct DriveInfo {
@@ -180,11 +191,13 @@ struct DriveInfo {
   int64_t segments = 0;
   int64_t segment_length = 0, overlap = 0;
   int64_t height = 0, width = 0;  // the model input size
-  std::string mode;      // "prior" | "rig" | "aligned"
+  std::string mode;      // "prior" | "rig" | "aligned" | "fused" (rig-only model + drifting odometry)
   std::string stream_mode = "chunked";  // "chunked" | "causal"
   int64_t window = -1;   // causal: K
   bool metric = false;   // whether the output units are metres
   Eigen::Matrix4d world_from_drive = Eigen::Matrix4d::Identity();
+  geometry::OdometryDrift odometry_drift;  // stated (fused mode)
+  bool simulated_drift = false;             // the odometry was drifted from the scene's poses
 };
 
 struct StreamSummary {

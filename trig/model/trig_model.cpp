@@ -8,6 +8,7 @@
 #include "trig/core/config.h"
 #include "trig/core/compat.h"
 #include "trig/core/error.h"
+#include "trig/core/runtime.h"
 
 namespace trig::model {
 
@@ -230,12 +231,27 @@ ModelOutputs TrigModelImpl::forward(const at::Tensor& images_in, int64_t frames,
 StreamState TrigModelImpl::begin_stream(int64_t batch, int64_t cameras, int64_t height, int64_t width) {
   TRIG_CHECK(options_.causal.enabled, "", "model.causal.enabled",
              "the step path (a causal stream) needs a causal model; this one is not (model.causal.enabled: false)");
-  const auto options = aggregator->camera_token.options();
-  StreamState st;
-  st.aggregator = aggregator->begin_stream(batch, cameras, height, width, options);
-  if (!camera_head.is_empty())
-    st.camera = camera_head->begin_stream(batch, cameras, options_.causal.mode().band(cameras), options_.camera_head.iterations,
-                                          options);
+  auto options = aggregator->camera_token.options();
+  // Under CUDA autocast the keys and values come out in the autocast dtype (bf16): rings of that dtype
+  // hold them in half the bytes of float32 rings.
+  const auto cache_options =
+      options.device().is_cuda() && compat::cuda_autocast_enabled() ? options.dtype(compat::cuda_autocast_dtype()) : options;
+  auto allocate = [&](const at::TensorOptions& o) {
+    StreamState st;
+    st.aggregator = aggregator->begin_stream(batch, cameras, height, width, o);
+    if (!camera_head.is_empty())
+      st.camera = camera_head->begin_stream(batch, cameras, options_.causal.mode().band(cameras), options_.camera_head.iterations, o);
+    return st;
+  };
+  // K + 2 slots per attention block are preallocated: a window that would not fit in this machine's
+  // memory (a typo in model.causal.window) is refused before anything is allocated (meta tensors).
+  const int64_t bytes = allocate(cache_options.device(at::kMeta)).cache_bytes();
+  const int64_t physical = physical_memory_bytes();
+  TRIG_CHECK(physical <= 0 || bytes <= physical / 2, "", "model.causal.window",
+             "K = ", options_.causal.window, " would preallocate ", bytes / 1048576, " MiB of key/value cache for ", cameras,
+             " cameras at ", height, "x", width, ", more than half of this machine's ", physical / 1048576,
+             " MiB: lower model.causal.window");
+  StreamState st = allocate(cache_options);
   st.scale = at::ones({batch}, options);
   return st;
 }

@@ -262,16 +262,36 @@ class StoreBackend final : public Communicator::Backend {
     const auto now = Clock::now();
     peers_.assign(static_cast<size_t>(world_), Peer{-1, now});
     heartbeat_store_->add(alive_key(rank_), 1);
-    heartbeat_ = std::thread([this] { beat(); });
+    beat_ = std::make_shared<Beat>();
+    beat_->store = heartbeat_store_;
+    beat_->key = alive_key(rank_);
+    heartbeat_ = std::thread([beat = beat_] { run_heartbeat(*beat); });
   }
 
   ~StoreBackend() override {
     {
-      std::lock_guard<std::mutex> lock(mutex_);
-      stopping_ = true;
+      std::lock_guard<std::mutex> lock(beat_->mutex);
+      beat_->stopping = true;
     }
-    wake_.notify_all();
-    if (heartbeat_.joinable()) heartbeat_.join();
+    beat_->wake.notify_all();
+    // The thread may be inside a network add (a server that is gone answers only at the store's
+    // timeout): wait a few beats for it, then let it finish on its own; it owns what it uses.
+    {
+      std::unique_lock<std::mutex> lock(beat_->mutex);
+      beat_->wake.wait_for(lock, 4 * kHeartbeat, [this] { return beat_->finished; });
+    }
+    if (heartbeat_.joinable()) {
+      bool finished;
+      {
+        std::lock_guard<std::mutex> lock(beat_->mutex);
+        finished = beat_->finished;
+      }
+      if (finished) {
+        heartbeat_.join();
+      } else {
+        heartbeat_.detach();
+      }
+    }
     if (!clean_exit_) return;  // a rank that fails or throws stops beating: its peers call it dead
     try {
       heartbeat_store_->set(done_key(rank_), std::vector<uint8_t>{1});
@@ -382,15 +402,33 @@ class StoreBackend final : public Communicator::Backend {
   static std::string alive_key(int64_t r) { return detail::cat("trig/alive/", r); }
   static std::string done_key(int64_t r) { return detail::cat("trig/done/", r); }
 
-  void beat() {
-    std::unique_lock<std::mutex> lock(mutex_);
-    while (!wake_.wait_for(lock, kHeartbeat, [this] { return stopping_; })) {
+  // The heartbeat thread's state, shared with it so that a thread stuck in a network call can outlive
+  // the backend.
+  struct Beat {
+    c10::intrusive_ptr<c10d::Store> store;
+    std::string key;
+    std::mutex mutex;
+    std::condition_variable wake;
+    bool stopping = false, finished = false;
+  };
+
+  // Bumps the counter every kHeartbeat until stopped; the mutex is never held across the network call,
+  // so stopping never waits for the store.
+  static void run_heartbeat(Beat& beat) {
+    std::unique_lock<std::mutex> lock(beat.mutex);
+    while (!beat.wake.wait_for(lock, kHeartbeat, [&] { return beat.stopping; })) {
+      lock.unlock();
+      bool alive = true;
       try {
-        heartbeat_store_->add(alive_key(rank_), 1);
+        beat.store->add(beat.key, 1);
       } catch (const std::exception&) {
-        return;  // the server is gone; the main thread's next store call reports it
+        alive = false;  // the server is gone; the main thread's next store call reports it
       }
+      lock.lock();
+      if (!alive) break;
     }
+    beat.finished = true;
+    beat.wake.notify_all();
   }
 
   // Starts a collective. Every rank has passed the previous collective's barrier, so all its reads are
@@ -404,6 +442,7 @@ class StoreBackend final : public Communicator::Backend {
     }
     old_barrier_keys_ = std::move(barrier_keys_);
     barrier_keys_.clear();
+    deadline_ = Clock::now() + timeout_;  // the timeout bounds the whole collective, however many pieces
     return detail::cat("trig/store_backend/", seq_++, "/");
   }
 
@@ -444,13 +483,12 @@ class StoreBackend final : public Communicator::Backend {
   // Blocks until `key` exists: polls it (backing off from 20 µs to 2 ms) and, every kLivenessPoll, the
   // peers' heartbeats. Throws naming a dead peer, or the timeout.
   void wait_for(const std::string& key) {
-    const auto start = Clock::now();
-    auto next_check = start + kLivenessPoll;
+    auto next_check = Clock::now() + kLivenessPoll;
     std::chrono::microseconds pause(20);
     while (!store_->check({key})) {
       const auto now = Clock::now();
-      TORCH_CHECK(now - start < timeout_, "store backend: waited ", timeout_.count(), " ms for ", key,
-                  " (train.distributed.timeout_s); every peer is alive but one has stopped calling collectives");
+      TORCH_CHECK(now < deadline_, "store backend: a collective took longer than ", timeout_.count(), " ms, waiting for ",
+                  key, " (train.distributed.timeout_s); every peer is alive but one has stopped calling collectives");
       if (now >= next_check) {
         check_peers(key);
         next_check = now + kLivenessPoll;
@@ -505,10 +543,9 @@ class StoreBackend final : public Communicator::Backend {
   std::vector<std::string> posted_;                             // this collective's values
   std::vector<std::string> barrier_keys_, old_barrier_keys_;    // the last two collectives' barriers
   std::vector<Peer> peers_;
+  Clock::time_point deadline_ = Clock::time_point::max();  // of the collective in progress
+  std::shared_ptr<Beat> beat_;
   std::thread heartbeat_;
-  std::mutex mutex_;
-  std::condition_variable wake_;
-  bool stopping_ = false;
   bool clean_exit_ = false;
 };
 #endif

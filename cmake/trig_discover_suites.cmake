@@ -1,0 +1,40 @@
+# cmake -DEXE=... -DOUT=... -DCOMPAT=ON|OFF -DWORKDIR=... -DSHARED_DIR=... -P trig_discover_suites.cmake
+# Lists the GoogleTest suites of EXE and writes OUT: one CTest test per suite (cmake/trig_testing.cmake).
+# DISABLED_ tests are benchmarks: they do not run in CTest (scripts/test_slow.sh runs them).
+execute_process(COMMAND "${EXE}" --gtest_list_tests OUTPUT_VARIABLE listing ERROR_VARIABLE errors
+                RESULT_VARIABLE rc TIMEOUT 120)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "${EXE} --gtest_list_tests failed (${rc}): ${errors}")
+endif()
+string(REPLACE "\n" ";" lines "${listing}")
+set(text "# Written after the build of ${EXE} by cmake/trig_discover_suites.cmake.\n")
+set(count 0)
+foreach(line IN LISTS lines)
+  # A suite line is "Suite." (a typed or parameterised one: "Prefix/Suite/0.  # TypeParam = ...").
+  if(NOT line MATCHES "^([^ #][^ ]*)\\.( |$)")
+    continue()
+  endif()
+  set(suite "${CMAKE_MATCH_1}")
+  if(suite MATCHES "^Parity")
+    set(labels parity)
+  elseif(suite MATCHES "^Data")
+    set(labels data)
+  elseif(suite MATCHES "^Slow")
+    set(labels slow)
+  elseif(suite MATCHES "^Gpu")
+    set(labels gpu)
+  else()
+    set(labels unit)
+  endif()
+  if(COMPAT)
+    list(APPEND labels compat)
+  endif()
+  string(APPEND text "add_test([=[${suite}]=] [=[${EXE}]=] [=[--gtest_filter=${suite}.*]=])\n"
+                     "set_tests_properties([=[${suite}]=] PROPERTIES WORKING_DIRECTORY [=[${WORKDIR}]=] "
+                     "LABELS [=[${labels}]=] ENVIRONMENT [=[TRIG_SHARED_DIR=${SHARED_DIR}]=])\n")
+  math(EXPR count "${count} + 1")
+endforeach()
+if(count EQUAL 0)
+  message(FATAL_ERROR "${EXE} lists no test suite")
+endif()
+file(WRITE "${OUT}" "${text}")

@@ -1,0 +1,154 @@
+// The SE(3) pose graph against known answers: exact edges give the ground truth, exact model edges
+// undo a drifting odometry, and a linear (pure-translation) chain equals its closed-form weighted
+// least-squares solution.
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
+
+#include <random>
+
+#include "trig/core/error.h"
+#include "trig/geometry/odometry_drift.h"
+#include "trig/geometry/pose_graph.h"
+#include "trig/geometry/transform.h"
+
+namespace trig::geometry {
+namespace {
+
+// A winding, climbing drive of n poses (FLU ego frames), 1–2 m per step.
+std::vector<Eigen::Matrix4d> winding_drive(int n, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<Eigen::Matrix4d> out{Eigen::Matrix4d::Identity()};
+  for (int i = 1; i < n; ++i) {
+    Eigen::Matrix4d step = Eigen::Matrix4d::Identity();
+    step.topLeftCorner<3, 3>() = (Eigen::AngleAxisd(0.05 * u(rng), Eigen::Vector3d::UnitZ()) *
+                                  Eigen::AngleAxisd(0.01 * u(rng), Eigen::Vector3d::UnitY()) *
+                                  Eigen::AngleAxisd(0.01 * u(rng), Eigen::Vector3d::UnitX()))
+                                     .toRotationMatrix();
+    step.topRightCorner<3, 1>() = Eigen::Vector3d(1.5 + 0.5 * u(rng), 0.1 * u(rng), 0.05 * u(rng));
+    out.push_back(out.back() * step);
+  }
+  return out;
+}
+
+PoseEdge edge(int64_t i, int64_t j, const std::vector<Eigen::Matrix4d>& poses, double sigma_r, double sigma_t) {
+  PoseEdge e;
+  e.from = i;
+  e.to = j;
+  e.from_T_to = invert_rigid(poses[i]) * poses[j];
+  e.sigma = {sigma_r, sigma_r, sigma_r, sigma_t, sigma_t, sigma_t};
+  return e;
+}
+
+double worst_error(const PoseGraph& g, const std::vector<Eigen::Matrix4d>& gt) {
+  double worst = 0;
+  for (size_t i = 0; i < gt.size(); ++i) worst = std::max(worst, (g.pose(static_cast<int64_t>(i)) - gt[i]).cwiseAbs().maxCoeff());
+  return worst;
+}
+
+}  // namespace
+
+TEST(PoseGraph, ExactOdometryAndExactModelEdgesGiveTheGroundTruth) {
+  const auto gt = winding_drive(40, 1);
+  // Start from a drifted guess: the solver must move every free node back.
+  const auto guess = drift_odometry(gt, {5, 2, 3});
+  PoseGraph g;
+  for (size_t i = 0; i < gt.size(); ++i) g.add_node(static_cast<int64_t>(i), guess[i], i == 0);
+  for (int64_t i = 1; i < 40; ++i) {
+    g.add_edge(edge(i - 1, i, gt, 0.01, 0.05));   // odometry
+    g.add_edge(edge(i - 1, i, gt, 0.002, 0.01));  // model
+  }
+  const auto s = g.solve(100);
+  EXPECT_GT(s.initial_cost, 1.0);
+  EXPECT_LT(worst_error(g, gt), 1e-9);
+  EXPECT_EQ(g.nodes(), 40);
+  EXPECT_EQ(g.edges(), 78);
+}
+
+// The odometry drifts (5 %, 0.25 °/100 m) and the model's relative motions are exact: weighted by their
+// sigmas, the model edges pull the solution onto the ground truth, far from the odometry's own error.
+TEST(PoseGraph, DriftOnlyInTheOdometryWithExactModelEdgesGivesTheGroundTruth) {
+  const auto gt = winding_drive(60, 2);
+  const auto odo = drift_odometry(gt, {5, 0.25, 0});
+  PoseGraph g;
+  for (size_t i = 0; i < gt.size(); ++i) g.add_node(static_cast<int64_t>(i), odo[i], i == 0);
+  for (int64_t i = 1; i < 60; ++i) {
+    g.add_edge(edge(i - 1, i, odo, 0.005, 0.05));  // the drifting odometry
+    g.add_edge(edge(i - 1, i, gt, 1e-7, 1e-6));    // an exact model
+  }
+  g.solve(100);
+  double odometry_error = 0;
+  for (size_t i = 0; i < gt.size(); ++i) odometry_error = std::max(odometry_error, (odo[i] - gt[i]).topRightCorner<3, 1>().norm());
+  EXPECT_GT(odometry_error, 3.0);  // metres
+  EXPECT_LT(worst_error(g, gt), 1e-6);
+}
+
+// Pure translations along x with identity rotations make the problem linear: x0 fixed at 0, edges
+// x_j − x_i = z with σ per edge (consecutive, skip-one and one long edge, all noisy) → the weighted
+// least-squares solution x = (AᵀWA)⁻¹AᵀWb of the normal equations, to 1e-9.
+TEST(PoseGraph, ALinearChainWithKnownCovariancesEqualsTheClosedFormSolution) {
+  const int n = 8;
+  std::mt19937_64 rng(4);
+  std::normal_distribution<double> noise(0, 0.3);
+  struct Meas {
+    int i, j;
+    double z, sigma;
+  };
+  std::vector<Meas> meas;
+  for (int i = 1; i < n; ++i) meas.push_back({i - 1, i, 2.0 + noise(rng), 0.2});
+  for (int i = 2; i < n; ++i) meas.push_back({i - 2, i, 4.0 + noise(rng), 0.5});
+  meas.push_back({0, n - 1, 14.0 + noise(rng), 0.1});
+  // Closed form over x_1..x_{n-1}.
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(static_cast<int>(meas.size()), n - 1);
+  Eigen::VectorXd b(static_cast<int>(meas.size())), w(static_cast<int>(meas.size()));
+  for (size_t k = 0; k < meas.size(); ++k) {
+    if (meas[k].j > 0) a(static_cast<int>(k), meas[k].j - 1) += 1;
+    if (meas[k].i > 0) a(static_cast<int>(k), meas[k].i - 1) -= 1;
+    b[static_cast<int>(k)] = meas[k].z;
+    w[static_cast<int>(k)] = 1 / (meas[k].sigma * meas[k].sigma);
+  }
+  const Eigen::VectorXd x = (a.transpose() * w.asDiagonal() * a).ldlt().solve(a.transpose() * w.asDiagonal() * b);
+  PoseGraph g;
+  for (int i = 0; i < n; ++i) {
+    Eigen::Matrix4d p = Eigen::Matrix4d::Identity();
+    p(0, 3) = 1.0 * i;  // a poor guess
+    g.add_node(i, p, i == 0);
+  }
+  for (const auto& m : meas) {
+    PoseEdge e;
+    e.from = m.i;
+    e.to = m.j;
+    e.from_T_to(0, 3) = m.z;
+    e.sigma = {0.01, 0.01, 0.01, m.sigma, m.sigma, m.sigma};
+    g.add_edge(e);
+  }
+  g.solve(100);
+  for (int i = 1; i < n; ++i) {
+    const auto p = g.pose(i);
+    EXPECT_NEAR(p(0, 3), x[i - 1], 1e-9) << i;
+    EXPECT_NEAR(p(1, 3), 0.0, 1e-12) << i;
+    EXPECT_LT((p.topLeftCorner<3, 3>() - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff(), 1e-12) << i;
+  }
+}
+
+TEST(PoseGraph, FixedLagWindowAndBadInputs) {
+  const auto gt = winding_drive(20, 5);
+  PoseGraph g;
+  for (int64_t i = 0; i < 20; ++i) g.add_node(i, gt[i], i == 0);
+  for (int64_t i = 1; i < 20; ++i) g.add_edge(edge(i - 1, i, gt, 0.01, 0.1));
+  g.forget_before(10);
+  EXPECT_EQ(g.nodes(), 10);
+  EXPECT_EQ(g.edges(), 9);
+  EXPECT_THROW(g.solve(), Error);  // nothing is fixed any more: no gauge
+  g.fix_before(11);
+  EXPECT_NO_THROW(g.solve());
+  PoseEdge bad = edge(10, 11, gt, 0.01, 0.1);
+  bad.sigma[4] = 0;
+  EXPECT_THROW(g.add_edge(bad), Error);
+  EXPECT_THROW(g.add_edge(edge(3, 11, gt, 0.01, 0.1)), Error);  // node 3 was forgotten
+}
+
+}  // namespace trig::geometry

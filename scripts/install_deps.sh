@@ -57,6 +57,10 @@ has_torch() {
     compgen -G "$VENV/lib/python3*/site-packages/torch/share/cmake/Torch/TorchConfig.cmake" > /dev/null &&
     compgen -G "$VENV/lib/python3*/site-packages/onnxruntime-${ORT_VERSION}.dist-info" > /dev/null
 }
+# The wheels are kept in a cache of their own, so that another checkout (CI's clone) installs from
+# disk: downloading torch with its CUDA libraries is about 3 GB.
+WHEELS="${TRIG_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/trig/wheels}"
+PIP=("$VENV/bin/python" -m pip --disable-pip-version-check)
 if has_torch; then
   echo "install_deps: torch ${TORCH_VERSION} and onnxruntime ${ORT_VERSION} are in ${VENV}"
 else
@@ -65,11 +69,7 @@ else
     echo "install_deps: creating the virtual environment ${VENV} ($("$PYTHON" --version 2>&1))"
     "$PYTHON" -m venv "$VENV"
   fi
-  # The wheels are kept in a cache of their own, so that another checkout (CI's clone) installs from
-  # disk: downloading torch with its CUDA libraries is about 3 GB.
-  WHEELS="${TRIG_WHEEL_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/trig/wheels}"
   REQS=("torch==${TORCH_VERSION}" numpy "onnxruntime==${ORT_VERSION}")
-  PIP=("$VENV/bin/python" -m pip --disable-pip-version-check)
   if ! "${PIP[@]}" download -q --no-index --find-links "$WHEELS" -d "$WHEELS" "${REQS[@]}" > /dev/null 2>&1; then
     echo "install_deps: downloading torch==${TORCH_VERSION} (LibTorch ${TORCH_VERSION} with CUDA, about 3 GB) and onnxruntime into ${WHEELS}"
     mkdir -p "$WHEELS"
@@ -78,17 +78,17 @@ else
   echo "install_deps: installing torch==${TORCH_VERSION} and onnxruntime==${ORT_VERSION} from ${WHEELS} into ${VENV}"
   "${PIP[@]}" install -q --no-index --find-links "$WHEELS" "${REQS[@]}"
   has_torch || { echo "install_deps: torch ${TORCH_VERSION} or onnxruntime ${ORT_VERSION} did not install into ${VENV}" >&2; exit 1; }
-  # Optional: Pillow for the figures (scripts/*figures.py); the scripts skip their figures without it.
-  if ! "$VENV/bin/python" -c "import PIL" 2>/dev/null; then
-    { "${PIP[@]}" download -q -d "$WHEELS" pillow > /dev/null 2>&1 || true; } &&
-      "${PIP[@]}" install -q --no-index --find-links "$WHEELS" pillow > /dev/null 2>&1 ||
-      echo "install_deps: Pillow not installed (optional: the figures of scripts/*figures.py are skipped)"
-  fi
-  # Optional: viser (pinned) for the drive viewer, scripts/view_drive.py and its test (docs/viewer.md).
-  if ! "$VENV/bin/python" -c "import sys, viser; sys.exit(viser.__version__ != '1.1.1')" 2>/dev/null; then
-    { "${PIP[@]}" download -q -d "$WHEELS" "viser==1.1.1" > /dev/null 2>&1 || true; } &&
-      "${PIP[@]}" install -q --no-index --find-links "$WHEELS" "viser==1.1.1" > /dev/null 2>&1 ||
-      echo "install_deps: viser not installed (optional: scripts/view_drive.py and tests/python/test_view_drive.py need it)"
-  fi
+fi
+# Optional, also into an existing .venv: Pillow for the figures (scripts/*figures.py); the scripts skip their figures without it.
+if ! "$VENV/bin/python" -c "import PIL" 2>/dev/null; then
+  { "${PIP[@]}" download -q -d "$WHEELS" pillow > /dev/null 2>&1 || true; } &&
+    "${PIP[@]}" install -q --no-index --find-links "$WHEELS" pillow > /dev/null 2>&1 ||
+    echo "install_deps: Pillow not installed (optional: the figures of scripts/*figures.py are skipped)"
+fi
+# Optional: viser (pinned) for the drive viewer, scripts/view_drive.py and its test (docs/viewer.md).
+if ! "$VENV/bin/python" -c "import sys, viser; sys.exit(viser.__version__ != '1.1.1')" 2>/dev/null; then
+  { "${PIP[@]}" download -q -d "$WHEELS" "viser==1.1.1" > /dev/null 2>&1 || true; } &&
+    "${PIP[@]}" install -q --no-index --find-links "$WHEELS" "viser==1.1.1" > /dev/null 2>&1 ||
+    echo "install_deps: viser not installed (optional: scripts/view_drive.py and tests/python/test_view_drive.py need it)"
 fi
 echo "install_deps: done (configure with: cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release)"

@@ -40,7 +40,8 @@ trig_add_test_binary(trig_infer_tests
   LIBS trig_infer)
 if(TARGET trig_infer_tool AND TARGET trig_eval_tool)
   add_dependencies(trig_infer_tests trig_infer_tool trig_eval_tool)
-  target_compile_definitions(trig_infer_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_infer_tool>")
+  target_compile_definitions(trig_infer_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_infer_tool>"
+                             TRIG_VENV_PYTHON="${TRIG_VENV}/bin/python")
 endif()
 trig_add_test_binary(trig_eval_tests
   SOURCES eval/metrics_test.cpp eval/protocol_test.cpp eval/cli_test.cpp eval/drive_test.cpp

@@ -312,6 +312,26 @@ TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
   fails_naming(rig_base + " --odometry-drift 5,0.25", "no ego poses");  // the fusion needs the scene's poses
 }
 
+// The drive viewer (scripts/view_drive.py, docs/viewer.md) on a drive streamed here: its scene read
+// back as a browser receives it (nodes, the cloud within its budget, poses equal to the TUM files, the
+// ground truth) by tests/python/test_view_drive.py. Skips without viser in .venv, except where
+// TRIG_REQUIRE_VIEWER=1 (.ci/run: its .venv installs viser).
+TEST(StreamCli, TheViewerReadsTheStreamedDriveBack) {
+  TinyDrive d(9);
+  const auto out = d.dir / "stream";
+  ASSERT_EQ(run("trig_infer", d.base + " --stream --segment 4 --overlap 1 --output " + out.string(), d.dir / "s.txt"), 0)
+      << d.log(d.dir / "s.txt");
+  const auto log = d.dir / "viewer.txt";
+  const std::string cmd = std::string(TRIG_VENV_PYTHON) + " " + (test::source_dir() / "tests/python/test_view_drive.py").string() +
+                          " " + (out / d.scene.filename()).string() + " " + d.scene.string() + " > " + log.string() + " 2>&1";
+  const int rc = std::system(cmd.c_str());
+  const int status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  const char* required = std::getenv("TRIG_REQUIRE_VIEWER");
+  if (status == 77 && !(required && std::string(required) == "1")) GTEST_SKIP() << "needs viser in " TRIG_VENV_PYTHON;
+  EXPECT_EQ(status, 0) << test::read_bytes(log);
+  std::printf("%s", test::read_bytes(log).c_str());
+}
+
 namespace {
 // Five small scenes under one root, and the tiny model's command line for a data-set run.
 struct TinyDataSet {

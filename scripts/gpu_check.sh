@@ -29,6 +29,8 @@
 #   9. ONNX: the golden configuration exported (trig_export --format onnx --check) and, where the
 #      Python has onnxruntime-gpu, run by its CUDA execution provider against the golden outputs; the
 #      medium VGGT-mode forward in fp32 and fp16, timed
+#  10. the long learning recipe trained on the GPU (bf16) for TRIG_GPU_TRAIN_SECONDS (240) and scored on
+#      8 held-out scenes of 4 seeds: steps/s and the held-out table
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -38,7 +40,7 @@ BUNDLE="${2:-gpu_bundle}"
 bundle() {
   local build="${BUILD_DIR:-$ROOT/build}"
   local golden="${TRIG_SHARED_DIR:-$ROOT/../shared}/golden/vggt_small"
-  local tools=(trig_info trig_infer trig_train trig_export trig_bench trig_synth trig_convert)
+  local tools=(trig_info trig_infer trig_train trig_eval trig_export trig_bench trig_synth trig_convert)
   for t in "${tools[@]}"; do
     [ -x "$build/tools/$t" ] || { echo "gpu_check: $build/tools/$t is missing: build first" >&2; exit 1; }
   done
@@ -241,6 +243,41 @@ print('K $k: timestamps/s %.2f, latency p50 %.3f s p95 %.3f s, cache %.0f MB, pe
   else
     say ""
     say "### 9b. ONNX Runtime CUDA: skipped, $py has no onnxruntime with the CUDA execution provider (onnxruntime-gpu)"
+  fi
+  # 10. The long learning recipe (configs/train/synthetic_learn_long.yaml, docs/learning.md) on $dev under
+  # bf16 autocast for TRIG_GPU_TRAIN_SECONDS (240; the dry run 20): as many steps as that allows, stopped
+  # by SIGINT (trig_train then writes its checkpoint and exits 0), then scored with trig_eval on 8
+  # held-out scenes of 4 seeds (2000, 2001, 2002, 2003: 2 scenes each) at the recipe's 168×98. The
+  # schedule keeps train.steps (TRIG_GPU_TRAIN_STEPS, 3000), so a short budget stops mid-schedule.
+  local train_s="${TRIG_GPU_TRAIN_SECONDS:-240}" tscenes=64 tframes=12 hsize=(--width 336 --height 196)
+  [ "$dev" = cpu ] && train_s="${TRIG_GPU_TRAIN_SECONDS:-20}" && tscenes=2 && tframes=4
+  "$bin/trig_synth" --output "$work/learn/train" --scenes $tscenes --frames $tframes --seed 100 "${hsize[@]}" > "$work/learn.log" 2>&1 &&
+    "$bin/trig_synth" --output "$work/learn/val" --scenes 1 --frames 4 --seed 900 "${hsize[@]}" >> "$work/learn.log" 2>&1 ||
+    { say "trig_synth failed: $(tail -n 3 "$work/learn.log")"; failures=$((failures + 1)); }
+  for seed in 2000 2001 2002 2003; do
+    "$bin/trig_synth" --output "$work/learn/heldout/synthetic" --scenes 2 --frames 4 --seed $seed "${hsize[@]}" \
+      >> "$work/learn.log" 2>&1 || failures=$((failures + 1))
+  done
+  step "10a. long recipe on $dev, bf16, ${train_s} s" $((train_s + 120)) bash -c "
+    timeout -s INT $train_s '$bin/trig_train' --device $dev --config '$ROOT/configs/train/synthetic_learn_long.yaml' --no-progress \
+      --output '$work/learn/run' --set 'data.datasets=[{type: prepared, root: $work/learn/train}]' \
+      --set 'val_data.datasets=[{type: prepared, root: $work/learn/val}]' --set train.bf16=true \
+      --set train.steps=${TRIG_GPU_TRAIN_STEPS:-3000} --set train.val_every=0; rc=\$?
+    [ \$rc -eq 0 ] || [ \$rc -eq 124 ] || exit \$rc
+    '$py' -c \"
+import csv
+rows = list(csv.DictReader(open('$work/learn/run/metrics.csv')))
+secs = [float(r['step_seconds']) for r in rows if r.get('step_seconds')]
+print('%d steps in %.0f s of steps: %.2f steps/s (median step %.3f s)' % (int(rows[-1]['step']), sum(secs), len(secs) / max(sum(secs), 1e-9), sorted(secs)[len(secs) // 2]))\""
+  local ckpt
+  ckpt="$(ls -d "$work"/learn/run/checkpoints/step_* 2> /dev/null | sort | tail -n 1)"
+  if [ -n "$ckpt" ]; then
+    step "10b. held-out score (8 scenes, 4 seeds) of $(basename "$ckpt")" 600 bash -c "'$bin/trig_eval' --device $dev \
+      --config '$work/learn/run/config.yaml' --checkpoint '$ckpt' --benchmark synthetic --data-root '$work/learn/heldout' \
+      --output '$work/learn/eval' --set eval.clip_frames=2 --set eval.resize.width=168 --set eval.resize.height=98 \
+      --set eval.points=depth > /dev/null && cat '$work/learn/eval/results.md'"
+  else
+    say ""; say "### 10b. held-out score: no checkpoint was written"; failures=$((failures + 1))
   fi
   say ""
   say "failed steps: $failures"

@@ -84,6 +84,7 @@ flags = [
     "--disable-component-update", "--disable-sync", "--no-first-run", "--no-default-browser-check",
     "--disable-extensions", "--mute-audio", "about:blank",
 ]
+(profile / "DevToolsActivePort").unlink(missing_ok=True)  # a stale one would name a dead port
 proc = subprocess.Popen([chromium, *flags], stdout=subprocess.DEVNULL, stderr=open(work / "chromium.log", "wb"),
                         start_new_session=True)
 
@@ -117,8 +118,18 @@ try:
     else:
         fail(f"{chromium} opened no DevTools port in 30 s")
     port = int(port_file.read_text().split()[0])
-    targets = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10))
-    page = next(t for t in targets if t.get("type") == "page")
+    page = None
+    for _ in range(50):
+        try:
+            targets = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10))
+            page = next((t for t in targets if t.get("type") == "page"), None)
+        except OSError:
+            pass
+        if page is not None:
+            break
+        time.sleep(0.2)
+    else:
+        fail(f"{chromium}'s DevTools on 127.0.0.1:{port} lists no page")
     with connect(page["webSocketDebuggerUrl"], max_size=None, open_timeout=10) as ws:
         ids = iter(range(1, 1 << 30))
 

@@ -556,7 +556,8 @@ class ViewerScene:
             name = f"/depth/{cam.name}"
             if o["depth_cloud"] and depth is not None:
                 pts, (v, u) = backproject(depth, cam.K, pose_matrix(cam, i), depth_stride)
-                colour = photo
+                # The depth colour map by default: the timestamp's depth stands out from the fused cloud's RGB.
+                colour = photo if o["depth_colour"] == "image" else None
                 if colour is None or colour.shape[:2] != depth.shape:
                     colour = load_depth_colour(d, ci, i, depth)
                 # A pixel's footprint at the median depth: the points tile the surface they sample.
@@ -598,7 +599,7 @@ def initial_view(drive: Drive, i: int, mode: str = "overview") -> tuple[np.ndarr
     norm = np.linalg.norm(ahead)
     ahead = ahead / norm if norm > 1e-9 else quat_to_matrix(cam.wxyz[0])[:, 2]
     span = max(float(np.ptp(p, axis=0).max()), 10 * u)
-    return centre - 0.55 * span * ahead - 0.45 * span * down, centre, -down
+    return centre - 0.45 * span * ahead - 0.75 * span * down, centre, -down
 
 
 def set_view(view: "ViewerScene", mode: str) -> None:
@@ -612,12 +613,13 @@ def set_view(view: "ViewerScene", mode: str) -> None:
 
 
 def build_scene(server, drive: Drive, frame: int = 0, frustum_image: str = "camera", depth_cloud: bool = True,
-                depth_budget: int = DEFAULT_DEPTH_POINTS, gui: bool = True, view_mode: str = "overview") -> ViewerScene:
+                depth_budget: int = DEFAULT_DEPTH_POINTS, gui: bool = True, view_mode: str = "follow") -> ViewerScene:
     """Adds the drive to a viser server: the cloud, the tracks, the poses of every timestamp, the ground
     truth, and the frusta and depth of timestamp `frame` (the timeline moves them)."""
     sc = server.scene
     u = drive.unit()
     options = {"frustum_image": frustum_image, "depth_cloud": depth_cloud, "depth_budget": depth_budget,
+               "depth_colour": "depth map",
                # The stream's default voxel (0.2 m) in a metric drive; else a fraction of a timestamp's step.
                "point_size": 0.2 if drive.stats.get("metric", True) is not False else 0.07 * u, "size_factor": 1.0}
     view = ViewerScene(server, drive, options)
@@ -685,6 +687,14 @@ def add_gui(view: ViewerScene) -> None:
         view.options["depth_cloud"] = depth.value
         view.set_frame(view.frame)
 
+    colour = view.gui["depth colour"] = g.add_dropdown("depth colour", ("depth map", "image"),
+                                                       initial_value=view.options["depth_colour"])
+
+    @colour.on_update
+    def _(_):
+        view.options["depth_colour"] = colour.value
+        view.set_frame(view.frame)
+
     for label, prefix in (("fused cloud", "/cloud"), ("trajectories", "/trajectory"), ("poses", "/poses"),
                           ("ground truth", "/ground_truth"), ("frusta", "/frusta")):
         box = view.gui[label] = g.add_checkbox(label, True)
@@ -722,7 +732,10 @@ def info_markdown(d: Drive) -> str:
 
 def start_server(host: str, port: int, label: str | None = None):
     """A viser server; its banner (which names no scene) is replaced by our one line."""
-    import viser
+    try:
+        import viser
+    except ImportError:
+        raise DriveError(f"viser is not installed in {sys.executable} (pip install viser==1.1.1; docs/viewer.md)") from None
     with contextlib.redirect_stdout(io.StringIO()):
         return viser.ViserServer(host=host, port=port, label=label, verbose=False)
 
@@ -733,10 +746,10 @@ def stop_server(server) -> None:
 
 
 def serve(drive: Drive, host: str, port: int, frame: int, seconds: float | None, save: Path | None,
-          view_mode: str = "overview") -> None:
+          view_mode: str = "follow", depth_cloud: bool = True) -> None:
     t0 = time.perf_counter()
     server = start_server(host, port, f"TRIG drive {drive.name}")
-    view = build_scene(server, drive, frame=frame, view_mode=view_mode)
+    view = build_scene(server, drive, frame=frame, view_mode=view_mode, depth_cloud=depth_cloud)
     t1 = time.perf_counter()
     if save is not None:
         save_scene(server, save)
@@ -941,8 +954,9 @@ def main(argv=None) -> int:
     p.add_argument("--points", type=int, default=DEFAULT_POINTS, help=f"budget of the fused cloud (default {DEFAULT_POINTS})")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the cloud's subsample")
     p.add_argument("--frame", type=int, default=0, help="the timeline's first timestamp (index into the stream)")
-    p.add_argument("--view", choices=VIEWS, default="overview",
-                   help="the browser's first view: the whole drive, or behind the rig at --frame")
+    p.add_argument("--no-depth", action="store_true", help="start with the timestamp's depth points hidden")
+    p.add_argument("--view", choices=VIEWS, default="follow",
+                   help="the browser's first view: behind the rig at --frame (follow), or the whole drive")
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default loopback only)")
     p.add_argument("--port", type=int, default=8080, help="port (0: any free one; the next free one if taken)")
     p.add_argument("--seconds", type=float, help="stop the server after this many seconds (default: Ctrl-C)")
@@ -962,7 +976,7 @@ def main(argv=None) -> int:
             print(f"view_drive --check: {status}: {len(drive.timestamps)} timestamps × {len(drive.cameras)} cameras, "
                   f"{len(drive.points):,} of {drive.points_total:,} points")
             return 0 if not failures else 1
-        serve(drive, a.host, a.port, a.frame, a.seconds, a.save, a.view)
+        serve(drive, a.host, a.port, a.frame, a.seconds, a.save, a.view, not a.no_depth)
     except DriveError as e:
         print(f"view_drive: {e}", file=sys.stderr)
         return 1

@@ -63,6 +63,17 @@ Projected project(const Clip& clip, int64_t ts, int64_t cs, int64_t tt, int64_t 
   return {at::cat({uv, in_t.narrow(1, 2, 1)}, 1).index_select(0, valid), valid};
 }
 
+// b's projections reordered to a's pixels: for each original pixel (v, u) of `a`, the row of `b` whose
+// source pixel is its mirror (v, W−1−u) in the flipped view (every mirror must be there).
+at::Tensor at_mirrored_pixels(const Projected& a, const Projected& b, int64_t w) {
+  const auto v = a.source.div(w, "floor"), u = a.source.remainder(w);
+  const auto mirrored_index = v * w + (w - 1 - u);
+  const auto order = at::argsort(b.source);
+  const auto pos = at::searchsorted(b.source.index_select(0, order), mirrored_index);
+  EXPECT_TRUE(at::equal(b.source.index_select(0, order.index_select(0, pos)), mirrored_index));
+  return b.target.index_select(0, order.index_select(0, pos));
+}
+
 // The mirrored clip is the picture of a mirrored world: a point seen at (u, v) with depth z in view
 // (t, c) is, after the flip, seen at (W−1−u, v) with depth z, and the mirrored poses carry it to the
 // mirror image of where the original poses carry it, in every other view and frame.
@@ -86,12 +97,7 @@ TEST_F(Augment, FlipWithTheRigMirroredKeepsDepthPosesAndIntrinsicsConsistent) {
     const auto b = project(flipped, ts, cs, tt, ct);
     ASSERT_EQ(a.source.size(0), b.source.size(0));
     // Match each original pixel (v, u) with its mirror (v, W−1−u) in the flipped source view.
-    const auto v = a.source.div(w, "floor"), u = a.source.remainder(w);
-    const auto mirrored_index = v * w + (w - 1 - u);
-    const auto order = at::argsort(b.source);
-    const auto pos = at::searchsorted(b.source.index_select(0, order), mirrored_index);
-    const auto bt = b.target.index_select(0, order.index_select(0, pos));
-    ASSERT_TRUE(at::equal(b.source.index_select(0, order.index_select(0, pos)), mirrored_index));
+    const auto bt = at_mirrored_pixels(a, b, w);
     const auto expect_u = static_cast<double>(w - 1) - a.target.select(1, 0);
     // Exact up to the float32 rounding of the stored poses (points up to 150 m away): 1e-3 pixel, 1e-5 of z.
     EXPECT_LT((bt.select(1, 0) - expect_u).abs().max().item<double>(), 1e-3);
@@ -129,11 +135,7 @@ TEST_F(Augment, FlipNegatesTheSkewOfK) {
   const int64_t w = skewed.images.size(-1);
   const auto a = project(skewed, 0, 0, 1, 0), b = project(flipped, 0, 0, 1, 0);
   ASSERT_EQ(a.source.size(0), b.source.size(0));
-  const auto v = a.source.div(w, "floor"), u = a.source.remainder(w);
-  const auto mirrored_index = v * w + (w - 1 - u);
-  const auto order = at::argsort(b.source);
-  const auto pos = at::searchsorted(b.source.index_select(0, order), mirrored_index);
-  const auto bt = b.target.index_select(0, order.index_select(0, pos));
+  const auto bt = at_mirrored_pixels(a, b, w);
   EXPECT_LT((bt.select(1, 0) - (static_cast<double>(w - 1) - a.target.select(1, 0))).abs().max().item<double>(), 1e-3);
   EXPECT_LT((bt.select(1, 1) - a.target.select(1, 1)).abs().max().item<double>(), 1e-3);
 }

@@ -182,6 +182,14 @@ std::string matrix_yaml(const Eigen::MatrixXd& m) {
   os << "]";
   return os.str();
 }
+
+// The cameras: section of a rig.yaml for the cameras of `info`.
+std::string cameras_yaml(const SceneInfo& info) {
+  std::string yaml = "cameras:\n";
+  for (const auto& c : info.cameras)
+    yaml += "  - {name: " + c.name + ", K: " + matrix_yaml(c.K) + ", ego_from_cam: " + matrix_yaml(c.ego_from_cam) + "}\n";
+  return yaml;
+}
 }  // namespace
 
 TEST(RigFolder, ImagesPlusRigYamlGiveTheSameScene) {
@@ -190,10 +198,7 @@ TEST(RigFolder, ImagesPlusRigYamlGiveTheSameScene) {
   write_scene(dir.path(), images, depths);
   const auto prepared = PreparedScene::open(dir.path());
   const auto& info = prepared->info();
-  std::string yaml = "dataset: mine\nscene: drive\ncameras:\n";
-  for (const auto& c : info.cameras) {
-    yaml += "  - {name: " + c.name + ", K: " + matrix_yaml(c.K) + ", ego_from_cam: " + matrix_yaml(c.ego_from_cam) + "}\n";
-  }
+  std::string yaml = "dataset: mine\nscene: drive\n" + cameras_yaml(info);
   test::write_bytes(dir / "rig.yaml", yaml);
   auto rig = open_rig_folder(dir.path());
   EXPECT_FALSE(rig.has_poses);
@@ -232,11 +237,8 @@ TEST(RigFolder, UnequalImageCountsArePairedByTimestampOrRefused) {
   write_scene(dir.path(), images, depths);
   const auto prepared = PreparedScene::open(dir.path());
   const auto& info = prepared->info();
-  std::string yaml = "cameras:\n";
-  for (const auto& c : info.cameras)
-    yaml += "  - {name: " + c.name + ", K: " + matrix_yaml(c.K) + ", ego_from_cam: " + matrix_yaml(c.ego_from_cam) + "}\n";
   ScratchDir rig;
-  test::write_bytes(rig / "rig.yaml", yaml);
+  test::write_bytes(rig / "rig.yaml", cameras_yaml(info));
   const std::string front = info.cameras[0].name, back = info.cameras[1].name;
   std::filesystem::create_directories(rig / "images" / front);
   std::filesystem::create_directories(rig / "images" / back);

@@ -220,8 +220,10 @@ def main(argv):
                 check(np.allclose(fr["position"], pos[i], rtol=0, atol=1e-12) and
                       np.allclose(fr["wxyz"], q[i], rtol=0, atol=1e-12),
                       f"/frusta/{c} at timestamp {i}: {fr['position']} {fr['wxyz']} is not trajectory_{c}.tum's pose")
-                check(fr["props"].get("_image_data") is not None, f"/frusta/{c} at timestamp {i}: no image")
                 png = out / "depth" / c / f"{frames[i]:06d}.png"
+                # An image from the scene, else the depth colour map (none when --no-maps and no scene).
+                check(fr["props"].get("_image_data") is not None or (scene_dir is None and not png.is_file()),
+                      f"/frusta/{c} at timestamp {i}: no image")
                 got = len(nodes[f"/depth/{c}"]["props"]["points"]) // 3
                 total += got
                 if png.is_file():

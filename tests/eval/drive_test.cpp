@@ -280,6 +280,11 @@ TEST(DriveEval, AnOracleStreamScoresPerfectly) {
   const auto row = aligned_md.substr(aligned_md.find("| " + scene->info().scene));
   EXPECT_NE(row.find(" u | "), std::string::npos) << row;
   EXPECT_EQ(row.substr(0, row.find('\n')).find(" m | "), std::string::npos) << row;
+  // A folder of drives gets a mean row (over the drives where a metric is finite).
+  write_drive_reports(dir / "eval_two", {r, aligned}, "oracle");
+  const auto two = test::read_bytes(dir / "eval_two" / "drive.md");
+  EXPECT_NE(two.find("| **mean of 2** |"), std::string::npos) << two;
+  EXPECT_EQ(test::read_bytes(dir / "eval" / "drive.md").find("mean of"), std::string::npos);
 }
 
 // The grid that indexes the fused cloud once: a box query equals the brute-force box filter (cells

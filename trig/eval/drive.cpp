@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -464,6 +465,29 @@ std::vector<fs::path> write_drive_reports(const fs::path& out, const std::vector
     const auto png = out / ("topdown_" + r.scene + ".png");
     plot_topdown(png, r);
     files.push_back(png);
+  }
+  // A folder of drives (a data-set run): the mean over them, each metric over the drives where it is finite.
+  if (results.size() > 1) {
+    auto mean = [&](const std::function<double(const DriveResult&)>& get) {
+      double sum = 0;
+      int64_t n = 0;
+      for (const auto& r : results)
+        if (std::isfinite(get(r))) sum += get(r), ++n;
+      return n ? sum / static_cast<double>(n) : kNaN;
+    };
+    auto f = [](double v, int d) { return io::format_fixed(v, d); };
+    int64_t frames = 0;
+    for (const auto& r : results) frames += r.frames;
+    md += "| **mean of " + std::to_string(results.size()) + "** | | " + std::to_string(frames) + " | " +
+          f(mean([](const DriveResult& r) { return r.ate.unaligned; }), 3) + " | " +
+          f(mean([](const DriveResult& r) { return r.ate.se3; }), 3) + " | " + f(mean([](const DriveResult& r) { return r.ate.sim3; }), 3) +
+          " | " + f(mean([](const DriveResult& r) { return r.rpe.translation_pct; }), 2) + " | " +
+          f(mean([](const DriveResult& r) { return r.rpe.rotation_deg_per_100m; }), 2) + " | " +
+          f(mean([](const DriveResult& r) { return r.abs_rel; }), 3) + " | " + f(100 * mean([](const DriveResult& r) { return r.delta; }), 1) +
+          " % | " + f(mean([](const DriveResult& r) { return r.acc; }), 2) + " | " + f(mean([](const DriveResult& r) { return r.comp; }), 2) +
+          " | " + f(mean([](const DriveResult& r) { return r.has_odometry ? r.odometry_ate.unaligned : kNaN; }), 3) + " | " +
+          f(mean([](const DriveResult& r) { return r.has_odometry ? r.odometry_rpe.translation_pct : kNaN; }), 2) + " | " +
+          f(mean([](const DriveResult& r) { return r.has_odometry ? r.odometry_rpe.rotation_deg_per_100m : kNaN; }), 2) + " |\n";
   }
   md += "\nATE over every view's camera centre; RPE (KITTI) on the first camera; Abs Rel / δ per timestamp; "
         "Acc/Comp of drive.ply per block of timestamps. A stream that is not metric is scored after its Sim(3). "

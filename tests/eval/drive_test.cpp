@@ -361,6 +361,15 @@ TEST(DriveEval, CorruptedStreamFilesAreErrorsNamingTheFile) {
   test::write_bytes(out / "poses.jsonl", "");
   test::expect_error([&] { evaluate_drive(*scene, out, o); }, poses_file, "empty stream");
   restore();
+  // The odometry fed in: one pose short of the stream, or not a TUM file.
+  const auto odometry_file = out / ("odometry_" + scene->info().cameras[0].name + ".tum");
+  ASSERT_TRUE(std::filesystem::exists(odometry_file));
+  const auto odometry = test::read_bytes(odometry_file);
+  test::write_bytes(odometry_file, odometry.substr(0, odometry.rfind('\n', odometry.size() - 2) + 1));
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, odometry_file.string(), "streamed timestamps");
+  test::write_bytes(odometry_file, odometry + "1.0 x y z\n");
+  test::expect_error([&] { evaluate_drive(*scene, out, o); }, odometry_file.string(), "");
+  test::write_bytes(odometry_file, odometry);
   // drive.ply cut short; a missing file.
   const auto ply = test::read_bytes(out / "drive.ply");
   test::write_bytes(out / "drive.ply", ply.substr(0, ply.size() - 7));

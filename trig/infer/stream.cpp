@@ -138,12 +138,21 @@ const char* mode_name(PriorMode prior) {
   return prior == PriorMode::kFull ? "prior" : prior == PriorMode::kRig ? "rig" : "aligned";
 }
 
+// A segment whose seam could not be fitted: its reference (camera 0 at `anchor`'s timestamp) is put
+// where the previous segment placed that view, in the previous segment's scale.
+Placement chained_placement(const EmittedFrame& anchor) {
+  Placement p;
+  p.scale = anchor.scale;
+  p.matrix = anchor.world_from_cam[0].clone();
+  p.matrix.narrow(0, 0, 3).narrow(1, 0, 3).mul_(anchor.scale);
+  return p;
+}
+
 // Places a segment by its overlap with the previous one: points [H,W,3] (and confidences) of the
 // overlap timestamps, in order from `first`, fitted against the previous segment's placed frames.
 // A degenerate overlap (fewer than 3 confident points, zero variance) is no reason to lose the drive:
-// the fit's error goes into `alignment.failure` and false is returned, so the caller chains the
-// placement instead.
-bool fit_overlap(const std::vector<at::Tensor>& points, const std::vector<at::Tensor>& conf, int64_t first,
+// the fit's error goes into `alignment.failure` and the segment is chained instead (chained_placement).
+void fit_overlap(const std::vector<at::Tensor>& points, const std::vector<at::Tensor>& conf, int64_t first,
                  const std::map<int64_t, EmittedFrame>& previous, PriorMode prior, int64_t iterations,
                  const std::string& scene, int64_t segment, Placement& p, SeamStats& alignment) {
   std::vector<at::Tensor> src, dst, w;
@@ -164,24 +173,25 @@ bool fit_overlap(const std::vector<at::Tensor>& points, const std::vector<at::Te
     fit = robust_sim3(at::cat(src), at::cat(dst), at::cat(w), iterations, with_scale);
   } catch (const Error& e) {
     alignment.failure = e.reason();
-    return false;
+    p = chained_placement(previous.at(first));
+    spdlog::warn("{}: seam {} not aligned ({}); segment {} placed where segment {} put its first view", scene, segment,
+                 alignment.failure, segment, segment - 1);
+    return;
   }
   p.matrix = fit.transform.matrix();
   p.scale = fit.transform.scale;
   alignment.align_inliers = fit.inliers;
   alignment.align_rms = fit.rms;
   alignment.align_scale = fit.transform.scale;
-  return true;
 }
 
-// A segment whose seam could not be fitted: its reference (camera 0 at `anchor`'s timestamp) is put
-// where the previous segment placed that view, in the previous segment's scale.
-Placement chained_placement(const EmittedFrame& anchor) {
-  Placement p;
-  p.scale = anchor.scale;
-  p.matrix = anchor.world_from_cam[0].clone();
-  p.matrix.narrow(0, 0, 3).narrow(1, 0, 3).mul_(anchor.scale);
-  return p;
+// A seam's statistics with the alignment fit that placed its later segment (or the fit's failure).
+SeamStats with_alignment(SeamStats seam, const SeamStats& alignment) {
+  seam.align_inliers = alignment.align_inliers;
+  seam.align_rms = alignment.align_rms;
+  seam.align_scale = alignment.align_scale;
+  seam.failure = alignment.failure;
+  return seam;
 }
 
 // One line naming the scene when every seam of a drive failed (a drive of one segment has none).
@@ -422,12 +432,8 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
         pts.push_back(pred.points[f - seg.begin]);
         conf.push_back(pred.points_conf.defined() ? pred.points_conf[f - seg.begin] : at::Tensor());
       }
-      if (!fit_overlap(pts, conf, seg.begin, previous, prior, options.align_iterations, info.scene, static_cast<int64_t>(k),
-                       p, alignment)) {
-        p = chained_placement(previous.at(seg.begin));
-        spdlog::warn("{}: seam {} not aligned ({}); segment {} placed where segment {} put its first view", info.scene, k,
-                     alignment.failure, k, k - 1);
-      }
+      fit_overlap(pts, conf, seg.begin, previous, prior, options.align_iterations, info.scene, static_cast<int64_t>(k), p,
+                  alignment);
     }
 
     std::map<int64_t, EmittedFrame> placed;
@@ -445,11 +451,7 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
       placed.emplace(f, std::move(e));
     }
     if (k > 0) {
-      auto seam = seam_stats(previous, placed, static_cast<int64_t>(k));
-      seam.align_inliers = alignment.align_inliers;
-      seam.align_rms = alignment.align_rms;
-      seam.align_scale = alignment.align_scale;
-      seam.failure = alignment.failure;
+      const auto seam = with_alignment(seam_stats(previous, placed, static_cast<int64_t>(k)), alignment);
       for (auto* s : sinks) s->seam(seam);
       summary.seams.push_back(seam);
     }
@@ -625,21 +627,13 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
             conf.push_back(p.points_conf.defined() ? p.points_conf[0] : at::Tensor());
           }
           SeamStats alignment;
-          if (!fit_overlap(pts, conf, seg.range.begin, live[i - 1]->overlap, prior, options.align_iterations, info.scene,
-                           seg.index, seg.placement, alignment)) {
-            seg.placement = chained_placement(live[i - 1]->overlap.at(seg.range.begin));
-            spdlog::warn("{}: seam {} not aligned ({}); segment {} placed where segment {} put its first view", info.scene,
-                         seg.index, alignment.failure, seg.index, seg.index - 1);
-          }
+          fit_overlap(pts, conf, seg.range.begin, live[i - 1]->overlap, prior, options.align_iterations, info.scene,
+                      seg.index, seg.placement, alignment);
           seg.placed = true;
           for (const auto& [c, p] : seg.pending)
             seg.overlap.emplace(c.frame_indices[0], place(c, p, 0, seg.placement, seg.index));
           seg.pending.clear();
-          auto seam = seam_stats(live[i - 1]->overlap, seg.overlap, seg.index);
-          seam.align_inliers = alignment.align_inliers;
-          seam.align_rms = alignment.align_rms;
-          seam.align_scale = alignment.align_scale;
-          seam.failure = alignment.failure;
+          const auto seam = with_alignment(seam_stats(live[i - 1]->overlap, seg.overlap, seg.index), alignment);
           for (auto* s : sinks) s->seam(seam);
           summary.seams.push_back(seam);
         }

@@ -50,6 +50,7 @@ function(trig_fuzz_target name)
   add_executable(${target} ${PROJECT_SOURCE_DIR}/fuzz/fuzz_${name}.cpp)
   target_link_libraries(${target} PRIVATE trig_fuzz_support ${ARG_LIBS})
   target_link_options(${target} PRIVATE -fsanitize=fuzzer)
+  trig_use_pch(${target})
   set_target_properties(${target} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
   add_dependencies(trig_fuzzers ${target})
 
@@ -83,6 +84,7 @@ function(trig_add_fuzz_targets)
   add_custom_target(trig_fuzzers)  # cmake --build <dir> --target trig_fuzzers: every fuzz_<name>
   add_library(trig_fuzz_support OBJECT ${PROJECT_SOURCE_DIR}/fuzz/fuzz_support.cpp)
   target_link_libraries(trig_fuzz_support PUBLIC trig_io ZLIB::ZLIB)
+  trig_use_pch(trig_fuzz_support)
   target_compile_definitions(trig_fuzz_support PRIVATE TRIG_FUZZ_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
   trig_fuzz_target(safetensors LIBS trig_eval SEEDS "shared:golden:\\.safetensors$")

@@ -1,12 +1,14 @@
 # One precompiled header for the whole build: LibTorch's ATen and nn::Module headers, which most
 # translation units include and which cost ~11 of the ~35 s a model file takes to compile here
 # (docs/benchmarks.md, "Build time"). trig_core builds it; every other target reuses that one file
-# (REUSE_FROM), so it is compiled once per build folder. GCC only: GCC ignores a PCH whose flags do not
-# match a file's (it warns with -Winvalid-pch and parses the headers as usual), while clang rejects it;
-# the fuzz build (clang) and other compilers build without one.
-option(TRIG_PCH "Precompile LibTorch's headers once (GCC)" ON)
+# (REUSE_FROM), so it is compiled once per build folder. GCC and clang: GCC ignores a PCH whose flags do
+# not match a file's (it warns with -Winvalid-pch and parses the headers as usual) and clang rejects
+# it, so every target that reuses it compiles with the same flags (executables as -fPIC, below); the
+# fuzz build (clang, every file under the same sanitizer flags) uses it too. Other compilers build
+# without one.
+option(TRIG_PCH "Precompile LibTorch's headers once (GCC, clang)" ON)
 set(TRIG_PCH_ACTIVE OFF)
-if(TRIG_PCH AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+if(TRIG_PCH AND CMAKE_CXX_COMPILER_ID MATCHES "^(GNU|Clang)$")
   set(TRIG_PCH_ACTIVE ON)
   message(STATUS "trig: precompiled LibTorch headers (TRIG_PCH)")
 endif()

@@ -12,6 +12,7 @@
 # is kept in OUT/eval/results.md with one row per scene in OUT/eval/scenes.csv, the mean ± sd over the
 # scenes in OUT/eval/spread.md (printed), the point head's scores in OUT/eval_point_head/, and, where
 # .venv has numpy and Pillow, the held-out views as image | ground truth | prediction in OUT/depth.png.
+# The same scenes with the rig only (--prior rig, the model's own ego motion) in OUT/eval_rig/.
 # The lever runs of docs/learning.md change one thing through the environment:
 #   TRIG_LEARN_SCENES / TRIG_LEARN_FRAMES  training scenes and frames per scene (default 8 / 12, --long 64 / 12)
 #   TRIG_LEARN_SET="key=value ..."         extra trig_train --set overrides, space-separated, no spaces inside
@@ -76,6 +77,19 @@ for points in head depth; do
     --data-root "$OUT/heldout" --output "$out" --set eval.clip_frames=2 --set eval.resize.width=$EVAL_W \
     --set eval.resize.height=$EVAL_H --set eval.points=$points --method "recipe, points from the $points" "${extra[@]}"
 done
+# The rig only (--prior rig): the calibration without the ego trajectory, so that the pose AUC is the
+# model's own ego motion (the full-prior AUC above is how well it keeps the trajectory it was fed).
+# Needs model.prior.traj_dropout > 0 in training to mean anything; skipped for a model without the
+# decoupled prior at the rig scale.
+if grep -Eq "^  prior:.*type: (entangled|none)" "$OUT/config.yaml" || ! grep -Eq "scale: rig" "$OUT/config.yaml"; then
+  echo "learn: no rig-only scoring (the model has no decoupled prior at the rig scale)"
+else
+  "$T/trig_eval" --threads 2 --log-level warn --config "$OUT/config.yaml" --checkpoint "$OUT/checkpoint" --benchmark synthetic \
+    --data-root "$OUT/heldout" --output "$OUT/eval_rig" --set eval.clip_frames=2 --set eval.resize.width=$EVAL_W \
+    --set eval.resize.height=$EVAL_H --set eval.points=depth --prior rig --method "recipe, rig only"
+  echo "learn: with the rig only (--prior rig: the model's own ego motion):"
+  bash scripts/scene_spread.sh "$OUT/eval_rig/scenes.csv" "held-out, rig only" | tee "$OUT/eval_rig/spread.md"
+fi
 echo "learn: the point head's Acc/Comp (eval.points: head):"
 grep -A4 "^### Reconstruction" "$OUT/eval_point_head/results.md" | tail -1
 cat "$OUT/eval/results.md"

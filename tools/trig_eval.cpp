@@ -69,6 +69,48 @@ std::vector<std::string> split_commas(const std::string& s) {
   return out;
 }
 
+// --drive: scores each trig_infer --stream output under `drive` (or `drive` itself) against its scene
+// under data_root, and writes the drive reports to `output`.
+void score_drives(const std::string& drive, const Config& cfg, const std::string& data_root, const std::string& output,
+                  const std::string& method) {
+  eval::EvalOptions options;
+  if (cfg.has("eval")) options = read_options<eval::EvalOptions>(cfg, "eval");
+  eval::DriveEvalOptions drive_options;
+  if (cfg.has("drive")) drive_options = read_options<eval::DriveEvalOptions>(cfg, "drive");
+  drive_options.check();
+  const auto scenes = eval::open_benchmark_scenes(options, data_root);
+  std::map<std::string, data::ScenePtr> by_name;
+  for (const auto& s : scenes) by_name[s->info().scene] = s;
+  TRIG_CHECK(fs::is_directory(drive), drive, "--drive", "not a folder");
+  std::vector<fs::path> dirs;
+  if (fs::exists(fs::path(drive) / "stream_stats.json")) {
+    dirs.push_back(drive);
+  } else {
+    for (const auto& d : fs::directory_iterator(drive))
+      if (d.is_directory() && fs::exists(d.path() / "stream_stats.json")) dirs.push_back(d.path());
+  }
+  std::sort(dirs.begin(), dirs.end());
+  TRIG_CHECK(!dirs.empty(), drive, "--drive", "no stream output (a folder with stream_stats.json) here or one level below");
+  std::vector<eval::DriveResult> results;
+  for (const auto& d : dirs) {
+    const auto name = d.lexically_normal().filename().string().empty() ? d.lexically_normal().parent_path().filename().string()
+                                                                       : d.lexically_normal().filename().string();
+    const auto sc = by_name.find(name);
+    TRIG_CHECK(sc != by_name.end(), d.string(), "scene", "no ground-truth scene '", name, "' under ", data_root);
+    spdlog::info("{}: scoring the drive in {}", name, d.string());
+    auto r = eval::evaluate_drive(*sc->second, d, drive_options);
+    // Lengths in metres for a metric stream, else in its own units (u) before the Sim(3).
+    const char* unit = r.metric ? "m" : "u";
+    spdlog::info("{} (prior {}, {} timestamps): ATE {:.3f} {} (SE3 {:.3f} {}, Sim3 {:.3f} m), RPE {:.2f} % {:.2f} deg/100m, "
+                 "Abs Rel {:.3f}, d<1.25 {:.1f} %, Acc {:.2f} m, Comp {:.2f} m",
+                 name, r.mode, r.frames, r.ate.unaligned, unit, r.ate.se3, unit, r.ate.sim3, r.rpe.translation_pct,
+                 r.rpe.rotation_deg_per_100m, r.abs_rel, 100 * r.delta, r.acc, r.comp);
+    results.push_back(std::move(r));
+  }
+  const auto files = eval::write_drive_reports(output, results, method.empty() ? fs::path(drive).lexically_normal().filename().string() : method);
+  spdlog::info("wrote {} report files to {}", files.size(), output);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -104,42 +146,9 @@ int main(int argc, char** argv) {
       TRIG_CHECK(predictions.empty() && checkpoint.empty(), "", "--drive", "--drive scores saved streams: give it without "
                  "--checkpoint and --predictions");
       // The eval: and drive: sections: of --benchmark's file, then of --config.
-      Config cfg = !benchmarks.empty() ? Config::load(benchmark_file(benchmarks).string(), overrides)
-                                       : (config ? *config : Config::from_string("{}", "defaults"));
-      eval::EvalOptions options;
-      if (cfg.has("eval")) options = read_options<eval::EvalOptions>(cfg, "eval");
-      eval::DriveEvalOptions drive_options;
-      if (cfg.has("drive")) drive_options = read_options<eval::DriveEvalOptions>(cfg, "drive");
-      drive_options.check();
-      const auto scenes = eval::open_benchmark_scenes(options, data_root);
-      std::map<std::string, data::ScenePtr> by_name;
-      for (const auto& s : scenes) by_name[s->info().scene] = s;
-      TRIG_CHECK(fs::is_directory(drive), drive, "--drive", "not a folder");
-      std::vector<fs::path> dirs;
-      if (fs::exists(fs::path(drive) / "stream_stats.json")) {
-        dirs.push_back(drive);
-      } else {
-        for (const auto& d : fs::directory_iterator(drive))
-          if (d.is_directory() && fs::exists(d.path() / "stream_stats.json")) dirs.push_back(d.path());
-      }
-      std::sort(dirs.begin(), dirs.end());
-      TRIG_CHECK(!dirs.empty(), drive, "--drive", "no stream output (a folder with stream_stats.json) here or one level below");
-      std::vector<eval::DriveResult> results;
-      for (const auto& d : dirs) {
-        const auto name = d.lexically_normal().filename().string().empty() ? d.lexically_normal().parent_path().filename().string()
-                                                                           : d.lexically_normal().filename().string();
-        const auto sc = by_name.find(name);
-        TRIG_CHECK(sc != by_name.end(), d.string(), "scene", "no ground-truth scene '", name, "' under ", data_root);
-        spdlog::info("{}: scoring the drive in {}", name, d.string());
-        auto r = eval::evaluate_drive(*sc->second, d, drive_options);
-        spdlog::info("{} ({} mode, {} timestamps): ATE {:.3f} m (SE3 {:.3f}, Sim3 {:.3f}), RPE {:.2f} % {:.2f} deg/100m, "
-                     "Abs Rel {:.3f}, d<1.25 {:.1f} %, Acc {:.2f} m, Comp {:.2f} m",
-                     name, r.mode, r.frames, r.ate.unaligned, r.ate.se3, r.ate.sim3, r.rpe.translation_pct,
-                     r.rpe.rotation_deg_per_100m, r.abs_rel, 100 * r.delta, r.acc, r.comp);
-        results.push_back(std::move(r));
-      }
-      const auto files = eval::write_drive_reports(output, results, method.empty() ? fs::path(drive).lexically_normal().filename().string() : method);
-      spdlog::info("wrote {} report files to {}", files.size(), output);
+      const Config cfg = !benchmarks.empty() ? Config::load(benchmark_file(benchmarks).string(), overrides)
+                                             : (config ? *config : Config::from_string("{}", "defaults"));
+      score_drives(drive, cfg, data_root, output, method);
       return 0;
     }
     TRIG_CHECK(from_predictions != !checkpoint.empty(), "", "--checkpoint",

@@ -44,6 +44,9 @@ int main(int argc, char** argv) {
   app.add_option("--external-data", onnx.external_data,
                  "ONNX: weights in <output>.data: auto (when over the 2 GiB protobuf limit), always or never")
       ->check(CLI::IsMember({"auto", "always", "never"}));
+  app.add_option("--attention-chunk", onnx.attention_chunk,
+                 "ONNX: attention in query chunks of this many rows (memory linear in the tokens): -1 = auto (where a "
+                 "layer's scores would exceed 256 MiB), 0 = the plain MatMul-Softmax-MatMul");
   app.add_flag("--with-prior", spec.with_prior, "Export the metric variant that takes cam_from_ref and intrinsics");
   app.add_flag("--check", check,
                "TorchScript: reload and compare with the native model (max relative difference <= 1e-5); ONNX: ONNX's "
@@ -52,6 +55,7 @@ int main(int argc, char** argv) {
     TRIG_CHECK(spec.frames > 0 && spec.cameras > 0, "", "--frames/--cameras", "must be positive");
     TRIG_CHECK(spec.height % 14 == 0 && spec.width % 14 == 0, "", "--height/--width", "must be multiples of 14, got ",
                spec.height, "x", spec.width);
+    TRIG_CHECK(format == "onnx" || app.count("--attention-chunk") == 0, "", "--attention-chunk", "is an ONNX option (--format onnx)");
     TRIG_CHECK(format == "onnx" || (!onnx.fp16 && onnx.external_data == "auto"), "", "--fp16/--external-data",
                "apply to --format onnx only (TorchScript keeps the model's float32 parameters)");
     const auto folder = std::filesystem::path(output).has_parent_path() ? std::filesystem::path(output).parent_path()

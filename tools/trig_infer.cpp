@@ -39,6 +39,7 @@
 #include "trig/data/prepared.h"
 #include "trig/data/rig_folder.h"
 #include "trig/data/sampler.h"
+#include "trig/core/stats.h"
 #include "trig/infer/drive_writer.h"
 #include "trig/infer/predict.h"
 #include "trig/geometry/odometry_drift.h"
@@ -67,7 +68,7 @@ struct SceneArgs {
   std::string points = "head";  // head | depth (trig/infer/predict.h)
 };
 
-using trig::infer::frame_file;
+using trig::io::frame_file;
 
 // A prepared scene (scene.json) or a rig folder (rig.yaml + images/<CAMERA>/...); a prepared scene always
 // has ego poses.
@@ -133,7 +134,7 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
     auto flat_points = points.reshape({-1, 3});
     auto flat_conf = points_conf.reshape({-1});
     auto colors = (clip.images.permute({0, 1, 3, 4, 2}).reshape({-1, 3}) * 255).round().to(at::kByte);
-    const auto threshold = static_cast<float>(trig::infer::quantile_of(flat_conf, a.conf_quantile));
+    const auto threshold = static_cast<float>(trig::quantile_of(flat_conf, a.conf_quantile));
     const auto keep = (flat_conf >= threshold) & flat_points.isfinite().all(-1);
     flat_points = flat_points.index({keep});
     colors = colors.index({keep});
@@ -197,8 +198,8 @@ int run_drive(trig::model::TrigModel& model, const std::string& scene_dir, const
   const auto& scene = opened.scene;
   using trig::infer::PriorMode;
   TRIG_CHECK(opened.has_poses || a.stream.prior != PriorMode::kFull, (fs::path(scene_dir) / "rig.yaml").string(), "--prior",
-             "the rig folder gives no ego poses (no frames: in rig.yaml), which the prior mode places the "
-             "segments with; add them or stream with --prior rig or --no-prior");
+             "the rig folder gives no ego poses (no frames: in rig.yaml), which the full prior places the "
+             "segments with; add them or stream with --prior rig or --prior none");
   const bool causal = a.mode == "causal";
   std::unique_ptr<trig::infer::SegmentPredictor> chunked;
   std::unique_ptr<trig::infer::StepPredictor> stepper;
@@ -380,7 +381,7 @@ int main(int argc, char** argv) {
   app.add_option("--output", output, "Output safetensors (--tensors) or folder (--scene)")->required();
   app.add_option("--height", scene_args.height, "--scene: model input height (multiple of 14)");
   app.add_option("--width", scene_args.width, "--scene: model input width (multiple of 14)");
-  app.add_flag("--no-prior", no_prior, "--scene: do not give the scene's camera poses to the model (normalised output); = --prior none");
+  app.add_flag("--no-prior", no_prior, "Deprecated spelling of --prior none (normalised output)");
   std::string prior_name = "full";
   app.add_option("--prior", prior_name,
                  "--scene: the pose prior: full (rig + ego trajectory), rig (the rig only: metric, the model estimates "
@@ -440,6 +441,7 @@ int main(int argc, char** argv) {
       TRIG_CHECK(app.count(opt) == 0 || !scenes_root.empty(), "", opt, opt, " is an option of --scenes ROOT");
     TRIG_CHECK(!no_prior || app.count("--prior") == 0 || prior_name == "none", "", "--no-prior",
                "--no-prior contradicts --prior ", prior_name);
+    if (no_prior) spdlog::warn("--no-prior is --prior none: one spelling per mode; --no-prior will go");
     const auto prior_mode = no_prior ? trig::infer::PriorMode::kNone : trig::infer::parse_prior_mode(prior_name);
     for (const char* opt : {"--segment", "--overlap", "--start", "--max-frames", "--export-clips", "--voxel-memory", "--no-maps",
                             "--stream-mode", "--odometry-drift", "--simulate-drift", "--drift-seed", "--model-motion-sigma",

@@ -84,7 +84,7 @@ int main(int argc, char** argv) {
         }
         for (const auto& d : depth) any_depth = any_depth || d.defined();
         writer.add_frame(info.frames[f].timestamp_us, info.frames[f].world_from_ego, images,
-                         any_depth ? depth : std::vector<at::Tensor>{});
+                         any_depth ? depth : std::vector<at::Tensor>{}, info.frames[f].world_from_cam);
         views += n_cams;
       }
       writer.finish();

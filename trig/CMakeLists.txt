@@ -8,7 +8,7 @@ function(trig_library name)
 endfunction()
 
 trig_library(trig_core
-  SOURCES core/error.cpp core/log.cpp core/runtime.cpp core/config.cpp core/profiling.cpp core/record_inputs.cpp
+  SOURCES core/error.cpp core/stats.cpp core/log.cpp core/runtime.cpp core/config.cpp core/profiling.cpp core/record_inputs.cpp
   PUBLIC_LIBS ${TORCH_LIBRARIES} spdlog::spdlog yaml-cpp Threads::Threads)
 target_compile_options(trig_core PUBLIC ${TORCH_CXX_FLAGS})
 # Debian's yaml-cpp config exports the include dir through a variable, not the target.
@@ -82,7 +82,8 @@ trig_library(trig_data
 
 # The prediction paths (one clip; the chunked stream over a drive) and their writers (DESIGN §4.1, §6).
 trig_library(trig_infer
-  SOURCES infer/prediction.cpp infer/predict.cpp infer/stream.cpp infer/drive_writer.cpp
+  SOURCES infer/prediction.cpp infer/predict.cpp infer/stream_plan.cpp infer/segment_predictor.cpp infer/stream.cpp
+          infer/drive_writer.cpp
   PUBLIC_LIBS trig_data)
 
 find_package(nanoflann REQUIRED)

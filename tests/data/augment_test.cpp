@@ -110,6 +110,7 @@ TEST_F(Augment, FlipWithTheRigMirroredKeepsDepthPosesAndIntrinsicsConsistent) {
   Clip images_only = flipped;
   images_only.ego_from_cam = clip.ego_from_cam;
   images_only.world_from_ego = clip.world_from_ego;
+  images_only.world_from_cam = clip.world_from_cam;
   const auto a = project(clip, 0, 0, 0, 1), b = project(images_only, 0, 0, 0, 1);
   ASSERT_GT(b.source.size(0), 0);
   EXPECT_GT((b.target.select(1, 2).mean() - a.target.select(1, 2).mean()).abs().item<double>() +
@@ -119,6 +120,12 @@ TEST_F(Augment, FlipWithTheRigMirroredKeepsDepthPosesAndIntrinsicsConsistent) {
   const auto twice = mirror_clip(flipped);
   EXPECT_TRUE(at::allclose(twice.ego_from_cam, clip.ego_from_cam, 0, 1e-12));
   EXPECT_TRUE(at::allclose(twice.world_from_ego, clip.world_from_ego, 0, 1e-9));
+  ASSERT_TRUE(clip.world_from_cam.defined());
+  EXPECT_TRUE(at::allclose(twice.world_from_cam, clip.world_from_cam, 0, 1e-9));
+  // Each view's own pose (the loader always carries it) mirrors like the composed one.
+  Clip composed = flipped;
+  composed.world_from_cam = at::Tensor();
+  EXPECT_LT((world_from_cam(composed) - flipped.world_from_cam).abs().max().item<double>(), 1e-9);
   EXPECT_TRUE(at::allclose(twice.intrinsics, clip.intrinsics, 0, 1e-12));
   EXPECT_TRUE(at::equal(twice.images, clip.images));
 }

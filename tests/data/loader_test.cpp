@@ -161,6 +161,7 @@ TEST(Sampler, LoadClipResizesEveryViewAndKeepsPoses) {
   auto rig = clip;
   rig.ego_from_cam = clip.ego_from_cam.clone();
   rig.ego_from_cam[1][0][3] += 1.5;
+  rig.world_from_cam = at::Tensor();  // the views' poses composed from the edited rig (data::world_from_cam)
   EXPECT_NO_THROW(check_rig(rig));
   // A broken file names the view it belongs to.
   std::filesystem::remove(dir / "s" / "images/CAM_BACK/000004.png");

@@ -8,6 +8,7 @@
 #include "tests/support/shared_data.h"
 #include "trig/data/prepared.h"
 #include "trig/data/rig_folder.h"
+#include "trig/data/sampler.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/image.h"
 
@@ -145,6 +146,13 @@ TEST(Prepared, BadSceneJsonGivesClearErrors) {
   check([](auto& j) { j["frames"][0]["images"].erase(1); }, "frames[0].images: expected one file per camera (2), got 1");
   check([](auto& j) { j["frames"][0]["depth"] = {"depth/CAM_FRONT/000000.png"}; }, "frames[0].depth");
   check([](auto& j) { j["frames"][1]["timestamp_us"] = 0; }, "timestamps must increase");
+  check([](auto& j) { j["frames"][1]["world_from_cam"] = {j["frames"][1]["world_from_ego"]}; },
+        "frames[1].world_from_cam: expected one 4x4 pose per camera (2), got 1");
+  check([](auto& j) { j["frames"][1]["world_from_cam"] = "poses"; }, "frames[1].world_from_cam: expected one 4x4 pose");
+  check([](auto& j) {
+    j["frames"][0]["world_from_cam"] = {j["frames"][0]["world_from_ego"], j["frames"][0]["world_from_ego"]};
+    j["frames"][0]["world_from_cam"][1][2][2] = 3.0;
+  }, "frames[0].world_from_cam[1]: is not a rigid transform");
   check([](auto& j) { j["frames"][0]["images"][0] = "images/missing.png"; }, "file not found");
   // Non-finite numbers: JSON has no NaN or infinity; a value that overflows a double is refused.
   {
@@ -269,6 +277,55 @@ TEST(Prepared, WriterRejectsBadFrames) {
   bad(3, 3) = 2;
   expect_error([&] { writer.add_frame(0, bad, {at::zeros({3, 8, 12}), at::zeros({3, 8, 12})}); }, "", "not a rigid");
   expect_error([&] { PreparedSceneWriter(dir / "x", two_camera_info(), {"bmp"}); }, "", "jpg or png");
+}
+
+// Cameras that fire at different times (nuScenes): each view's own pose is written, read back, and is
+// the pose every consumer gets (world_from_cam, the clip, cam_from_ref); frames without one compose.
+TEST(Prepared, PerCameraPosesRoundTripAndAreTheViewsPose) {
+  ScratchDir dir;
+  const auto info = two_camera_info();
+  PreparedSceneWriter writer(dir.path(), info);
+  const std::vector<at::Tensor> im = {at::zeros({3, 8, 12}), at::zeros({3, 8, 12})};
+  Eigen::Matrix4d w0 = Eigen::Matrix4d::Identity(), w1 = Eigen::Matrix4d::Identity();
+  w1(0, 3) = 5;
+  // Camera 1 exposed 40 ms after camera 0 at 10 m/s: its ego pose is 0.4 m further on.
+  Eigen::Matrix4d w0_late = w0, w1_late = w1;
+  w0_late(0, 3) += 0.4;
+  w1_late(0, 3) += 0.4;
+  const std::vector<Eigen::Matrix4d> views0 = {w0 * info.cameras[0].ego_from_cam, w0_late * info.cameras[1].ego_from_cam};
+  const std::vector<Eigen::Matrix4d> views1 = {w1 * info.cameras[0].ego_from_cam, w1_late * info.cameras[1].ego_from_cam};
+  writer.add_frame(0, w0, im, {}, views0);
+  writer.add_frame(500000, w1, im, {}, views1);
+  writer.add_frame(1000000, w1, im);  // no per-camera poses: composed
+  expect_error([&] { writer.add_frame(2000000, w1, im, {}, {w1}); }, "", "one pose per camera (2) or none, got 1");
+  writer.finish();
+  const auto scene = PreparedScene::open(dir.path());
+  const auto& read = scene->info();
+  for (size_t c = 0; c < 2; ++c) {
+    EXPECT_TRUE(world_from_cam(read, 0, c).isApprox(views0[c], 1e-15)) << c;
+    EXPECT_TRUE(world_from_cam(read, 1, c).isApprox(views1[c], 1e-15)) << c;
+    EXPECT_TRUE(world_from_cam(read, 2, c).isApprox(w1 * info.cameras[c].ego_from_cam, 1e-15)) << c;
+  }
+  EXPECT_GT((world_from_cam(read, 0, 1) - read.frames[0].world_from_ego * read.cameras[1].ego_from_cam).norm(), 0.39);
+  ClipRef ref;
+  ref.frames = {0, 1};
+  ref.cameras = {0, 1};
+  ResizeOptions resize;
+  resize.width = 28;
+  resize.height = 14;
+  const auto clip = load_clip(*scene, ref, resize);
+  ASSERT_TRUE(clip.world_from_cam.defined());
+  EXPECT_TRUE(at::allclose(clip.world_from_cam[0][1], geometry::to_tensor(views0[1])));
+  // cam_from_ref reads the views' own poses: camera 1 of frame 0 is 0.4 m ahead of the static rig.
+  const auto rel = cam_from_ref(clip);
+  const Eigen::Matrix4d expected = views0[1].inverse() * views0[0];
+  EXPECT_TRUE(at::allclose(rel[0][1], geometry::to_tensor(expected), 0, 1e-12));
+  Clip composed = clip;
+  composed.world_from_cam = at::Tensor();
+  EXPECT_GT((cam_from_ref(composed)[0][1] - rel[0][1]).abs().max().item<double>(), 0.1);
+  // Writing the read info again keeps them, byte for byte.
+  write_scene_json(dir / "again.json", read);
+  EXPECT_EQ(test::read_bytes(dir / "again.json"), test::read_bytes(dir / "scene.json"));
 }
 
 TEST(Prepared, CamFromRefOfAClip) {

@@ -22,6 +22,7 @@
 #include "trig/data/datasets/reader_support.h"
 #include "trig/data/datasets/openscene.h"
 #include "trig/data/lidar.h"
+#include "trig/data/sampler.h"
 #include "trig/data/transforms.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/file.h"
@@ -468,6 +469,33 @@ TEST(DataNuScenes, FixtureSceneHasTheTablesCalibration) {
     const double d = (scene.ego_from_cam_at(0, c) - info.cameras[c].ego_from_cam).topRightCorner<3, 1>().norm();
     EXPECT_GT(d, 0.01) << c;
     EXPECT_LT(d, 0.5) << c;
+  }
+  // The single source of a view's pose (data::world_from_cam) is each camera's own table pose, and a
+  // clip carries it: the prior and the targets (cam_from_ref) see each camera where it was exposed.
+  ClipRef ref;
+  ref.frames = {0};
+  for (int64_t c = 0; c < 6; ++c) ref.cameras.push_back(c);
+  ResizeOptions resize;
+  resize.width = 56;
+  resize.height = 28;
+  const auto clip = load_clip(scene, ref, resize);
+  const auto rel = cam_from_ref(clip);
+  for (size_t c = 0; c < 6; ++c) {
+    const json& sd = find_token(sample_data, scene.sample_data_token(0, c));
+    const json& ep = find_token(ego_pose, sd["ego_pose_token"]);
+    const json& cs = find_token(calibrated, sd["calibrated_sensor_token"]);
+    const Eigen::Matrix4d table = pose_from_json(ep["rotation"], ep["translation"]) * pose_from_json(cs["rotation"], cs["translation"]);
+    EXPECT_LT((world_from_cam(info, 0, c) - table).cwiseAbs().maxCoeff(), 1e-9) << c;
+    EXPECT_LT((geometry::to_matrix4d(clip.world_from_cam[0][c]) - table).cwiseAbs().maxCoeff(), 1e-9) << c;
+    const double moved = (world_from_cam(info, 0, c) - info.frames[0].world_from_ego * info.cameras[c].ego_from_cam)
+                             .topRightCorner<3, 1>()
+                             .norm();
+    if (c > 0) EXPECT_GT(moved, 0.01) << c;
+    const json& sd0 = find_token(sample_data, scene.sample_data_token(0, 0));
+    const json& ep0 = find_token(ego_pose, sd0["ego_pose_token"]);
+    const json& cs0 = find_token(calibrated, sd0["calibrated_sensor_token"]);
+    const Eigen::Matrix4d front = pose_from_json(ep0["rotation"], ep0["translation"]) * pose_from_json(cs0["rotation"], cs0["translation"]);
+    EXPECT_LT((geometry::to_matrix4d(rel[0][c]) - table.inverse() * front).cwiseAbs().maxCoeff(), 1e-6) << c;
   }
 }
 

@@ -242,7 +242,7 @@ TEST(DriveEval, AnOracleStreamScoresPerfectly) {
   o.voxel = 0;
   o.rpe_lengths = {20, 50};
   const auto r = evaluate_drive(*scene, out, o);
-  EXPECT_EQ(r.mode, "prior");
+  EXPECT_EQ(r.mode, "full");
   EXPECT_TRUE(r.metric);
   // The scene's own poses were the input (prior mode): the odometry's error is 0, the echo reads as one.
   ASSERT_TRUE(r.has_odometry);
@@ -274,7 +274,7 @@ TEST(DriveEval, AnOracleStreamScoresPerfectly) {
   EXPECT_NE(metric_md.find(" m | "), std::string::npos) << metric_md;
   auto aligned = r;
   aligned.metric = false;
-  aligned.mode = "aligned";
+  aligned.mode = "none";
   write_drive_reports(dir / "eval_aligned", {aligned}, "oracle");
   const auto aligned_md = test::read_bytes(dir / "eval_aligned" / "drive.md");
   const auto row = aligned_md.substr(aligned_md.find("| " + scene->info().scene));

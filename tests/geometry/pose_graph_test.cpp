@@ -151,4 +151,61 @@ TEST(PoseGraph, FixedLagWindowAndBadInputs) {
   EXPECT_THROW(g.add_edge(edge(3, 11, gt, 0.01, 0.1)), Error);  // node 3 was forgotten
 }
 
+// The trajectory-prior augmentation: a 6-camera rig driving a straight line at 5 m per timestamp.
+// Drifting its clip prior keeps timestamp 0 (the rig) and the rig's relative poses at every
+// timestamp, scales camera 0's travel by (1 ± p/100) and turns it by ± h/100 degrees per metre
+// travelled, in the ego's yaw: the closed form of the drift model on a line.
+TEST(OdometryDrift, DriftsAClipPriorsTrajectoryAndKeepsTheRig) {
+  const int64_t T = 4, C = 6;
+  // ego_from_cam: OpenCV camera (z forward) yawed by 60° per camera, 1.5 m up.
+  std::vector<Eigen::Matrix4d> ego_from_cam;
+  Eigen::Matrix3d flu_from_cv;
+  flu_from_cv << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  for (int64_t c = 0; c < C; ++c) {
+    Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+    m.topLeftCorner<3, 3>() = Eigen::AngleAxisd(c * M_PI / 3, Eigen::Vector3d::UnitZ()).toRotationMatrix() * flu_from_cv;
+    m.topRightCorner<3, 1>() = Eigen::Vector3d(0.5 * std::cos(c * M_PI / 3), 0.5 * std::sin(c * M_PI / 3), 1.5);
+    ego_from_cam.push_back(m);
+  }
+  std::vector<at::Tensor> views;
+  const Eigen::Matrix4d world_from_ref = ego_from_cam[0];
+  for (int64_t t = 0; t < T; ++t) {
+    Eigen::Matrix4d world_from_ego = Eigen::Matrix4d::Identity();
+    world_from_ego(0, 3) = 5.0 * t;
+    for (int64_t c = 0; c < C; ++c)
+      views.push_back(to_tensor(Eigen::Matrix4d(invert_rigid(Eigen::Matrix4d(world_from_ego * ego_from_cam[c])) * world_from_ref)));
+  }
+  const auto cam_from_ref = at::stack(views).view({T, C, 4, 4});
+  OdometryDrift drift;
+  EXPECT_TRUE(at::equal(drift_cam_from_ref(cam_from_ref, to_tensor(ego_from_cam[0]), drift), cam_from_ref));  // exact: unchanged
+  drift.scale_pct = 4;
+  drift.heading_deg_per_100m = 2;
+  drift.seed = 7;
+  const auto drifted = drift_cam_from_ref(cam_from_ref, to_tensor(ego_from_cam[0]), drift);
+  ASSERT_EQ(drifted.sizes(), cam_from_ref.sizes());
+  EXPECT_LT((drifted[0] - cam_from_ref[0]).abs().max().item<double>(), 1e-12);  // the rig at t = 0
+  const double k = 1 + drift.scale_sign() * 0.04, yaw_per_step = drift.heading_sign() * 0.02 * 5.0 * M_PI / 180.0;
+  Eigen::Matrix4d ego = Eigen::Matrix4d::Identity();  // the drifted ego in the t = 0 ego frame
+  for (int64_t t = 0; t < T; ++t) {
+    if (t > 0) {
+      Eigen::Matrix4d step = Eigen::Matrix4d::Identity();
+      step(0, 3) = 5.0 * k;
+      Eigen::Matrix4d yaw = Eigen::Matrix4d::Identity();
+      yaw.topLeftCorner<3, 3>() = Eigen::AngleAxisd(yaw_per_step, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+      ego = ego * step * yaw;
+    }
+    for (int64_t c = 0; c < C; ++c) {
+      // ref_from_cam' = cam0_from_ego0 · ego0_from_ego'_t · ego_from_cam[c]
+      const Eigen::Matrix4d expected = invert_rigid(ego_from_cam[0]) * ego * ego_from_cam[c];
+      EXPECT_LT((invert_rigid(to_matrix4d(drifted[t][c])) - expected).cwiseAbs().maxCoeff(), 1e-9) << t << "," << c;
+      // The rig moves with its ego: camera c relative to camera 0 of the same timestamp is unchanged.
+      const auto rel = at::matmul(drifted[t][c], invert_rigid(drifted[t][0]));
+      EXPECT_LT((rel - at::matmul(cam_from_ref[t][c], invert_rigid(cam_from_ref[t][0]))).abs().max().item<double>(), 1e-9);
+    }
+  }
+  // The drift moved the last timestamp by the stated amount: 15 m · p/100 along the road, at least.
+  EXPECT_GT((invert_rigid(drifted[T - 1][0]) - invert_rigid(cam_from_ref[T - 1][0])).abs().max().item<double>(), 0.5);
+  EXPECT_THROW(drift_cam_from_ref(cam_from_ref[0], to_tensor(ego_from_cam[0]), drift), Error);
+}
+
 }  // namespace trig::geometry

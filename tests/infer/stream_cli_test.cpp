@@ -116,7 +116,7 @@ TEST(StreamCli, OneSegmentCoveringTheDriveEqualsTheClipPath) {
     EXPECT_LT((ta[i].world_from_cam - tb[i].world_from_cam).cwiseAbs().maxCoeff(), 1e-12) << i;
   }
   const auto stats = nlohmann::json::parse(test::read_bytes(stream_out / name / "stream_stats.json"));
-  EXPECT_EQ(stats["mode"], "prior");
+  EXPECT_EQ(stats["mode"], "full");
   EXPECT_EQ(stats["segments"], 1);
   EXPECT_EQ(stats["frames_emitted"], 4);
   EXPECT_EQ(stats["complete"], true);
@@ -126,14 +126,14 @@ TEST(StreamCli, OneSegmentCoveringTheDriveEqualsTheClipPath) {
 TEST(StreamCli, WritesTheDriveAndTrigEvalScoresIt) {
   TinyDrive d(9);
   const auto out = d.dir / "stream";
-  for (const std::string mode : {"", " --no-prior"}) {
+  for (const std::string mode : {"", " --prior none"}) {
     ASSERT_EQ(run("trig_infer", d.base + " --stream --segment 4 --overlap 1 --export-clips 3 --output " + out.string() + mode,
                   d.dir / "s.txt"),
               0)
         << d.log(d.dir / "s.txt");
     const auto so = out / d.scene.filename();
     const auto stats = nlohmann::json::parse(test::read_bytes(so / "stream_stats.json"));
-    EXPECT_EQ(stats["mode"], mode.empty() ? "prior" : "aligned");
+    EXPECT_EQ(stats["mode"], mode.empty() ? "full" : "none");
     EXPECT_EQ(stats["metric"], mode.empty());
     EXPECT_EQ(stats["segments"], 3);
     // The seams are appended to seams.jsonl, one line each; stream_stats.json holds their count.
@@ -155,7 +155,7 @@ TEST(StreamCli, WritesTheDriveAndTrigEvalScoresIt) {
     const auto r = nlohmann::json::parse(test::read_bytes(ev / "results.json"));
     ASSERT_EQ(r["drives"].size(), 1u);
     EXPECT_EQ(r["drives"][0]["frames"], 9);
-    EXPECT_EQ(r["drives"][0]["mode"], mode.empty() ? "prior" : "aligned");
+    EXPECT_EQ(r["drives"][0]["mode"], mode.empty() ? "full" : "none");
     EXPECT_TRUE(r["drives"][0]["ate"]["unaligned"].is_number());
     EXPECT_TRUE(r["drives"][0]["abs_rel"].is_number());
     EXPECT_TRUE(fs::exists(ev / ("topdown_" + d.scene.filename().string() + ".png")));
@@ -202,7 +202,7 @@ TEST(StreamCli, CausalStreamEqualsTheCausalClipPathAndRunsInEveryPriorMode) {
               0)
         << d.log(d.dir / "c.txt");
     stats = nlohmann::json::parse(test::read_bytes(out / name / "stream_stats.json"));
-    EXPECT_EQ(stats["mode"], prior == "full" ? "prior" : prior == "rig" ? "rig" : "aligned") << prior;
+    EXPECT_EQ(stats["mode"], prior) << prior;
     EXPECT_EQ(stats["metric"], prior != "none") << prior;
     EXPECT_EQ(stats["segments"], 3) << prior;
     EXPECT_EQ(stats["frames_emitted"], 9) << prior;
@@ -264,7 +264,7 @@ TEST(StreamCli, AKilledRunLeavesEveryFileReadableUpToItsLastTimestamp) {
     EXPECT_NO_THROW(nlohmann::json::parse(poses.substr(b, e - b)));
   EXPECT_GE(lines, 2 * (written - 1));
   for (int64_t f = 0; f + 1 < written; ++f)
-    EXPECT_EQ(io::read_depth_png(so / "depth/CAM_01" / frame_file(f, ".png")).size(0), 56) << f;
+    EXPECT_EQ(io::read_depth_png(so / "depth/CAM_01" / io::frame_file(f, ".png")).size(0), 56) << f;
 }
 
 TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
@@ -279,7 +279,8 @@ TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
   fails_naming(d.base + " --stream --segment 4 --overlap 4", "--overlap");
   fails_naming(d.base + " --stream --segment 6", "fewer than one segment of 6");
   fails_naming(d.base + " --stream --segment 4 --start 3", "--segment");
-  // A rig folder without ego poses in prior mode; with --no-prior it streams.
+  // A rig folder without ego poses with the full prior; with --prior none it streams (and with the
+  // deprecated spelling --no-prior).
   const auto rig = d.dir / "rig";
   fs::copy(d.scene, rig, fs::copy_options::recursive);
   const auto info = data::read_scene_json(rig / "scene.json");
@@ -300,15 +301,17 @@ TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
   test::write_bytes(rig / "rig.yaml", yaml);
   const std::string rig_base = "--config " + d.config + " --checkpoint " + (d.dir / "tiny.safetensors").string() + " --scene " +
                                rig.string() + " --height 56 --width 112 --stream --segment 3 --overlap 1";
-  fails_naming(rig_base, "--no-prior");
+  fails_naming(rig_base, "--prior none");
+  EXPECT_EQ(run("trig_infer", rig_base + " --prior none" + out, d.dir / "ok.txt"), 0) << d.log(d.dir / "ok.txt");
   EXPECT_EQ(run("trig_infer", rig_base + " --no-prior" + out, d.dir / "ok.txt"), 0) << d.log(d.dir / "ok.txt");
+  EXPECT_NE(test::read_bytes(d.dir / "ok.txt").find("--no-prior is --prior none"), std::string::npos);
   fails_naming(d.base + " --segment 4", "--stream");  // a stream option without --stream
   // --odometry-drift: malformed, negative, without --stream, with --prior rig or none.
   fails_naming(d.base + " --stream --segment 3 --odometry-drift 5", "expected PCT,DEG");
   fails_naming(d.base + " --stream --segment 3 --odometry-drift -1,0.2", "must be >= 0");
   fails_naming(d.base + " --odometry-drift 5,0.25", "--stream");
   fails_naming(d.base + " --stream --segment 3 --odometry-drift 5,0.25 --prior rig", "needs --prior full");
-  fails_naming(d.base + " --stream --segment 3 --odometry-drift 5,0.25 --no-prior", "needs --prior full");
+  fails_naming(d.base + " --stream --segment 3 --odometry-drift 5,0.25 --prior none", "needs --prior full");
   fails_naming(rig_base + " --odometry-drift 5,0.25", "no ego poses");  // the fusion needs the scene's poses
 }
 

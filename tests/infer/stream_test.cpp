@@ -12,6 +12,7 @@
 #include "tests/support/oracle_predictor.h"
 #include "tests/support/shared_data.h"
 #include "tests/support/synth_scene.h"
+#include "trig/core/stats.h"
 #include "trig/data/prepared.h"
 #include "trig/data/sampler.h"
 #include "trig/data/synth.h"
@@ -137,7 +138,7 @@ TEST(Stream, PriorModeWithAnOraclePlacesEveryViewAtItsGroundTruth) {
   const auto out = d.dir / "out";
   DriveWriter writer(out, wo);
   const auto summary = run_stream(*d.scene, oracle, d.options, {&capture, &writer});
-  EXPECT_EQ(summary.info.mode, "prior");
+  EXPECT_EQ(summary.info.mode, "full");
   EXPECT_TRUE(summary.info.metric);
   ASSERT_EQ(capture.frames.size(), 9u);
   ASSERT_EQ(summary.seams.size(), 2u);
@@ -214,7 +215,7 @@ TEST(Stream, AlignedModeRecoversARandomSim3PerSegmentDespiteOutliers) {
   };
   CaptureSink capture;
   const auto summary = run_stream(*d.scene, oracle, d.options, {&capture});
-  EXPECT_EQ(summary.info.mode, "aligned");
+  EXPECT_EQ(summary.info.mode, "none");
   EXPECT_FALSE(summary.info.metric);
   EXPECT_GT(outliers, 1000);
   ASSERT_EQ(capture.frames.size(), 12u);
@@ -318,10 +319,10 @@ TEST(CausalStream, EveryModePlacesTheOracleAtTheGroundTruth) {
     const auto summary = run_causal_stream(*d.scene, oracle, d.options, {&capture});
     const std::string what = prior_mode_name(prior);
     EXPECT_EQ(summary.info.stream_mode, "causal");
-    EXPECT_EQ(summary.info.mode, prior == PriorMode::kFull ? "prior" : prior == PriorMode::kRig ? "rig" : "aligned");
+    EXPECT_EQ(summary.info.mode, prior_mode_name(prior));
     EXPECT_EQ(summary.info.metric, prior != PriorMode::kNone);
     ASSERT_EQ(capture.frames.size(), 11u) << what;
-    EXPECT_EQ(summary.segment_seconds.size(), 11u) << what;  // one latency sample per timestamp
+    EXPECT_EQ(summary.latency_seconds.size(), 11u) << what;  // one latency sample per timestamp
     EXPECT_EQ(oracle.sessions, 5) << what;                    // [0,4) [2,6) [4,8) [6,10) [8,11)
     ASSERT_EQ(summary.seams.size(), 4u) << what;
     for (const auto& s : summary.seams) EXPECT_LT(s.translation, 1e-6) << what;
@@ -438,8 +439,56 @@ TEST(Stream, FusedModeCorrectsADriftingOdometryWithExactModelMotion) {
   bad = d.options;
   bad.odometry_drift = {};
   test::expect_error([&] { plan_segments(24, bad); }, "", "--simulate-drift");
+}
+
+// The causal stream fuses the same way, one timestamp at a time (an incremental fixed-lag graph): with
+// exact model motion every view is back on the ground truth as soon as it is emitted, and with the
+// odometry exact (0,0) the causal stream is the full-prior one, unchanged.
+TEST(Stream, CausalFusedModeCorrectsADriftingOdometryTimestampByTimestamp) {
+  Drive d(24);
+  d.options.segment = 6;
+  d.options.overlap = 2;
+  d.options.odometry_drift = {5, 1, 3};
+  d.options.simulate_drift = true;
+  d.options.model_sigma_m = 1e-5;
+  d.options.model_sigma_deg = 1e-5;
+  d.options.fusion_window = 8;
   test::OracleStepPredictor stepper;
-  test::expect_error([&] { run_causal_stream(*d.scene, stepper, d.options, {}); }, d.scene->info().scene, "chunked");
+  CaptureSink capture;
+  test::ScratchDir out;
+  DriveWriter writer(out / "w", DriveWriterOptions{});
+  const auto summary = run_causal_stream(*d.scene, stepper, d.options, {&capture, &writer});
+  EXPECT_EQ(summary.info.mode, "fused");
+  EXPECT_EQ(summary.info.stream_mode, "causal");
+  ASSERT_EQ(capture.frames.size(), 24u);
+  EXPECT_EQ(summary.latency_seconds.size(), 24u);
+  double worst = 0, odometry_worst = 0;
+  for (const auto& f : capture.frames) {
+    for (int64_t c = 0; c < 2; ++c)
+      worst = std::max(worst, (geometry::to_matrix4d(f.world_from_cam[c]) - d.gt_drive_from_cam(f.frame, c)).cwiseAbs().maxCoeff());
+    ASSERT_TRUE(f.odometry_drive_from_cam0.has_value());
+    odometry_worst = std::max(odometry_worst, (f.odometry_drive_from_cam0->topRightCorner<3, 1>() -
+                                               d.gt_drive_from_cam(f.frame, 0).topRightCorner<3, 1>()).norm());
+  }
+  std::printf("causal fused: worst pose error %.2e; the drifting odometry's worst position error %.3f m\n", worst, odometry_worst);
+  EXPECT_GT(odometry_worst, 1.0);
+  EXPECT_LT(worst, 1e-4);
+  const auto stats = nlohmann::json::parse(test::read_bytes(out / "w" / "stream_stats.json"));
+  EXPECT_EQ(stats["mode"], "fused");
+  EXPECT_LT(stats["odometry"]["output_ate_vs_scene_m"].get<double>(), 1e-3);
+  // Without the fusion the causal rig-only chain from the same drifting odometry is not what is fused:
+  // the exact odometry gives the full-prior stream, frame for frame.
+  StreamOptions exact = d.options;
+  exact.odometry_drift = {};
+  exact.simulate_drift = false;
+  CaptureSink plain;
+  run_causal_stream(*d.scene, stepper, exact, {&plain});
+  ASSERT_EQ(plain.frames.size(), 24u);
+  double plain_worst = 0;
+  for (const auto& f : plain.frames)
+    for (int64_t c = 0; c < 2; ++c)
+      plain_worst = std::max(plain_worst, (geometry::to_matrix4d(f.world_from_cam[c]) - d.gt_drive_from_cam(f.frame, c)).cwiseAbs().maxCoeff());
+  EXPECT_LT(plain_worst, 1e-6);
 }
 
 TEST(Stream, QuantileOfLargeInputsMatchesATenOnSmallOnes) {

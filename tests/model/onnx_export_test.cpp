@@ -153,16 +153,27 @@ TEST(OnnxExport, TinyAndLargeStructuredMatchTheNativeModelInOnnxRuntime) {
     std::string label;
     ModelOptions options;
     ExportSpec spec;
+    int64_t attention_chunk = -1;
   };
   const std::vector<Case> cases = {{"tiny", tiny(), {2, 2, 28, 56, false}},
                                    {"tiny with prior", tiny(), {2, 3, 28, 56, true}},
+                                   {"tiny with prior, attention in 7-row query chunks", tiny(), {2, 3, 28, 56, true}, 7},
                                    {"trig_large-structured with prior", large_structured(), {2, 2, 28, 42, true}}};
   for (const auto& c : cases) {
     TrigModel model(c.options);
     perturb_prior_adapters(*model);
     test::ScratchDir dir;
-    export_onnx(*model, c.spec, dir / "m.onnx");
+    OnnxExportOptions onnx;
+    onnx.attention_chunk = c.attention_chunk;
+    const auto summary = export_onnx(*model, c.spec, dir / "m.onnx", onnx);
     EXPECT_NO_THROW(check_onnx(dir / "m.onnx")) << c.label;
+    // At these sizes the automatic choice is the plain form; 7 rows chunk every layer with more tokens
+    // (an odd count that divides none of them: the last chunk is shorter).
+    if (c.attention_chunk == 7) EXPECT_GT(summary.chunked_attention_layers, 0) << c.label;
+    else EXPECT_EQ(summary.chunked_attention_layers, 0) << c.label;
+    // The UV tables: one per shape, shared by the depth and point heads. tiny's levels are 16, 32, 64
+    // and 64 channels at the patch grid (the last two one shape) plus the full-size one: 4, not 10.
+    if (c.options.dpt.out_channels == std::vector<int64_t>{16, 32, 64, 64}) EXPECT_EQ(summary.uv_tables, 4) << c.label;
     const auto in = spec_inputs(c.spec);
     TRIG_RUN_ORT(ort, dir / "m.onnx", in, dir.path());
     // Measured: at most 1.0e-6 of each output's largest value (float rounding); a wrong op is O(1e-2).

@@ -31,7 +31,6 @@ class OraclePredictor : public infer::SegmentPredictor {
     ++calls_;
     return p;
   }
-  bool metric(infer::PriorMode prior) const override { return prior != infer::PriorMode::kNone; }
   bool has_prior() const override { return true; }
 
  private:
@@ -51,7 +50,7 @@ class OracleStepPredictor : public infer::StepPredictor {
     Session(OracleStepPredictor& owner, int64_t index) : owner_(owner), index_(index) {}
     infer::ClipPrediction step(const data::Clip& clip) override {
       const int64_t c = clip.cameras(), h = clip.images.size(3), w = clip.images.size(4);
-      const auto world_from_cam = at::matmul(clip.world_from_ego[0], clip.ego_from_cam);  // [C,4,4]
+      const auto world_from_cam = data::world_from_cam(clip)[0];  // [C,4,4]
       if (!world_from_ref_.defined()) world_from_ref_ = world_from_cam[0].clone();
       infer::ClipPrediction p;
       p.frame_index = at::tensor(clip.frame_indices, at::kLong);
@@ -73,7 +72,6 @@ class OracleStepPredictor : public infer::StepPredictor {
   };
 
   std::unique_ptr<infer::StepSession> begin(infer::PriorMode) override { return std::make_unique<Session>(*this, sessions++); }
-  bool metric(infer::PriorMode prior) const override { return prior != infer::PriorMode::kNone; }
   bool has_prior() const override { return true; }
 };
 

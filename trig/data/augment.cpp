@@ -25,6 +25,9 @@ Clip mirror_clip(const Clip& clip) {
   const auto world_mirror = w0.matmul(ego_flip).matmul(at::linalg_inv(w0));  // M = W0·S·W0⁻¹
   out.ego_from_cam = ego_flip.matmul(ego_from_cam).matmul(camera_flip).to(clip.ego_from_cam.scalar_type());
   out.world_from_ego = world_mirror.matmul(world_from_ego).matmul(ego_flip).to(clip.world_from_ego.scalar_type());
+  // M·(W·E)·S·S·E'·F = M·world_from_cam·F: each view's own pose mirrors the same way (S² = I).
+  if (clip.world_from_cam.defined())
+    out.world_from_cam = world_mirror.matmul(clip.world_from_cam.to(at::kDouble)).matmul(camera_flip).to(clip.world_from_cam.scalar_type());
   const int64_t w = clip.images.size(-1);
   out.images = clip.images.flip({-1});
   out.depth = clip.depth.defined() ? clip.depth.flip({-1}) : clip.depth;
@@ -47,6 +50,7 @@ Clip select_clip_cameras(const Clip& clip, const std::vector<int64_t>& cameras) 
   out.depth = clip.depth.defined() ? clip.depth.index_select(1, index) : clip.depth;
   out.intrinsics = clip.intrinsics.index_select(1, index);
   out.ego_from_cam = clip.ego_from_cam.index_select(0, index);
+  if (clip.world_from_cam.defined()) out.world_from_cam = clip.world_from_cam.index_select(1, index);
   out.camera_names.clear();
   for (const auto c : cameras)
     if (c < static_cast<int64_t>(clip.camera_names.size())) out.camera_names.push_back(clip.camera_names[c]);

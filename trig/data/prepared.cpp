@@ -119,6 +119,17 @@ SceneInfo read_scene_json(const fs::path& path) {
         f.depth.push_back(d.is_null() ? "" : d.get<std::string>());
       }
     }
+    const auto views = frames[i].find("world_from_cam");
+    if (views != frames[i].end() && !views->is_null()) {
+      TRIG_CHECK(views->is_array() && views->size() == n_cams, c.file, where + ".world_from_cam",
+                 "expected one 4x4 pose per camera (", n_cams, "), got ",
+                 views->is_array() ? std::to_string(views->size()) : std::string(kind_of(*views)));
+      for (size_t k = 0; k < n_cams; ++k) {
+        const std::string field = where + ".world_from_cam[" + std::to_string(k) + "]";
+        f.world_from_cam.push_back(c.matrix<4, 4>((*views)[k], field));
+        TRIG_CHECK(geometry::is_rigid(f.world_from_cam.back()), c.file, field, "is not a rigid transform");
+      }
+    }
     if (!info.frames.empty()) {
       TRIG_CHECK(f.timestamp_us > info.frames.back().timestamp_us, c.file, where + ".timestamp_us",
                  "timestamps must increase");
@@ -148,6 +159,11 @@ void write_scene_json(const fs::path& path, const SceneInfo& info) {
       json d = json::array();
       for (const auto& name : f.depth) d.push_back(name.empty() ? json(nullptr) : json(name));
       frame["depth"] = d;
+    }
+    if (!f.world_from_cam.empty()) {
+      json views = json::array();
+      for (const auto& m : f.world_from_cam) views.push_back(to_json(m));
+      frame["world_from_cam"] = views;
     }
     j["frames"].push_back(frame);
   }
@@ -249,8 +265,13 @@ PreparedSceneWriter::PreparedSceneWriter(fs::path dir, SceneInfo info, PreparedW
 }
 
 void PreparedSceneWriter::add_frame(int64_t timestamp_us, const Eigen::Matrix4d& world_from_ego,
-                                    const std::vector<at::Tensor>& images, const std::vector<at::Tensor>& depth) {
+                                    const std::vector<at::Tensor>& images, const std::vector<at::Tensor>& depth,
+                                    const std::vector<Eigen::Matrix4d>& world_from_cam) {
   const size_t n = info_.cameras.size();
+  TRIG_CHECK(world_from_cam.empty() || world_from_cam.size() == n, dir_.string(), "world_from_cam",
+             "expected one pose per camera (", n, ") or none, got ", world_from_cam.size());
+  for (const auto& m : world_from_cam)
+    TRIG_CHECK(geometry::is_rigid(m), dir_.string(), "world_from_cam", "is not a rigid transform");
   TRIG_CHECK(images.size() == n, dir_.string(), "images", "expected one image per camera (", n, "), got ", images.size());
   TRIG_CHECK(depth.empty() || depth.size() == n, dir_.string(), "depth", "expected one depth map per camera (", n,
              ") or none, got ", depth.size());
@@ -258,6 +279,7 @@ void PreparedSceneWriter::add_frame(int64_t timestamp_us, const Eigen::Matrix4d&
   FrameInfo f;
   f.timestamp_us = timestamp_us;
   f.world_from_ego = world_from_ego;
+  f.world_from_cam = world_from_cam;
   const size_t index = info_.frames.size();
   for (size_t k = 0; k < n; ++k) {
     const auto& cam = info_.cameras[k];

@@ -7,7 +7,10 @@
 //   { "format": "trig-scene", "version": 1, "dataset": "...", "scene": "...",
 //     "cameras": [ { "name", "width", "height", "K": 3×3, "ego_from_cam": 4×4 }, ... ],
 //     "frames":  [ { "timestamp_us", "world_from_ego": 4×4, "images": [one per camera],
-//                    "depth": [one per camera, or null] }, ... ] }
+//                    "depth": [one per camera, or null],
+//                    "world_from_cam": [4×4 per camera] (optional: each camera's own pose where the
+//                    cameras fire at different times, as nuScenes'; absent = world_from_ego·ego_from_cam)
+//                  }, ... ] }
 // Extra keys are allowed; missing required keys, wrong types, non-finite or non-rigid poses and
 // camera-count mismatches are trig::Errors naming the file and the field. Reading a view checks that
 // its file exists, decodes, and has the declared size.
@@ -59,9 +62,10 @@ class PreparedSceneWriter {
   // `info` gives dataset, scene and cameras (its frames are ignored).
   PreparedSceneWriter(std::filesystem::path dir, SceneInfo info, PreparedWriterOptions options = {});
   // images: one [3,H,W] float [0,1] (or uint8) per camera at the camera's size; depth: one [H,W]
-  // metres per camera, or empty for none.
+  // metres per camera, or empty for none; world_from_cam: one pose per camera (its own exposure), or
+  // empty when every camera is at world_from_ego.
   void add_frame(int64_t timestamp_us, const Eigen::Matrix4d& world_from_ego, const std::vector<at::Tensor>& images,
-                 const std::vector<at::Tensor>& depth = {});
+                 const std::vector<at::Tensor>& depth = {}, const std::vector<Eigen::Matrix4d>& world_from_cam = {});
   void finish();
   const std::filesystem::path& dir() const { return dir_; }
 

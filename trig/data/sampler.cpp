@@ -97,7 +97,7 @@ Clip load_clip(const Scene& scene, const ClipRef& ref, const ResizeOptions& resi
   clip.dataset = info.dataset;
   clip.scene = info.scene;
   clip.frame_indices = ref.frames;
-  std::vector<at::Tensor> images, depth, intrinsics, ego, world;
+  std::vector<at::Tensor> images, depth, intrinsics, ego, world, views;
   for (int64_t c : ref.cameras) {
     clip.camera_names.push_back(info.cameras[c].name);
     ego.push_back(geometry::to_tensor(info.cameras[c].ego_from_cam));
@@ -107,6 +107,7 @@ Clip load_clip(const Scene& scene, const ClipRef& ref, const ResizeOptions& resi
     clip.timestamps_us.push_back(frame.timestamp_us);
     world.push_back(geometry::to_tensor(frame.world_from_ego));
     for (int64_t c : ref.cameras) {
+      views.push_back(geometry::to_tensor(world_from_cam(info, t, c)));
       try {
         auto view = scene.model_view(t, c, resize);
         images.push_back(view.image);
@@ -128,6 +129,7 @@ Clip load_clip(const Scene& scene, const ClipRef& ref, const ResizeOptions& resi
   clip.intrinsics = at::stack(intrinsics).view({t_count, c_count, 3, 3});
   clip.ego_from_cam = at::stack(ego);
   clip.world_from_ego = at::stack(world);
+  clip.world_from_cam = at::stack(views).view({t_count, c_count, 4, 4});
   return clip;
 }
 

@@ -29,10 +29,21 @@ View GridScene::model_view(size_t frame, size_t camera, const ResizeOptions& opt
   return finish_model_input(std::move(img), std::move(d), cam.K, cam.width, cam.height, options);
 }
 
+Eigen::Matrix4d world_from_cam(const SceneInfo& info, size_t frame, size_t camera) {
+  const auto& f = info.frames.at(frame);
+  if (!f.world_from_cam.empty()) return f.world_from_cam.at(camera);
+  return f.world_from_ego * info.cameras.at(camera).ego_from_cam;
+}
+
+at::Tensor world_from_cam(const Clip& clip) {
+  if (clip.world_from_cam.defined()) return clip.world_from_cam.to(at::kDouble);
+  return at::matmul(clip.world_from_ego.to(at::kDouble).unsqueeze(1), clip.ego_from_cam.to(at::kDouble).unsqueeze(0));
+}
+
 at::Tensor cam_from_ref(const Clip& clip) {
-  const auto world_from_cam = at::matmul(clip.world_from_ego.unsqueeze(1), clip.ego_from_cam.unsqueeze(0));  // [T,C,4,4]
-  const auto world_from_ref = world_from_cam[0][0];
-  return at::matmul(geometry::invert_rigid(world_from_cam), world_from_ref);
+  const auto world_from_view = world_from_cam(clip);  // [T,C,4,4]
+  const auto world_from_ref = world_from_view[0][0];
+  return at::matmul(geometry::invert_rigid(world_from_view), world_from_ref);
 }
 
 Batch collate(const std::vector<Clip>& clips) {

@@ -3,13 +3,16 @@
 //
 // A scene has cameras (name, native image size, pinhole K in pixels of that size, ego_from_cam) and
 // frames (timestamp, world_from_ego, and per camera an image and optionally a depth source), loaded
-// lazily. Camera frames are OpenCV (x right, y down, z forward); poses are `a_from_b` 4×4 (DESIGN
+// lazily. A view's pose comes from one function, world_from_cam(info, frame, camera): the camera's own
+// pose where the reader has one (nuScenes: each camera's ego pose at its own exposure, tens of ms
+// apart), else world_from_ego · ego_from_cam. world_from_ego is then the reference camera's (camera 0). Camera frames are OpenCV (x right, y down, z forward); poses are `a_from_b` 4×4 (DESIGN
 // §4.2), stored in double precision because world coordinates can be kilometres from the origin.
 //
 // A clip is T frames × C cameras of one scene, resized to the model input:
 //   images [T,C,3,H,W] float32 in [0,1], intrinsics [T,C,3,3] float64 (of the H×W input),
 //   ego_from_cam [C,4,4] float64, world_from_ego [T,4,4] float64, depth [T,C,H,W] float32 metres
-//   (camera z, 0 = no ground truth).
+//   (camera z, 0 = no ground truth), world_from_cam [T,C,4,4] float64 (each view's own pose; undefined
+//   = world_from_ego · ego_from_cam, for clips built by hand).
 
 #include <ATen/ATen.h>
 #include <Eigen/Core>
@@ -37,6 +40,9 @@ struct FrameInfo {
   Eigen::Matrix4d world_from_ego = Eigen::Matrix4d::Identity();
   std::vector<std::string> images;  // one per camera (relative to the scene root for prepared scenes)
   std::vector<std::string> depth;   // one per camera, "" = no depth; empty = none for the frame
+  // One per camera where the cameras fire at different times (each view's own pose); empty = every
+  // camera at world_from_ego. Read it through world_from_cam() below.
+  std::vector<Eigen::Matrix4d> world_from_cam;
 };
 
 struct SceneInfo {
@@ -45,6 +51,11 @@ struct SceneInfo {
   std::vector<CameraInfo> cameras;
   std::vector<FrameInfo> frames;
 };
+
+// The pose of view (frame, camera): frames[frame].world_from_cam[camera] where given, else
+// frames[frame].world_from_ego · cameras[camera].ego_from_cam. Every pose of a view (prior, targets,
+// stream placement, drive ground truth) is read here.
+Eigen::Matrix4d world_from_cam(const SceneInfo& info, size_t frame, size_t camera);
 
 // A scene whose images and depth are read on demand (thread-safe: const methods may be called from
 // several loader threads at once).
@@ -82,6 +93,7 @@ class GridScene : public Scene {
 
 struct Clip {
   at::Tensor images, intrinsics, ego_from_cam, world_from_ego, depth;
+  at::Tensor world_from_cam;  // [T,C,4,4] or undefined: read it through world_from_cam(clip)
   std::string dataset, scene;
   std::vector<int64_t> frame_indices;  // into the scene's frames
   std::vector<int64_t> timestamps_us;
@@ -90,8 +102,11 @@ struct Clip {
   int64_t cameras() const { return images.size(1); }
 };
 
+// [T,C,4,4] float64: clip.world_from_cam where defined, else world_from_ego[t] · ego_from_cam[c].
+at::Tensor world_from_cam(const Clip& clip);
+
 // cam_from_ref [T,C,4,4] float64 with the reference = camera 0 at frame 0 (DESIGN §4.2):
-// cam_from_ref[t][c] = (world_from_ego[t]·ego_from_cam[c])⁻¹ · world_from_ego[0]·ego_from_cam[0].
+// cam_from_ref[t][c] = world_from_cam[t][c]⁻¹ · world_from_cam[0][0].
 at::Tensor cam_from_ref(const Clip& clip);
 
 // Stacks clips of equal T, C, H, W into one batch (a leading B dimension on every tensor).

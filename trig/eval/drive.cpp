@@ -107,7 +107,10 @@ AteResult absolute_trajectory_error(const at::Tensor& pred_centres, const at::Te
   const auto p = pred_centres.to(at::kDouble), g = gt_centres.to(at::kDouble);
   AteResult r;
   r.poses = p.size(0);
-  if (r.poses == 0) return {kNaN, kNaN, kNaN, kNaN, 0};
+  if (r.poses == 0) {
+    r.unaligned = r.se3 = r.sim3 = r.sim3_scale = kNaN;
+    return r;
+  }
   r.unaligned = rmse(p, g);
   r.se3 = r.sim3 = r.sim3_scale = kNaN;
   try {
@@ -115,6 +118,7 @@ AteResult absolute_trajectory_error(const at::Tensor& pred_centres, const at::Te
     const auto s = geometry::umeyama_alignment(p, g, {}, true);
     r.sim3 = rmse(s.apply(p), g);
     r.sim3_scale = s.scale;
+    r.sim3_rigid = geometry::to_matrix4d(geometry::make_transform(s.rotation, s.translation));
   } catch (const c10::Error&) {
     // fewer than 3 poses or all at one point: the aligned forms stay NaN
   }
@@ -155,12 +159,22 @@ RpeResult relative_pose_error(const std::vector<Eigen::Matrix4d>& pred, const st
   return out;
 }
 
-DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir, const DriveEvalOptions& options) {
-  options.check();
-  const auto& info = scene.info();
-  DriveResult r;
-  r.scene = info.scene;
-  // stream_stats.json: the mode, the units and the drive frame.
+namespace {
+
+// What stream_stats.json says of a streamed drive: the prior mode, the units, the drive frame, the
+// streamed cameras (scene indices, camera 0 first) and the model input size.
+struct StreamRun {
+  std::string mode;
+  bool metric = false;
+  Eigen::Matrix4d drive_from_world = Eigen::Matrix4d::Identity();
+  std::map<std::string, double> stats;  // timestamps_per_s, peak_rss_mb, seconds, seam means
+  std::vector<int64_t> cameras;
+  std::map<std::string, int64_t> camera_index;  // scene camera name -> index
+  int64_t height = 0, width = 0;
+};
+
+StreamRun read_stream_run(const data::SceneInfo& info, const fs::path& stream_dir) {
+  StreamRun run;
   const auto stats_file = (stream_dir / "stream_stats.json").string();
   const auto stats = io::parse_json(io::read_file(stats_file), stats_file);
   TRIG_CHECK(stats.is_object() && stats.value("format", "") == "trig-stream", stats_file, "format",
@@ -169,29 +183,37 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
     TRIG_CHECK(stats.contains(key), stats_file, key, "missing");
   TRIG_CHECK(stats["mode"].is_string() && stats["metric"].is_boolean() && stats["cameras"].is_array(), stats_file, "mode",
              "wrong types for mode / metric / cameras");
-  r.mode = stats["mode"].get<std::string>();
-  r.metric = stats["metric"].get<bool>();
-  const Eigen::Matrix4d world_from_drive = io::json_matrix(stats["world_from_drive"], 4, 4, stats_file, "world_from_drive");
-  const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(world_from_drive);
+  run.mode = stats["mode"].get<std::string>();
+  run.metric = stats["metric"].get<bool>();
+  run.drive_from_world =
+      geometry::invert_rigid(io::json_matrix(stats["world_from_drive"], 4, 4, stats_file, "world_from_drive"));
   for (const char* key : {"timestamps_per_s", "peak_rss_mb", "seconds"})
-    if (stats.contains(key) && stats[key].is_number()) r.stream[key] = stats[key].get<double>();
+    if (stats.contains(key) && stats[key].is_number()) run.stats[key] = stats[key].get<double>();
   if (stats.contains("seam_mean") && stats["seam_mean"].is_object())
     for (const auto& [k, v] : stats["seam_mean"].items())
-      if (v.is_number()) r.stream["seam_" + k] = v.get<double>();
-  std::map<std::string, int64_t> camera_index;
-  for (size_t c = 0; c < info.cameras.size(); ++c) camera_index[info.cameras[c].name] = static_cast<int64_t>(c);
-  std::vector<int64_t> cams;
+      if (v.is_number()) run.stats["seam_" + k] = v.get<double>();
+  for (size_t c = 0; c < info.cameras.size(); ++c) run.camera_index[info.cameras[c].name] = static_cast<int64_t>(c);
   for (const auto& c : stats["cameras"]) {
-    TRIG_CHECK(c.is_string() && camera_index.count(c.get<std::string>()), stats_file, "cameras", "camera ", c.dump(),
+    TRIG_CHECK(c.is_string() && run.camera_index.count(c.get<std::string>()), stats_file, "cameras", "camera ", c.dump(),
                " is not in scene ", info.scene);
-    cams.push_back(camera_index.at(c.get<std::string>()));
+    run.cameras.push_back(run.camera_index.at(c.get<std::string>()));
   }
-  TRIG_CHECK(!cams.empty(), stats_file, "cameras", "empty");
+  TRIG_CHECK(!run.cameras.empty(), stats_file, "cameras", "empty");
+  TRIG_CHECK(stats.contains("input_size") && stats["input_size"].is_array() && stats["input_size"].size() == 2, stats_file,
+             "input_size", "missing or not [height, width]");
+  run.height = io::json_integer(stats["input_size"][0], stats_file, "input_size");
+  run.width = io::json_integer(stats["input_size"][1], stats_file, "input_size");
+  TRIG_CHECK(run.height > 0 && run.width > 0 && run.height <= 16384 && run.width <= 16384, stats_file, "input_size",
+             "out of range: ", run.height, "x", run.width);
+  return run;
+}
 
-  // poses.jsonl: world_from_cam per (frame, camera) in the drive frame.
+// poses.jsonl: frame -> camera -> world_from_cam (drive frame, output units), every frame complete.
+std::map<int64_t, std::map<int64_t, Eigen::Matrix4d>> read_stream_poses(const data::SceneInfo& info, const fs::path& stream_dir,
+                                                                          const StreamRun& run) {
   const auto poses_file = (stream_dir / "poses.jsonl").string();
   std::istringstream lines(io::read_file(poses_file));
-  std::map<int64_t, std::map<int64_t, Eigen::Matrix4d>> pred;  // frame -> camera -> world_from_cam
+  std::map<int64_t, std::map<int64_t, Eigen::Matrix4d>> pred;
   size_t lineno = 0;
   for (std::string line; std::getline(lines, line);) {
     ++lineno;
@@ -208,87 +230,99 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
     const int64_t f = io::json_integer(j["frame"], poses_file, where + ": frame");
     TRIG_CHECK(f >= 0 && f < static_cast<int64_t>(info.frames.size()), poses_file, where, "frame ", f, " is not in scene ",
                info.scene);
-    TRIG_CHECK(j["camera"].is_string() && camera_index.count(j["camera"].get<std::string>()), poses_file, where,
+    TRIG_CHECK(j["camera"].is_string() && run.camera_index.count(j["camera"].get<std::string>()), poses_file, where,
                "unknown camera");
-    pred[f][camera_index.at(j["camera"].get<std::string>())] = io::json_matrix(j["world_from_cam"], 4, 4, poses_file, where);
+    pred[f][run.camera_index.at(j["camera"].get<std::string>())] = io::json_matrix(j["world_from_cam"], 4, 4, poses_file, where);
   }
   TRIG_CHECK(!pred.empty(), poses_file, "poses", "no pose (an empty stream)");
+  for (const auto& [f, by_cam] : pred)
+    TRIG_CHECK(by_cam.size() == run.cameras.size(), poses_file, "frame " + std::to_string(f), "has ", by_cam.size(), " of ",
+               run.cameras.size(), " cameras");
+  return pred;
+}
 
-  // Trajectory: every view for the ATE, camera 0 for the RPE.
-  std::vector<Eigen::Matrix4d> p_all, g_all, p_cam0, g_cam0;
-  std::vector<int64_t> frames;
+// The similarity that takes the output into GT units and the drive frame: the identity for a metric
+// stream, the ATE's Sim(3) fit otherwise.
+struct OutputAlignment {
+  Eigen::Matrix4d rigid = Eigen::Matrix4d::Identity();
+  double scale = 1.0;
+  bool identity() const { return scale == 1.0 && rigid.isIdentity(); }
+  Eigen::Matrix4d apply(const Eigen::Matrix4d& w) const {
+    Eigen::Matrix4d m = w;
+    m.topRightCorner<3, 1>() *= scale;
+    return rigid * m;
+  }
+};
+
+// ATE over every view, RPE over camera 0 (after the alignment), the tracks for the picture. Returns
+// the alignment.
+OutputAlignment score_trajectory(const data::SceneInfo& info, const StreamRun& run,
+                                 const std::map<int64_t, std::map<int64_t, Eigen::Matrix4d>>& pred,
+                                 const DriveEvalOptions& options, DriveResult& r, std::vector<Eigen::Matrix4d>& g_cam0) {
+  std::vector<Eigen::Matrix4d> p_all, g_all, p_cam0;
   for (const auto& [f, by_cam] : pred) {
-    TRIG_CHECK(by_cam.size() == cams.size(), poses_file, "frame " + std::to_string(f), "has ", by_cam.size(), " of ",
-               cams.size(), " cameras");
-    frames.push_back(f);
     for (const auto& [c, w] : by_cam) {
-      const Eigen::Matrix4d gt = drive_from_world * info.frames[f].world_from_ego * info.cameras[c].ego_from_cam;
+      const Eigen::Matrix4d gt = run.drive_from_world * data::world_from_cam(info, f, c);
       p_all.push_back(w);
       g_all.push_back(gt);
-      if (c == cams[0]) {
+      if (c == run.cameras[0]) {
         p_cam0.push_back(w);
         g_cam0.push_back(gt);
       }
     }
   }
-  r.frames = static_cast<int64_t>(frames.size());
+  r.frames = static_cast<int64_t>(pred.size());
   r.views = static_cast<int64_t>(p_all.size());
   r.ate = absolute_trajectory_error(centres(p_all), centres(g_all));
-  // A stream that is not metric is scored after its Sim(3): the poses' translations and all lengths scaled.
-  Eigen::Matrix4d align = Eigen::Matrix4d::Identity();
-  double scale = 1.0;
-  if (!r.metric && std::isfinite(r.ate.sim3_scale)) {
-    const auto s = geometry::umeyama_alignment(centres(p_all), centres(g_all), {}, true);
-    scale = s.scale;
-    align = geometry::to_matrix4d(geometry::make_transform(s.rotation, s.translation));
+  // A stream that is not metric is scored after its Sim(3) (the ATE's own fit): the poses'
+  // translations and all lengths scaled.
+  OutputAlignment align;
+  if (!run.metric && std::isfinite(r.ate.sim3_scale)) {
+    align.scale = r.ate.sim3_scale;
+    align.rigid = r.ate.sim3_rigid;
   }
-  auto aligned = [&](const Eigen::Matrix4d& w) {
-    Eigen::Matrix4d m = w;
-    m.topRightCorner<3, 1>() *= scale;
-    return Eigen::Matrix4d(align * m);
-  };
   std::vector<Eigen::Matrix4d> p_rpe;
-  for (const auto& w : p_cam0) p_rpe.push_back(aligned(w));
+  for (const auto& w : p_cam0) p_rpe.push_back(align.apply(w));
   r.rpe = relative_pose_error(p_rpe, g_cam0, options.rpe_lengths, options.rpe_step);
   r.pred_track = centres(p_rpe);
   r.gt_track = centres(g_cam0);
-  // The odometry that was fed in, on the same frames.
-  const auto odometry_file = stream_dir / ("odometry_" + info.cameras[cams[0]].name + ".tum");
-  if (fs::exists(odometry_file)) {
-    const auto odo = io::read_tum_trajectory(odometry_file);
-    TRIG_CHECK(odo.size() == g_cam0.size(), odometry_file.string(), "poses", "holds ", odo.size(), " poses for ",
-               g_cam0.size(), " streamed timestamps");
-    std::vector<Eigen::Matrix4d> p_odo;
-    for (const auto& tp : odo) p_odo.push_back(tp.world_from_cam);
-    r.has_odometry = true;
-    r.odometry_ate = absolute_trajectory_error(centres(p_odo), centres(g_cam0));
-    r.odometry_rpe = relative_pose_error(p_odo, g_cam0, options.rpe_lengths, options.rpe_step);
-  }
+  return align;
+}
 
-  // The fused cloud, in GT units and the drive frame.
-  const auto cloud_file = stream_dir / "drive.ply";
-  auto cloud = io::read_ply(cloud_file).points;
-  if (scale != 1.0 || !align.isIdentity())
-    cloud = geometry::transform_points(geometry::to_tensor(align), cloud.to(at::kDouble) * scale).to(at::kFloat);
+// The odometry that was fed in (odometry_<CAM0>.tum), scored on the same frames as the output.
+void score_odometry(const data::SceneInfo& info, const fs::path& stream_dir, const StreamRun& run,
+                    const std::vector<Eigen::Matrix4d>& g_cam0, const DriveEvalOptions& options, DriveResult& r) {
+  const auto odometry_file = stream_dir / ("odometry_" + info.cameras[run.cameras[0]].name + ".tum");
+  if (!fs::exists(odometry_file)) return;
+  const auto odo = io::read_tum_trajectory(odometry_file);
+  TRIG_CHECK(odo.size() == g_cam0.size(), odometry_file.string(), "poses", "holds ", odo.size(), " poses for ",
+             g_cam0.size(), " streamed timestamps");
+  std::vector<Eigen::Matrix4d> p_odo;
+  for (const auto& tp : odo) p_odo.push_back(tp.world_from_cam);
+  r.has_odometry = true;
+  r.odometry_ate = absolute_trajectory_error(centres(p_odo), centres(g_cam0));
+  r.odometry_rpe = relative_pose_error(p_odo, g_cam0, options.rpe_lengths, options.rpe_step);
+}
+
+// Per timestamp: the depth maps against the ground truth, and the GT points of its views
+// (voxel-down-sampled, kept while a block may need them); per block of timestamps: Acc/Comp of the
+// fused cloud near the block's camera-0 track.
+void score_depth_and_cloud(const data::Scene& scene, const fs::path& stream_dir, const StreamRun& run,
+                           const std::vector<int64_t>& frames, const at::Tensor& cam0_centres, const OutputAlignment& align,
+                           const DriveEvalOptions& options, DriveResult& r) {
+  const auto& info = scene.info();
+  auto cloud = io::read_ply(stream_dir / "drive.ply").points;
+  if (!align.identity())
+    cloud = geometry::transform_points(geometry::to_tensor(align.rigid), cloud.to(at::kDouble) * align.scale).to(at::kFloat);
   const PointGrid cloud_grid(cloud, std::max(options.crop_radius, 1.0));
-
-  // Per timestamp: depth maps and the GT points of its views (voxel-down-sampled, kept while a block
-  // may need them); per block: Acc/Comp of the cloud near the block's trajectory.
-  TRIG_CHECK(stats.contains("input_size") && stats["input_size"].is_array() && stats["input_size"].size() == 2, stats_file,
-             "input_size", "missing or not [height, width]");
-  const int64_t height = io::json_integer(stats["input_size"][0], stats_file, "input_size");
-  const int64_t width = io::json_integer(stats["input_size"][1], stats_file, "input_size");
-  TRIG_CHECK(height > 0 && width > 0 && height <= 16384 && width <= 16384, stats_file, "input_size", "out of range: ", height,
-             "x", width);
   data::ResizeOptions resize;
-  resize.height = height;
-  resize.width = width;
+  resize.height = run.height;
+  resize.width = run.width;
   const bool have_maps = fs::is_directory(stream_dir / "depth");
   double abs_rel = 0, delta = 0, acc = 0, comp = 0;
   int64_t depth_frames = 0;
   std::map<int64_t, at::Tensor> gt_points;  // index into `frames` -> [M,3] drive frame, GT units
   const int64_t nf = static_cast<int64_t>(frames.size()), bsize = options.block_frames, ctx = options.context_frames;
-  const auto cam0_centres = centres(g_cam0);
   auto close_block = [&](int64_t k) {
     const int64_t b0 = k * bsize, b1 = std::min(nf, b0 + bsize);
     std::vector<at::Tensor> parts;
@@ -317,21 +351,21 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
     std::vector<at::Tensor> pd, gd, pts_frame;
     data::ClipRef ref;
     ref.frames = {f};
-    ref.cameras = cams;
+    ref.cameras = run.cameras;
     const auto gt = data::load_clip(scene, ref, resize);
-    for (size_t ci = 0; ci < cams.size(); ++ci) {
-      const int64_t c = cams[ci];
+    for (size_t ci = 0; ci < run.cameras.size(); ++ci) {
+      const int64_t c = run.cameras[ci];
       const auto gt_depth = gt.depth[0][ci].to(at::kDouble);
       const auto valid = (gt_depth >= options.min_depth) & (gt_depth <= options.max_depth);
       if (have_maps) {
-        const auto file = stream_dir / "depth" / info.cameras[c].name / infer::frame_file(f, ".png");
-        const auto depth_pred = io::read_depth_png(file).to(at::kDouble) * scale;
-        TRIG_CHECK(depth_pred.size(0) == height && depth_pred.size(1) == width, file.string(), "size", "is ",
-                   depth_pred.size(1), "x", depth_pred.size(0), ", the stream's input ", width, "x", height);
+        const auto file = stream_dir / "depth" / info.cameras[c].name / io::frame_file(f, ".png");
+        const auto depth_pred = io::read_depth_png(file).to(at::kDouble) * align.scale;
+        TRIG_CHECK(depth_pred.size(0) == run.height && depth_pred.size(1) == run.width, file.string(), "size", "is ",
+                   depth_pred.size(1), "x", depth_pred.size(0), ", the stream's input ", run.width, "x", run.height);
         pd.push_back(depth_pred.masked_select(valid & (depth_pred > 0)));
         gd.push_back(gt_depth.masked_select(valid & (depth_pred > 0)));
       }
-      const Eigen::Matrix4d drive_from_cam = drive_from_world * info.frames[f].world_from_ego * info.cameras[c].ego_from_cam;
+      const Eigen::Matrix4d drive_from_cam = run.drive_from_world * data::world_from_cam(info, f, c);
       const auto pts = geometry::points_in_ref_from_depth(gt_depth, gt.intrinsics[0][ci], geometry::to_tensor(drive_from_cam));
       pts_frame.push_back(pts.index({valid}).reshape({-1, 3}));
     }
@@ -362,6 +396,26 @@ DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir,
   const int64_t keep = 200000;
   r.cloud = (cloud.size(0) > keep ? cloud.index_select(0, at::linspace(0, cloud.size(0) - 1, keep).to(at::kLong)) : cloud)
                 .to(at::kDouble);
+}
+
+}  // namespace
+
+DriveResult evaluate_drive(const data::Scene& scene, const fs::path& stream_dir, const DriveEvalOptions& options) {
+  options.check();
+  const auto& info = scene.info();
+  DriveResult r;
+  r.scene = info.scene;
+  const StreamRun run = read_stream_run(info, stream_dir);
+  r.mode = run.mode;
+  r.metric = run.metric;
+  r.stream = run.stats;
+  const auto pred = read_stream_poses(info, stream_dir, run);
+  std::vector<int64_t> frames;
+  for (const auto& entry : pred) frames.push_back(entry.first);
+  std::vector<Eigen::Matrix4d> g_cam0;
+  const auto align = score_trajectory(info, run, pred, options, r, g_cam0);
+  score_odometry(info, stream_dir, run, g_cam0, options, r);
+  score_depth_and_cloud(scene, stream_dir, run, frames, centres(g_cam0), align, options, r);
   return r;
 }
 

@@ -63,6 +63,8 @@ struct DriveEvalOptions {
 struct AteResult {
   double unaligned = 0, se3 = 0, sim3 = 0;  // RMSE, metres (GT units)
   double sim3_scale = 1;                    // the scale of the Sim(3) fit
+  // The Sim(3) fit's rotation and translation as [R t; 0 1] (gt ≈ R·s·pred + t); identity when unfitted.
+  Eigen::Matrix4d sim3_rigid = Eigen::Matrix4d::Identity();
   int64_t poses = 0;
 };
 // pred, gt [N,3] camera centres (N >= 3 for the aligned forms; fewer gives NaN for them).

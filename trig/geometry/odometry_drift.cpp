@@ -65,4 +65,20 @@ std::vector<Eigen::Matrix4d> drift_odometry(const std::vector<Eigen::Matrix4d>& 
   return out;
 }
 
+at::Tensor drift_cam_from_ref(const at::Tensor& cam_from_ref, const at::Tensor& ego_from_cam0, const OdometryDrift& drift) {
+  TRIG_CHECK(cam_from_ref.dim() == 4 && cam_from_ref.size(-1) == 4 && cam_from_ref.size(-2) == 4, "", "cam_from_ref",
+             "expected [T,C,4,4], got ", cam_from_ref.sizes());
+  if (drift.exact()) return cam_from_ref;
+  const int64_t T = cam_from_ref.size(0);
+  const auto ref_from_cam = invert_rigid(cam_from_ref.to(at::kDouble));  // [T,C,4,4]
+  const Eigen::Matrix4d cam0_from_ego = invert_rigid(to_matrix4d(ego_from_cam0.to(at::kDouble)));
+  std::vector<Eigen::Matrix4d> ego;
+  for (int64_t t = 0; t < T; ++t) ego.push_back(to_matrix4d(ref_from_cam[t][0]) * cam0_from_ego);
+  const auto drifted = drift_odometry(ego, drift);
+  std::vector<at::Tensor> moved;
+  for (int64_t t = 0; t < T; ++t) moved.push_back(to_tensor(Eigen::Matrix4d(drifted[t] * invert_rigid(ego[t]))));
+  const auto correction = at::stack(moved).unsqueeze(1);  // [T,1,4,4]
+  return invert_rigid(at::matmul(correction, ref_from_cam)).to(cam_from_ref.scalar_type());
+}
+
 }  // namespace trig::geometry

@@ -10,6 +10,7 @@
 // translation (h = 0) and h °/100 m in rotation, exactly (OdometryDrift tests: closed forms on a
 // line and on a circle).
 
+#include <ATen/ATen.h>
 #include <Eigen/Core>
 
 #include <cstdint>
@@ -36,5 +37,13 @@ Eigen::Matrix4d drift_step(const Eigen::Matrix4d& prev_from_cur, const OdometryD
 
 // world_from_ego poses in time order (FLU ego frames) -> the odometry that drifted from them.
 std::vector<Eigen::Matrix4d> drift_odometry(const std::vector<Eigen::Matrix4d>& world_from_ego, const OdometryDrift& drift);
+
+// The drift as an augmentation of a clip's trajectory prior (train.prior_drift, docs/learning.md):
+// cam_from_ref [T,C,4,4] float64 (reference = camera 0 at t = 0; views of timestamp t at its ego pose)
+// and ego_from_cam0 [4,4] -> the same views as a drifting odometry would have placed them. The ego
+// poses ref_from_ego[t] = ref_from_cam[t][0] · cam0_from_ego drift as drift_odometry has it, and every
+// view of timestamp t moves with its ego: ref_from_cam'[t][c] = ref_from_ego'[t] · ego_from_ref[t] ·
+// ref_from_cam[t][c]. Timestamp 0, so the rig and its scale, is unchanged.
+at::Tensor drift_cam_from_ref(const at::Tensor& cam_from_ref, const at::Tensor& ego_from_cam0, const OdometryDrift& drift);
 
 }  // namespace trig::geometry

@@ -8,6 +8,7 @@
 
 #include "trig/core/error.h"
 #include "trig/core/runtime.h"
+#include "trig/core/stats.h"
 #include "trig/geometry/transform.h"
 #include "trig/io/colormap.h"
 #include "trig/io/file.h"
@@ -49,35 +50,17 @@ nlohmann::json seam_json(const SeamStats& s) {
 
 }  // namespace
 
-double quantile_of(const at::Tensor& values, double q) {
-  const auto v = values.reshape({-1});
-  const int64_t n = v.numel();
-  TRIG_CHECK(n > 0 && q >= 0 && q <= 1, "", "quantile", "needs values and q in [0, 1], got ", n, " values, q = ", q);
-  if (n <= (int64_t{1} << 24)) return at::quantile(v, q).item<double>();
-  const double pos = q * static_cast<double>(n - 1);
-  const auto lo = static_cast<int64_t>(std::floor(pos));
-  const int64_t hi = std::min(lo + 1, n - 1);
-  const double a = std::get<0>(at::kthvalue(v, lo + 1)).item<double>();
-  const double b = std::get<0>(at::kthvalue(v, hi + 1)).item<double>();
-  return a + (pos - static_cast<double>(lo)) * (b - a);
-}
-
-std::string frame_file(int64_t frame, const std::string& suffix) {
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "%06lld", static_cast<long long>(frame));
-  return buf + suffix;
-}
 
 void write_view_maps(const fs::path& scene_out, const std::string& camera, int64_t frame, const at::Tensor& depth,
                      const at::Tensor& depth_conf) {
   const auto dir = scene_out / "depth" / camera;
   fs::create_directories(dir);
-  io::write_depth_png(dir / frame_file(frame, ".png"), depth);
-  io::write_image(dir / frame_file(frame, "_color.png"), io::colorize_depth(depth));
+  io::write_depth_png(dir / io::frame_file(frame, ".png"), depth);
+  io::write_image(dir / io::frame_file(frame, "_color.png"), io::colorize_depth(depth));
   if (!depth_conf.defined()) return;
   const auto conf_dir = scene_out / "confidence" / camera;
   fs::create_directories(conf_dir);
-  io::write_image(conf_dir / frame_file(frame, ".png"), (depth_conf - 1) / (depth_conf - 1).max().clamp_min(1e-6));
+  io::write_image(conf_dir / io::frame_file(frame, ".png"), (depth_conf - 1) / (depth_conf - 1).max().clamp_min(1e-6));
 }
 
 DriveWriter::DriveWriter(fs::path scene_out, DriveWriterOptions options) : out_(std::move(scene_out)), options_(options) {
@@ -141,7 +124,7 @@ void DriveWriter::frame(const EmittedFrame& f) {
   if (f.points_conf.defined() && options_.conf_quantile > 0) {
     const auto conf = f.points_conf.reshape({-1}).to(at::kFloat);
     const auto finite_conf = conf.masked_select(keep);
-    if (finite_conf.numel() > 0) keep = keep & (conf >= static_cast<float>(quantile_of(finite_conf, options_.conf_quantile)));
+    if (finite_conf.numel() > 0) keep = keep & (conf >= static_cast<float>(trig::quantile_of(finite_conf, options_.conf_quantile)));
   }
   pts = pts.index({keep});
   colors = colors.index({keep});
@@ -274,7 +257,7 @@ void DriveWriter::write_stats(bool complete, const StreamSummary* summary) {
     j["predict_seconds"] = summary->predict_seconds;
     if (summary->cache_bytes > 0) j["cache_mb"] = summary->cache_bytes / 1048576.0;
     // A timestamp's latency: chunked, its segment's wall time; causal, its own.
-    auto times = summary->segment_seconds;
+    auto times = summary->latency_seconds;
     std::sort(times.begin(), times.end());
     auto pct = [&](double q) { return times.empty() ? 0.0 : times[std::min(times.size() - 1, static_cast<size_t>(q * (times.size() - 1) + 0.5))]; };
     j["latency_s"] = {{"p50", pct(0.5)}, {"p95", pct(0.95)}, {"max", times.empty() ? 0.0 : times.back()}};

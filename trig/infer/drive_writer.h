@@ -33,12 +33,6 @@ namespace trig::infer {
 // One view's depth (16-bit and colourised) and confidence PNGs, named as trig_infer --scene has them.
 void write_view_maps(const std::filesystem::path& scene_out, const std::string& camera, int64_t frame,
                      const at::Tensor& depth, const at::Tensor& depth_conf);
-// The q-quantile of `values` (any shape, finite), linear interpolation as at::quantile, for any
-// size: at::quantile refuses more than 2^24 elements (a 200-timestamp clip of 6 views at 168×98 has
-// 19.8 M points), so larger inputs take the two order statistics from at::kthvalue.
-double quantile_of(const at::Tensor& values, double q);
-// "000123" + suffix.
-std::string frame_file(int64_t frame, const std::string& suffix);
 
 struct DriveWriterOptions {
   bool maps = true;            // per-view depth and confidence PNGs

@@ -24,9 +24,11 @@ const char* prior_mode_name(PriorMode mode) {
   }
 }
 
+bool model_takes_prior(const model::TrigModel& net) { return net->options().prior.type != "none"; }
+
 std::optional<model::PriorInputs> prior_inputs(const model::TrigModel& net, const data::Clip& clip, PriorMode mode,
                                                c10::Device device) {
-  if (mode == PriorMode::kNone || net->options().prior.type == "none") return std::nullopt;
+  if (mode == PriorMode::kNone || !model_takes_prior(net)) return std::nullopt;
   const int64_t T = clip.frames(), C = clip.cameras();
   at::Tensor cam_from_ref;
   if (mode == PriorMode::kFull) {

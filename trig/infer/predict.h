@@ -31,6 +31,9 @@ enum class PriorMode { kFull, kRig, kNone };
 PriorMode parse_prior_mode(const std::string& name, const std::string& option = "--prior");  // full | rig | none
 const char* prior_mode_name(PriorMode mode);
 
+// Whether the model has a prior encoder at all (model.prior.type other than none).
+bool model_takes_prior(const model::TrigModel& net);
+
 // The model's prior inputs for a clip (views time-major, batch 1) in the given mode, or none when the
 // mode is kNone or the model has no prior encoder. kRig gives every timestamp the rig's own relative
 // poses (the ego trajectory is never read); the model ignores all but timestamp 0's.

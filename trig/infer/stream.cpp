@@ -34,7 +34,7 @@ class FrameCache {
   // The clip of frames [begin, end); frames before `begin` are forgotten.
   data::Clip segment(int64_t begin, int64_t end) {
     for (auto it = cache_.begin(); it != cache_.end();) it = it->first < begin ? cache_.erase(it) : std::next(it);
-    std::vector<at::Tensor> images, intrinsics, world, depth;
+    std::vector<at::Tensor> images, intrinsics, world, views, depth;
     data::Clip out;
     for (int64_t f = begin; f < end; ++f) {
       auto it = cache_.find(f);
@@ -48,6 +48,7 @@ class FrameCache {
       images.push_back(c.images);
       intrinsics.push_back(c.intrinsics);
       world.push_back(c.world_from_ego);
+      views.push_back(data::world_from_cam(c));
       depth.push_back(c.depth);
       out.frame_indices.push_back(f);
       out.timestamps_us.push_back(c.timestamps_us[0]);
@@ -61,6 +62,7 @@ class FrameCache {
     out.images = at::cat(images);
     out.intrinsics = at::cat(intrinsics);
     out.world_from_ego = at::cat(world);
+    out.world_from_cam = at::cat(views);
     out.depth = at::cat(depth);
     return out;
   }
@@ -72,9 +74,10 @@ class FrameCache {
   std::map<int64_t, data::Clip> cache_;
 };
 
-// drive_from_seg as a similarity [4,4] float64 [sR t; 0 1] applied to segment outputs.
+// Where a segment's outputs go: the similarity drive_from_segment [4,4] float64 [sR t; 0 1] (rigid,
+// s = 1, in the metric modes), with its s.
 struct Placement {
-  at::Tensor matrix = at::eye(4, at::kDouble);
+  at::Tensor drive_from_segment = at::eye(4, at::kDouble);
   double scale = 1.0;
 };
 
@@ -88,8 +91,8 @@ EmittedFrame place(const data::Clip& clip, const ClipPrediction& pred, int64_t t
   e.images = clip.images[t];
   e.intrinsics = clip.intrinsics[t];
   e.scale = p.scale;
-  const auto rot = p.matrix.narrow(0, 0, 3).narrow(1, 0, 3) / p.scale;  // R of the similarity
-  const auto trans = p.matrix.narrow(0, 0, 3).select(1, 3);
+  const auto rot = p.drive_from_segment.narrow(0, 0, 3).narrow(1, 0, 3) / p.scale;  // R of the similarity
+  const auto trans = p.drive_from_segment.narrow(0, 0, 3).select(1, 3);
   e.cam_from_ref = pred.cam_from_ref[t].to(at::kDouble);
   e.points_in_ref = pred.points[t];
   const auto ref_from_cam = geometry::invert_rigid(e.cam_from_ref);  // [C,4,4]
@@ -134,17 +137,14 @@ SeamStats seam_stats(const std::map<int64_t, EmittedFrame>& previous, const std:
   return s;
 }
 
-const char* mode_name(PriorMode prior) {
-  return prior == PriorMode::kFull ? "prior" : prior == PriorMode::kRig ? "rig" : "aligned";
-}
 
 // A segment whose seam could not be fitted: its reference (camera 0 at `anchor`'s timestamp) is put
 // where the previous segment placed that view, in the previous segment's scale.
 Placement chained_placement(const EmittedFrame& anchor) {
   Placement p;
   p.scale = anchor.scale;
-  p.matrix = anchor.world_from_cam[0].clone();
-  p.matrix.narrow(0, 0, 3).narrow(1, 0, 3).mul_(anchor.scale);
+  p.drive_from_segment = anchor.world_from_cam[0].clone();
+  p.drive_from_segment.narrow(0, 0, 3).narrow(1, 0, 3).mul_(anchor.scale);
   return p;
 }
 
@@ -178,7 +178,7 @@ void fit_overlap(const std::vector<at::Tensor>& points, const std::vector<at::Te
                  alignment.failure, segment, segment - 1);
     return;
   }
-  p.matrix = fit.transform.matrix();
+  p.drive_from_segment = fit.transform.matrix();
   p.scale = fit.transform.scale;
   alignment.align_inliers = fit.inliers;
   alignment.align_rms = fit.rms;
@@ -199,12 +199,12 @@ void check_some_seam_fitted(const StreamSummary& summary, const std::string& sce
   int64_t failed = 0;
   for (const auto& s : summary.seams) failed += s.failure.empty() ? 0 : 1;
   TRIG_CHECK(summary.seams.empty() || failed < static_cast<int64_t>(summary.seams.size()), scene,
-             summary.info.mode == "aligned" ? "--no-prior" : "--prior rig", "every seam (", failed,
+             summary.info.mode == "none" ? "--prior none" : "--prior rig", "every seam (", failed,
              ") failed to align, the first: ", summary.seams.front().failure);
 }
 
 Eigen::Matrix4d world_from_cam0(const data::Scene& scene, int64_t frame, int64_t camera) {
-  return scene.info().frames[frame].world_from_ego * scene.info().cameras[camera].ego_from_cam;
+  return data::world_from_cam(scene.info(), frame, camera);
 }
 
 // The odometry the stream is fed: the scene's ego poses, or (simulate_drift) those poses drifted by
@@ -229,7 +229,8 @@ class OdometrySource {
     }
     const auto it = cache_.find(frame);
     TRIG_CHECK(it != cache_.end(), info.scene, "odometry", "frame ", frame, " was asked after it was forgotten");
-    return it->second * info.cameras[camera0_].ego_from_cam;
+    // The drift moves the ego frame; the camera keeps its own pose relative to it (its exposure).
+    return Eigen::Matrix4d(it->second * geometry::invert_rigid(info.frames[frame].world_from_ego) * world_from_cam0(scene_, frame, camera0_));
   }
 
  private:
@@ -248,37 +249,50 @@ class MotionFusion {
  public:
   MotionFusion(const StreamOptions& options, int64_t first) : options_(options), first_(first) {}
 
-  // Adds segment `clip`'s timestamps (odometry edges from `odometry`, drive frame) and its predicted
-  // camera-0 motion, then re-optimises the window ending at the segment's last timestamp.
-  void add_segment(const data::Clip& clip, const ClipPrediction& pred, const std::function<Eigen::Matrix4d(int64_t)>& odometry) {
-    const auto& frames = clip.frame_indices;
-    for (size_t t = 0; t < frames.size(); ++t) {
-      const int64_t f = frames[t];
-      if (graph_.has_node(f)) continue;
-      const Eigen::Matrix4d odo = odometry(f);
-      if (f == first_) {
-        graph_.add_node(f, Eigen::Matrix4d::Identity(), true);
-      } else {
-        const Eigen::Matrix4d step = geometry::invert_rigid(last_odometry_) * odo;
-        graph_.add_node(f, graph_.pose(f - 1) * step);
-        const double metres = step.topRightCorner<3, 1>().norm();
-        const double st = std::max(options_.odometry_drift.scale_pct / 100.0 * metres, 1e-4);
-        const double sr = std::max(options_.odometry_drift.heading_deg_per_100m / 100.0 * M_PI / 180.0 * metres, 1e-6);
-        graph_.add_edge({f - 1, f, step, {sr, sr, sr, st, st, st}});
-      }
-      last_odometry_ = odo;
+  // Adds timestamp `frame` (once; later calls are ignored) with its odometry edge from the previous
+  // timestamp: `drive_from_cam0` is the odometry's pose of camera 0 (drive frame).
+  void add_timestamp(int64_t frame, const Eigen::Matrix4d& drive_from_cam0) {
+    if (graph_.has_node(frame)) return;
+    if (frame == first_) {
+      graph_.add_node(frame, Eigen::Matrix4d::Identity(), true);
+    } else {
+      const Eigen::Matrix4d step = geometry::invert_rigid(last_odometry_) * drive_from_cam0;
+      graph_.add_node(frame, graph_.pose(frame - 1) * step);
+      const double metres = step.topRightCorner<3, 1>().norm();
+      const double st = std::max(options_.odometry_drift.scale_pct / 100.0 * metres, 1e-4);
+      const double sr = std::max(options_.odometry_drift.heading_deg_per_100m / 100.0 * M_PI / 180.0 * metres, 1e-6);
+      graph_.add_edge({frame - 1, frame, step, {sr, sr, sr, st, st, st}});
     }
+    last_odometry_ = drive_from_cam0;
+  }
+
+  // A model edge: camera 0's motion between two timestamps as one segment predicted them (its
+  // cam_from_ref of camera 0 at each, [4,4]).
+  void add_model_edge(int64_t from, int64_t to, const at::Tensor& cam_from_ref_from, const at::Tensor& cam_from_ref_to) {
     const double sr = options_.model_sigma_deg * M_PI / 180.0, st = options_.model_sigma_m;
-    const auto cam_from_ref = pred.cam_from_ref.select(1, 0).to(at::kDouble);  // [T,4,4]
-    for (size_t t = 1; t < frames.size(); ++t) {
-      const Eigen::Matrix4d a = geometry::to_matrix4d(cam_from_ref[static_cast<int64_t>(t) - 1]);
-      const Eigen::Matrix4d b = geometry::to_matrix4d(cam_from_ref[static_cast<int64_t>(t)]);
-      graph_.add_edge({frames[t - 1], frames[t], a * geometry::invert_rigid(b), {sr, sr, sr, st, st, st}});
-    }
-    const int64_t window_begin = frames.back() + 1 - options_.fusion_window;
+    const Eigen::Matrix4d a = geometry::to_matrix4d(cam_from_ref_from.to(at::kDouble));
+    const Eigen::Matrix4d b = geometry::to_matrix4d(cam_from_ref_to.to(at::kDouble));
+    graph_.add_edge({from, to, a * geometry::invert_rigid(b), {sr, sr, sr, st, st, st}});
+  }
+
+  // Re-optimises the window of the last fusion_window timestamps up to `last`; older ones are held,
+  // and forgotten once no edge can reach them.
+  void solve_until(int64_t last) {
+    const int64_t window_begin = last + 1 - options_.fusion_window;
     graph_.fix_before(std::max(first_ + 1, window_begin));
     graph_.solve(50);
     graph_.forget_before(window_begin - 1);
+  }
+
+  // A chunked segment: its timestamps with their odometry edges, its predicted camera-0 motion
+  // between consecutive timestamps, then the window ending at its last timestamp.
+  void add_segment(const data::Clip& clip, const ClipPrediction& pred, const std::function<Eigen::Matrix4d(int64_t)>& odometry) {
+    const auto& frames = clip.frame_indices;
+    for (const int64_t f : frames) add_timestamp(f, odometry(f));
+    const auto cam0 = pred.cam_from_ref.select(1, 0);  // [T,4,4]
+    for (size_t t = 1; t < frames.size(); ++t)
+      add_model_edge(frames[t - 1], frames[t], cam0[static_cast<int64_t>(t) - 1], cam0[static_cast<int64_t>(t)]);
+    solve_until(frames.back());
   }
 
   // drive_from_ref of timestamp t of the segment: its camera 0 lands on the fused pose.
@@ -305,74 +319,13 @@ DriveInfo drive_info(const data::Scene& scene, const std::vector<int64_t>& camer
   di.overlap = options.overlap_or_default();
   di.height = options.resize.height;
   di.width = options.resize.width;
-  di.mode = mode_name(prior);
+  di.mode = prior_mode_name(prior);
   di.metric = metric;
   di.world_from_drive = world_from_cam0(scene, plan.front().begin, cameras[0]);
   return di;
 }
 
 }  // namespace
-
-void StreamOptions::check() const {
-  TRIG_CHECK(segment >= 2, "", "--segment", "a segment needs at least 2 timestamps, got ", segment);
-  const int64_t o = overlap_or_default();
-  TRIG_CHECK(o >= 1 && o < segment, "", "--overlap", "must be in [1, --segment - 1] = [1, ", segment - 1, "], got ", o);
-  TRIG_CHECK(start >= 0, "", "--start", "must be >= 0, got ", start);
-  TRIG_CHECK(max_frames >= 0, "", "--max-frames", "must be >= 0 (0 = to the end), got ", max_frames);
-  TRIG_CHECK(align_iterations >= 1, "", "align_iterations", "must be >= 1, got ", align_iterations);
-  TRIG_CHECK(odometry_drift.scale_pct >= 0 && odometry_drift.heading_deg_per_100m >= 0, "", "--odometry-drift",
-             "must be >= 0, got ", odometry_drift.scale_pct, ",", odometry_drift.heading_deg_per_100m);
-  TRIG_CHECK(!simulate_drift || fuses_odometry(), "", "--simulate-drift", "needs a drift: give --odometry-drift PCT,DEG");
-  if (fuses_odometry()) {
-    TRIG_CHECK(prior == PriorMode::kFull, "", "--odometry-drift",
-               "fuses the scene's ego poses with the model's motion: it needs --prior full (the default), not --prior ",
-               prior == PriorMode::kRig ? "rig" : "none");
-    TRIG_CHECK(model_sigma_m > 0 && model_sigma_deg > 0, "", "--model-motion-sigma", "must be > 0, got ", model_sigma_m, ",",
-               model_sigma_deg);
-    TRIG_CHECK(fusion_window >= segment, "", "--fusion-window", "must be >= --segment (", segment, "), got ", fusion_window);
-  }
-}
-
-namespace {
-
-// The end of the streamed part of a drive (the options checked).
-int64_t stream_stop(int64_t scene_frames, const StreamOptions& options) {
-  options.check();
-  TRIG_CHECK(options.start < scene_frames, "", "--start", "the drive has ", scene_frames, " timestamps; --start ",
-             options.start, " is past its end");
-  return options.max_frames > 0 ? std::min(scene_frames, options.start + options.max_frames) : scene_frames;
-}
-
-}  // namespace
-
-std::vector<Segment> plan_segments(int64_t scene_frames, const StreamOptions& options) {
-  const int64_t stop = stream_stop(scene_frames, options);
-  const int64_t n = stop - options.start, l = options.segment, stride = l - options.overlap_or_default();
-  TRIG_CHECK(n >= l, "", "--segment", "the drive has ", n, " timestamps from --start ", options.start,
-             " (--max-frames ", options.max_frames, "), fewer than one segment of ", l, "; give --segment <= ", n);
-  std::vector<Segment> out;
-  for (int64_t b = options.start;; b += stride) {
-    Segment s;
-    s.begin = std::min(b, stop - l);
-    s.end = s.begin + l;
-    s.emit_begin = out.empty() ? s.begin : out.back().end;
-    out.push_back(s);
-    if (s.end >= stop) break;
-  }
-  return out;
-}
-
-ModelPredictor::ModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16)
-    : net_(net), points_(std::move(points)), device_(device), bf16_(bf16) {
-  TRIG_CHECK(!bf16 || device.is_cuda(), "", "--bf16", "bf16 autocast needs --device cuda");
-}
-
-ClipPrediction ModelPredictor::predict(const data::Clip& segment, PriorMode prior) {
-  const compat::CudaAutocastGuard autocast(bf16_);
-  return predict_clip(net_, segment, prior, points_, device_);
-}
-
-bool ModelPredictor::has_prior() const { return net_->options().prior.type != "none"; }
 
 StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, const StreamOptions& options,
                          const std::vector<StreamSink*>& sinks, const std::function<void(int64_t, int64_t)>& progress) {
@@ -422,7 +375,7 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
       fusion.add_segment(clip, pred, odometry_drive_from_cam0);  // each timestamp placed by its fused pose below
     } else if (use_prior) {
       // The segment's reference is camera 0 at its first timestamp, known from the odometry and the rig.
-      if (seg.begin != plan.front().begin) p.matrix = geometry::to_tensor(odometry_drive_from_cam0(seg.begin));
+      if (seg.begin != plan.front().begin) p.drive_from_segment = geometry::to_tensor(odometry_drive_from_cam0(seg.begin));
     } else if (k > 0) {
       // Fit drive_from_seg on the overlap views: this segment's points against segment k−1's as placed
       // (a Sim(3) in normalised units; an SE(3) with the rig, whose outputs are metric).
@@ -442,7 +395,7 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
       const bool emit = f >= seg.emit_begin, keep = f >= next_begin, compare = previous.count(f) > 0;
       if (!emit && !keep && !compare) continue;
       Placement pf = p;
-      if (fused) pf.matrix = fusion.drive_from_ref(pred, f - seg.begin, f);
+      if (fused) pf.drive_from_segment = fusion.drive_from_ref(pred, f - seg.begin, f);
       auto e = place(clip, pred, f - seg.begin, pf, static_cast<int64_t>(k));
       if (use_prior || fused) {
         e.odometry_drive_from_cam0 = odometry_drive_from_cam0(f);
@@ -459,7 +412,7 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
       for (auto* s : sinks) s->frame(placed.at(f));
       ++summary.frames_emitted;
     }
-    summary.segment_seconds.push_back(seconds_since(ts));
+    summary.latency_seconds.push_back(seconds_since(ts));
     previous.clear();
     for (auto& [f, e] : placed)
       if (f >= next_begin) previous.emplace(f, std::move(e));
@@ -474,47 +427,6 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
 
 namespace {
 
-// One causal segment's step path through TrigModel::step: the stream state is allocated at the first
-// timestamp (its camera count and size), and the gauge (the predicted camera 0 of that timestamp)
-// fixes the frame every later timestamp is expressed in, as predict_clip's view 0 does for a clip.
-class ModelStepSession : public StepSession {
- public:
-  ModelStepSession(model::TrigModel& net, const std::string& points, c10::Device device, bool bf16, PriorMode prior)
-      : net_(net), points_(points), device_(device), bf16_(bf16), prior_(prior) {}
-
-  ClipPrediction step(const data::Clip& clip) override {
-    TRIG_CHECK(clip.frames() == 1, clip.scene, "stream", "a causal step takes one timestamp, got ", clip.frames());
-    const int64_t C = clip.cameras(), H = clip.images.size(3), W = clip.images.size(4);
-    const compat::CudaAutocastGuard autocast(bf16_);
-    at::NoGradGuard no_grad;
-    if (!state_) state_ = std::make_unique<model::StreamState>(net_->begin_stream(1, C, H, W));
-    std::optional<model::PriorInputs> prior;
-    if (prior_ == PriorMode::kFull && net_->options().prior.type != "none") {
-      // Relative to the segment's anchor: camera 0 at its first timestamp.
-      const auto world_from_cam = at::matmul(clip.world_from_ego[0], clip.ego_from_cam);  // [C,4,4]
-      if (!world_from_ref_.defined()) world_from_ref_ = world_from_cam[0].clone();
-      const auto cam_from_ref = at::matmul(geometry::invert_rigid(world_from_cam), world_from_ref_);
-      prior = model::PriorInputs{cam_from_ref.unsqueeze(0).to(device_, at::kFloat),
-                                 clip.intrinsics.reshape({1, C, 3, 3}).to(device_, at::kFloat), true};
-    } else if (prior_ == PriorMode::kRig) {
-      prior = prior_inputs(net_, clip, PriorMode::kRig, device_);
-    }
-    const auto out = net_->step(clip.images.reshape({1, C, 3, H, W}).to(device_), *state_, prior);
-    return prediction_from_outputs(out, 1, H, W, at::tensor(clip.frame_indices, at::kLong), points_, &gauge_);
-  }
-
-  int64_t cache_bytes() const override { return state_ ? state_->cache_bytes() : 0; }
-
- private:
-  model::TrigModel& net_;
-  std::string points_;
-  c10::Device device_;
-  bool bf16_;
-  PriorMode prior_;
-  std::unique_ptr<model::StreamState> state_;
-  at::Tensor world_from_ref_, gauge_;
-};
-
 // A live causal segment.
 struct LiveSegment {
   int64_t index = 0;
@@ -523,43 +435,12 @@ struct LiveSegment {
   Placement placement;
   bool placed = false;
   std::map<int64_t, EmittedFrame> overlap;                        // placed frames shared with a neighbour
-  std::vector<std::pair<data::Clip, ClipPrediction>> pending;     // aligned mode: before its placement
+  std::vector<std::pair<data::Clip, ClipPrediction>> pending;     // no prior: before its placement
+  at::Tensor last_cam0;   // fused: camera 0's cam_from_ref at last_frame, as this segment predicted it
+  int64_t last_frame = -1;
 };
 
 }  // namespace
-
-CausalModelPredictor::CausalModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16)
-    : net_(net), points_(std::move(points)), device_(device), bf16_(bf16) {
-  TRIG_CHECK(!bf16 || device.is_cuda(), "", "--bf16", "bf16 autocast needs --device cuda");
-  TRIG_CHECK(net->options().causal.enabled, "", "--stream-mode",
-             "causal needs a causal model (model.causal.enabled: true, e.g. scripts/train_causal.sh); this one is not: use "
-             "--stream-mode chunked");
-}
-
-std::unique_ptr<StepSession> CausalModelPredictor::begin(PriorMode prior) {
-  return std::make_unique<ModelStepSession>(net_, points_, device_, bf16_, has_prior() ? prior : PriorMode::kNone);
-}
-
-bool CausalModelPredictor::has_prior() const { return net_->options().prior.type != "none"; }
-int64_t CausalModelPredictor::window() const { return net_->options().causal.window; }
-
-std::vector<Segment> plan_causal_segments(int64_t scene_frames, const StreamOptions& options) {
-  const int64_t stop = stream_stop(scene_frames, options);
-  const int64_t l = options.segment, o = options.overlap_or_default();
-  // At most two segments are live (the newer one warms up while the older one emits): with O > L/2 a
-  // third would start before the oldest retires, and its warm-up frames would be gone.
-  TRIG_CHECK(2 * o <= l, "", "--overlap", "the causal stream needs --overlap <= --segment / 2 = ", l / 2, ", got ", o);
-  std::vector<Segment> out;
-  for (int64_t b = options.start;; b += l - o) {
-    Segment s;
-    s.begin = b;
-    s.end = std::min(b + l, stop);
-    s.emit_begin = out.empty() ? b : b + o;
-    out.push_back(s);
-    if (s.end >= stop) break;
-  }
-  return out;
-}
 
 StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predictor, const StreamOptions& options,
                                 const std::vector<StreamSink*>& sinks, const std::function<void(int64_t, int64_t)>& progress) {
@@ -569,17 +450,27 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
   data::ClipOptions copt;
   copt.cameras = options.cameras;
   const auto cameras = data::select_cameras(scene, copt);
-  const PriorMode prior = predictor.has_prior() ? options.prior : PriorMode::kNone;
-  TRIG_CHECK(!options.fuses_odometry(), info.scene, "--odometry-drift",
-             "the fusion with drifting odometry runs in --stream-mode chunked only (docs/streaming.md)");
+  const bool fused = options.fuses_odometry();
+  TRIG_CHECK(!fused || predictor.has_prior(), info.scene, "--odometry-drift",
+             "the fusion needs a model with a prior input (the rig makes its motion metric)");
+  // Fused mode: the model gets the rig alone; the odometry enters the pose graph, one timestamp at a time.
+  const PriorMode prior = !predictor.has_prior() ? PriorMode::kNone : fused ? PriorMode::kRig : options.prior;
 
   StreamSummary summary;
   auto& di = summary.info;
   di = drive_info(scene, cameras, plan, options, prior, predictor.metric(prior));
   di.stream_mode = "causal";
   di.window = predictor.window();
+  if (fused) {
+    di.mode = "fused";
+    di.odometry_drift = options.odometry_drift;
+    di.simulated_drift = options.simulate_drift;
+  }
   const int64_t first = plan.front().begin, stop = plan.back().end;
   const Eigen::Matrix4d drive_from_world = geometry::invert_rigid(di.world_from_drive);
+  OdometrySource odometry(scene, cameras[0], first, options);
+  auto odometry_drive_from_cam0 = [&](int64_t f) { return Eigen::Matrix4d(drive_from_world * odometry.world_from_cam0_at(f)); };
+  MotionFusion fusion(options, first);
   for (auto* s : sinks) s->begin(di);
 
   std::vector<std::unique_ptr<LiveSegment>> live;  // oldest first; at most two
@@ -591,10 +482,10 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
       seg->index = static_cast<int64_t>(next);
       seg->range = plan[next];
       seg->session = predictor.begin(prior);
-      if (next == 0) {
-        seg->placed = true;  // the drive frame is segment 0's reference
+      if (next == 0 || fused) {
+        seg->placed = true;  // the drive frame is segment 0's reference; fused: every timestamp by the graph
       } else if (prior == PriorMode::kFull) {
-        seg->placement.matrix = geometry::to_tensor(drive_from_world * world_from_cam0(scene, f, cameras[0]));
+        seg->placement.drive_from_segment = geometry::to_tensor(drive_from_world * world_from_cam0(scene, f, cameras[0]));
         seg->placed = true;
       }
       live.push_back(std::move(seg));
@@ -605,16 +496,32 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
     ref.cameras = cameras;
     const auto clip = data::load_clip(scene, ref, options.resize);
 
+    std::vector<ClipPrediction> preds;
+    for (auto& seg : live) {
+      const auto tp = Clock::now();
+      preds.push_back(seg->session->step(clip));
+      summary.predict_seconds += seconds_since(tp);
+      TRIG_CHECK(preds.back().depth.dim() == 4 && preds.back().depth.size(0) == 1, info.scene, "prediction", "frame ", f,
+                 ": expected [1,C,H,W] depth, got ", preds.back().depth.sizes());
+    }
+    if (fused) {
+      // The odometry edge to this timestamp, each live segment's predicted motion from the previous one,
+      // then the window ending here: every timestamp is placed as soon as it is read.
+      fusion.add_timestamp(f, odometry_drive_from_cam0(f));
+      for (size_t i = 0; i < live.size(); ++i) {
+        const auto cam0 = preds[i].cam_from_ref[0][0];
+        if (live[i]->last_cam0.defined() && live[i]->last_frame == f - 1) fusion.add_model_edge(f - 1, f, live[i]->last_cam0, cam0);
+        live[i]->last_cam0 = cam0.clone();
+        live[i]->last_frame = f;
+      }
+      fusion.solve_until(f);
+    }
     for (size_t i = 0; i < live.size(); ++i) {
       auto& seg = *live[i];
-      const auto tp = Clock::now();
-      auto pred = seg.session->step(clip);
-      summary.predict_seconds += seconds_since(tp);
-      TRIG_CHECK(pred.depth.dim() == 4 && pred.depth.size(0) == 1, info.scene, "prediction", "frame ", f,
-                 ": expected [1,C,H,W] depth, got ", pred.depth.sizes());
+      auto pred = std::move(preds[i]);
       if (!seg.placed && prior == PriorMode::kRig && i > 0 && f == seg.range.begin) {
         // Chain the ego poses: the older segment's predicted (metric) pose of this segment's anchor.
-        seg.placement.matrix = live[i - 1]->overlap.at(f).world_from_cam[0].clone();
+        seg.placement.drive_from_segment = live[i - 1]->overlap.at(f).world_from_cam[0].clone();
         seg.placed = true;
       }
       if (!seg.placed) {
@@ -639,10 +546,12 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
         }
         continue;
       }
-      auto placed = place(clip, pred, 0, seg.placement, seg.index);
-      if (prior == PriorMode::kFull) {
+      Placement pf = seg.placement;
+      if (fused) pf.drive_from_segment = fusion.drive_from_ref(pred, 0, f);
+      auto placed = place(clip, pred, 0, pf, seg.index);
+      if (prior == PriorMode::kFull || fused) {
         placed.scene_drive_from_cam0 = drive_from_world * world_from_cam0(scene, f, cameras[0]);
-        placed.odometry_drive_from_cam0 = placed.scene_drive_from_cam0;
+        placed.odometry_drive_from_cam0 = fused ? odometry_drive_from_cam0(f) : placed.scene_drive_from_cam0;
       }
       // Kept while a neighbour shares the timestamp: this segment's warm-up, or the newer one's.
       const bool keep = (i > 0 && f < seg.range.emit_begin) || i + 1 < live.size();
@@ -669,7 +578,7 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
         for (auto it = o.begin(); it != o.end();) it = it->first < live.front()->range.emit_begin ? o.erase(it) : std::next(it);
       }
     }
-    summary.segment_seconds.push_back(seconds_since(ts));
+    summary.latency_seconds.push_back(seconds_since(ts));
     if (progress) progress(f - first + 1, stop - first);
   }
   summary.seconds = seconds_since(t0);

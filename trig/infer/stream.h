@@ -10,14 +10,14 @@
 // One world frame, the *drive frame*: camera 0 at the first streamed timestamp (OpenCV axes, the
 // clip convention of DESIGN §4.2 extended to the drive). `world_from_drive` (the scene's world from
 // that camera) is reported, so outputs map back to the scene's own world.
-//  - prior mode (the default; the scene has ego poses): segment k's reference (camera 0 at its first
+//  - full prior (--prior full, the default; the scene has ego poses): segment k's reference (camera 0 at its first
 //    timestamp) is known exactly from the odometry and the rig, drive_from_ref_k =
 //    (world_from_cam0(t_start))⁻¹ · world_from_cam0(t_k); the model's metric predictions inside the
 //    segment are placed through it. No alignment, no drift beyond the odometry's own.
-//  - rig mode (--prior rig): the model gets the rig calibration only and estimates the ego motion; its
+//  - rig only (--prior rig): the model gets the rig calibration only and estimates the ego motion; its
 //    outputs stay metric (the rig's baselines fix the scale), so segment k is placed by an SE(3) fitted
 //    on its overlap views against segment k−1 as placed (a multi-camera visual odometry).
-//  - aligned mode (--no-prior): outputs are in each segment's normalised units, so segment k is placed
+//  - no prior (--prior none; --no-prior is the same): outputs are in each segment's normalised units, so segment k is placed
 //    by a Sim(3) fitted on its overlap views against segment k−1 as placed (confidence-weighted
 //    Umeyama, re-weighted robustly), and the chain starts at segment 0's units.
 //
@@ -26,17 +26,15 @@
 // stream every L − O timestamps (the prior's anchor-relative poses stay within what training saw); the
 // newer segment warms up on the O overlap timestamps while the older one still emits them, so every
 // timestamp is emitted once, by [a_k + O, a_k + L) for k > 0 (DESIGN §6; docs/streaming.md). Segment k is
-// placed by the odometry (prior), by chaining the older segment's predicted pose of its anchor (rig:
-// metric, no fit), or by a Sim(3) fitted on the overlap (aligned).
+// placed by the odometry (full), by chaining the older segment's predicted pose of its anchor (rig:
+// metric, no fit), or by a Sim(3) fitted on the overlap (none).
 // Per seam (segment k against k−1 on the overlap views, both as placed): the pose disagreement
 // (rotation deg, camera-centre distance in output units) and the relative depth disagreement.
 
 #include <ATen/ATen.h>
-#include <c10/core/Device.h>
 
 #include <cstdint>
 #include <functional>
-#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -44,107 +42,10 @@
 #include "trig/data/scene.h"
 #include "trig/geometry/odometry_drift.h"
 #include "trig/geometry/umeyama.h"
-#include "trig/infer/predict.h"
-#include "trig/infer/prediction.h"
-#include "trig/model/trig_model.h"
+#include "trig/infer/segment_predictor.h"
+#include "trig/infer/stream_plan.h"
 
 namespace trig::infer {
-
-struct StreamOptions {
-  int64_t segment = 4;       // L, timestamps per segment (>= 2)
-  int64_t overlap = -1;      // O, timestamps shared by consecutive segments (1 <= O < L; causal: O <= L/2); -1 = max(1, L/4)
-  int64_t start = 0;         // first scene frame streamed
-  int64_t max_frames = 0;    // timestamps streamed from `start`; 0 = to the end of the drive
-  PriorMode prior = PriorMode::kFull;  // full: prior mode (needs ego poses); rig; none: aligned mode
-  std::vector<std::string> cameras;  // subset by name, in this order; empty = all
-  data::ResizeOptions resize;        // the model input size
-  int64_t align_iterations = 8;      // robust re-weighting rounds of the seam alignment
-  // Drifting odometry (docs/streaming.md, "Drifting odometry"): how far the scene's ego poses may
-  // drift. 0,0 (the default) is exact odometry, placed as in prior mode. With a drift stated (prior
-  // full only), the model gets the rig alone, and its relative motion between consecutive timestamps
-  // is fused with the odometry's in a fixed-lag pose graph: odometry edges with σ_t = PCT/100 and
-  // σ_θ = DEG/100 (radians) per metre travelled, model edges with the σ below.
-  geometry::OdometryDrift odometry_drift;
-  bool simulate_drift = false;        // first drift the scene's own poses by odometry_drift (experiments)
-  double model_sigma_m = 0.05;        // the model's relative motion per timestamp: translation σ, metres
-  double model_sigma_deg = 0.1;       // ... and rotation σ, degrees
-  int64_t fusion_window = 32;         // timestamps the pose graph re-optimises (older ones are held)
-  bool fuses_odometry() const { return !odometry_drift.exact(); }
-  int64_t overlap_or_default() const { return overlap == -1 ? std::max<int64_t>(1, segment / 4) : overlap; }
-  void check() const;  // trig::Error naming the option (--segment, --overlap, --start, --max-frames)
-};
-
-// A segment: scene frames [begin, end); it emits [emit_begin, end).
-struct Segment {
-  int64_t begin = 0, end = 0, emit_begin = 0;
-};
-
-// The segments of a drive of `scene_frames` frames (errors name the option: a drive shorter than L
-// from `start`, L < 2, O >= L, ...).
-std::vector<Segment> plan_segments(int64_t scene_frames, const StreamOptions& options);
-
-// One segment (a clip of L timestamps) -> its prediction in the segment's reference frame (camera 0 at
-// its first timestamp), as predict_clip gives it.
-class SegmentPredictor {
- public:
-  virtual ~SegmentPredictor() = default;
-  virtual ClipPrediction predict(const data::Clip& segment, PriorMode prior) = 0;
-  // Whether predictions with this prior are in metres (else in a per-segment normalised unit).
-  virtual bool metric(PriorMode prior) const = 0;
-  virtual bool has_prior() const = 0;  // whether the predictor can take a prior at all
-};
-
-// Today's (non-causal) model through infer::predict_clip.
-class ModelPredictor : public SegmentPredictor {
- public:
-  // bf16: the forward under CUDA bf16 autocast (outputs are float32).
-  ModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16 = false);
-  ClipPrediction predict(const data::Clip& segment, PriorMode prior) override;
-  bool metric(PriorMode prior) const override { return prior != PriorMode::kNone && has_prior(); }
-  bool has_prior() const override;
-
- private:
-  model::TrigModel& net_;
-  std::string points_;
-  c10::Device device_;
-  bool bf16_;
-};
-
-// One causal segment: its timestamps in order, each predicted as it arrives.
-class StepSession {
- public:
-  virtual ~StepSession() = default;
-  // One timestamp (a clip of T = 1) -> its prediction (T = 1) in the segment's reference frame, camera 0
-  // at the segment's first timestamp.
-  virtual ClipPrediction step(const data::Clip& timestamp) = 0;
-  virtual int64_t cache_bytes() const { return 0; }
-};
-
-class StepPredictor {
- public:
-  virtual ~StepPredictor() = default;
-  virtual std::unique_ptr<StepSession> begin(PriorMode prior) = 0;
-  virtual bool metric(PriorMode prior) const = 0;
-  virtual bool has_prior() const = 0;
-  virtual int64_t window() const { return -1; }  // K, for the reports
-};
-
-// A causal model's step path (TrigModel::step). A model without model.causal.enabled is refused with
-// an error naming --stream-mode.
-class CausalModelPredictor : public StepPredictor {
- public:
-  CausalModelPredictor(model::TrigModel& net, std::string points, c10::Device device, bool bf16 = false);
-  std::unique_ptr<StepSession> begin(PriorMode prior) override;
-  bool metric(PriorMode prior) const override { return prior != PriorMode::kNone && has_prior(); }
-  bool has_prior() const override;
-  int64_t window() const override;
-
- private:
-  model::TrigModel& net_;
-  std::string points_;
-  c10::Device device_;
-  bool bf16_;
-};
 
 using geometry::RobustAlignment;
 using geometry::robust_sim3;
@@ -191,7 +92,9 @@ struct DriveInfo {
   int64_t segments = 0;
   int64_t segment_length = 0, overlap = 0;
   int64_t height = 0, width = 0;  // the model input size
-  std::string mode;      // "prior" | "rig" | "aligned" | "fused" (rig-only model + drifting odometry)
+  // The prior fed in, by prior_mode_name: "full" | "rig" | "none" (outputs aligned by Sim(3)), or
+  // "fused" (the rig to the model, the drifting odometry to the pose graph).
+  std::string mode;
   std::string stream_mode = "chunked";  // "chunked" | "causal"
   int64_t window = -1;   // causal: K
   bool metric = false;   // whether the output units are metres
@@ -206,9 +109,9 @@ struct StreamSummary {
   double seconds = 0, predict_seconds = 0;
   double peak_rss_mb = 0;
   double device_peak_mb = -1;          // the accelerator's peak allocated memory (-1: CPU or unknown)
-  // A timestamp's latency: chunked, the wall time of each segment (read + predict + place + write), as
-  // every timestamp of a segment waits for it; causal, the wall time of each timestamp.
-  std::vector<double> segment_seconds;
+  // Latency samples, one per emission: chunked, one per segment (its wall time: read + predict + place
+  // + write, which every timestamp of the segment waits for); causal, one per timestamp.
+  std::vector<double> latency_seconds;
   int64_t cache_bytes = 0;  // causal: the step path's caches, all live segments together (their peak)
   std::vector<SeamStats> seams;
 };
@@ -226,14 +129,10 @@ class StreamSink {
 
 // Streams `scene` through `predictor` into `sinks`. `progress(done, total)` after each segment.
 // In the chunked mode a timestamp's latency is its segment's wall time (every timestamp of a segment
-// is emitted when the segment is done): the p50 / p95 of segment_seconds.
+// is emitted when the segment is done): the p50 / p95 of latency_seconds.
 StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, const StreamOptions& options,
                          const std::vector<StreamSink*>& sinks,
                          const std::function<void(int64_t, int64_t)>& progress = {});
-
-// The causal segments of a drive: a_k = start + k·(L − O), each [a_k, a_k + L) with the last one
-// running to the drive's end; emit_begin = a_k + O (a_0 for the first).
-std::vector<Segment> plan_causal_segments(int64_t scene_frames, const StreamOptions& options);
 
 // The causal stream (see the top of this file); `progress(done, total)` after each timestamp.
 StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predictor, const StreamOptions& options,

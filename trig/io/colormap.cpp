@@ -2,6 +2,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "trig/core/stats.h"
+
 namespace trig::io {
 
 at::Tensor colorize_depth(const at::Tensor& depth) {
@@ -13,8 +15,8 @@ at::Tensor colorize_depth(const at::Tensor& depth) {
   float lo = 0, hi = 1;
   if (valid.any().item<bool>()) {
     const auto v = inv.masked_select(valid);
-    lo = at::quantile(v, 0.02).item<float>();
-    hi = at::quantile(v, 0.98).item<float>();
+    lo = static_cast<float>(quantile_of(v, 0.02));
+    hi = static_cast<float>(quantile_of(v, 0.98));
   }
   const auto scaled = ((inv - lo) / std::max(hi - lo, 1e-6f) * 255).clamp(0, 255).to(at::kByte).contiguous();
   cv::Mat grey(static_cast<int>(h), static_cast<int>(w), CV_8UC1, scaled.data_ptr<uint8_t>());

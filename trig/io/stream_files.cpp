@@ -1,6 +1,7 @@
 #include "trig/io/stream_files.h"
 
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <utility>
 #include <vector>
@@ -8,6 +9,12 @@
 #include "trig/core/error.h"
 
 namespace trig::io {
+
+std::string frame_file(int64_t frame, const std::string& suffix) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%06lld", static_cast<long long>(frame));
+  return buf + suffix;
+}
 namespace {
 
 // Wide enough for any count a 64-bit file can hold; padded with spaces, which every PLY reader

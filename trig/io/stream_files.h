@@ -18,6 +18,9 @@
 
 namespace trig::io {
 
+// "000123" + suffix: the per-timestamp file name of the streamed and per-clip outputs.
+std::string frame_file(int64_t frame, const std::string& suffix);
+
 class AppendFile {
  public:
   AppendFile() = default;

@@ -118,11 +118,13 @@ class AggregatorImpl : public torch::nn::Module {
   torch::nn::Linear traj_encoder{nullptr}, rig_encoder{nullptr};
   torch::nn::ModuleList pose_embeddings{nullptr}, camera_adapters{nullptr};
 
+  // Block `kind` of layer `layer` of the schedule (its checkpoint key, e.g. global_blocks.3).
+  BlockImpl& block_at(size_t layer, BlockKind kind);
+
  private:
   // [B·S, D] added to the camera tokens at injection site k.
   at::Tensor injection(int64_t site, const at::Tensor& z_geo, const at::Tensor& pose_encoding, int64_t batch,
                        int64_t views);
-  BlockImpl& block_at(size_t layer, BlockKind kind);
   // The layers over tokens [B·views, P', D] (camera tokens already injected at site 0): run(l, i,
   // kind, x) is block i of layer l; the prior is injected after every frame block, and the kept
   // layers' [first frame ‖ output] returned.

@@ -145,8 +145,32 @@ class Graph {
  public:
   // keys: the parameters' and buffers' data pointers -> {state-dict key, element count}.
   using Keys = std::map<const void*, std::pair<std::string, int64_t>>;
-  Graph(onnx::GraphProto* graph, WeightSink* sink, bool fp16, Keys keys)
-      : g_(graph), sink_(sink), fp16_(fp16), keys_(std::move(keys)) {}
+  Graph(onnx::GraphProto* graph, WeightSink* sink, bool fp16, Keys keys, int64_t attention_chunk = 0)
+      : g_(graph), sink_(sink), fp16_(fp16), keys_(std::move(keys)), attention_chunk_(attention_chunk) {}
+
+  // Query rows per attention chunk for a layer of `heads` heads over n tokens (batch b): 0 = plain.
+  int64_t attention_rows(int64_t b, int64_t heads, int64_t n) const {
+    if (attention_chunk_ > 0) return attention_chunk_ < n ? attention_chunk_ : 0;
+    if (attention_chunk_ == 0) return 0;
+    const int64_t row_bytes = b * heads * n * 4;  // one query row of float32 scores
+    if (row_bytes * n <= (int64_t{256} << 20)) return 0;
+    return std::max<int64_t>(1, (int64_t{64} << 20) / row_bytes);
+  }
+  int64_t chunked_layers = 0;
+
+  // A constant computed from its key alone (e.g. the DPT UV table of one shape), stored once and
+  // shared by every use.
+  V shared_constant(const std::string& key, const std::function<at::Tensor()>& make, const std::string& hint) {
+    if (const auto it = shared_.find(key); it != shared_.end()) return it->second;
+    const auto v = constant(make(), hint);
+    shared_.emplace(key, v);
+    return v;
+  }
+  int64_t shared_constants(const std::string& prefix) const {
+    int64_t n = 0;
+    for (const auto& [k, v] : shared_) n += k.rfind(prefix, 0) == 0 ? 1 : 0;
+    return n;
+  }
 
   at::ScalarType compute() const { return fp16_ ? at::kHalf : at::kFloat; }
   bool fp16() const { return fp16_; }
@@ -393,6 +417,8 @@ class Graph {
   WeightSink* sink_;
   bool fp16_;
   Keys keys_;
+  int64_t attention_chunk_;
+  std::map<std::string, V> shared_;
   std::map<std::tuple<const void*, int, std::string, std::vector<int64_t>, std::vector<int64_t>>, V> cache_;
   std::map<std::pair<double, int>, V> scalars_;
   std::map<std::vector<int64_t>, V> ints_;
@@ -449,8 +475,20 @@ V attention(Graph& g, AttentionImpl& a, const V& x, const RopeTables* rope) {
     q = apply_rope(g, q, *rope);
     k = apply_rope(g, k, *rope);
   }
-  const auto scores = g.matmul(g.mul(q, g.scalar(1.0 / std::sqrt(static_cast<double>(hd)))), g.transpose(k, {0, 1, 3, 2}));
-  const auto out = g.matmul(g.softmax(scores), v);  // [B, H, N, hd]
+  const auto qs = g.mul(q, g.scalar(1.0 / std::sqrt(static_cast<double>(hd))));
+  const auto kt = g.transpose(k, {0, 1, 3, 2});
+  V out;  // [B, H, N, hd]
+  if (const int64_t rows = g.attention_rows(b, h, n); rows > 0) {
+    // Query chunks: each row's softmax is over all keys, so every row is the plain form's.
+    std::vector<int64_t> sizes;
+    for (int64_t r = 0; r < n; r += rows) sizes.push_back(std::min(rows, n - r));
+    std::vector<V> chunks;
+    for (const auto& qc : g.split(qs, 2, sizes)) chunks.push_back(g.matmul(g.softmax(g.matmul(qc, kt)), v));
+    out = g.concat(chunks, 2);
+    ++g.chunked_layers;
+  } else {
+    out = g.matmul(g.softmax(g.matmul(qs, kt)), v);
+  }
   return g.linear(g.reshape(g.transpose(out, {0, 2, 1, 3}), {b, n, c}), *a.proj);
 }
 
@@ -614,17 +652,11 @@ AggregatorGraph aggregator(Graph& g, AggregatorImpl& agg, const V& images, int64
   out.patch_start_idx = 1 + registers;
   int64_t site = 1;
   const auto& plan = agg.schedule();
-  const auto block_of = [&](size_t l, BlockKind kind) -> BlockImpl& {
-    const torch::nn::ModuleDict& group = kind == BlockKind::kFrame      ? agg.frame_blocks
-                                         : kind == BlockKind::kTemporal ? agg.temporal_blocks
-                                         : kind == BlockKind::kRigFrame ? agg.rig_frame_blocks
-                                                                        : agg.global_blocks;
-    return *group->operator[](std::to_string(l))->as<BlockImpl>();
-  };
+
   for (size_t l = 0; l < plan.size(); ++l) {
     std::optional<V> first_frame;
     for (auto kind : plan[l]) {
-      auto& blk = block_of(l, kind);
+      auto& blk = agg.block_at(l, kind);
       switch (kind) {
         case BlockKind::kFrame:
         case BlockKind::kRigFrame:
@@ -707,9 +739,16 @@ std::pair<V, V> dpt_head(Graph& g, DptHeadImpl& head, const std::map<int64_t, V>
   const int64_t s = layers.begin()->second.dim(1);
   const auto uv = [&](const V& x) {
     if (!o.pos_embed) return x;
-    auto table = at::zeros({1, x.dim(1), x.dim(2), x.dim(3)});
-    add_uv_position_embedding_(table, width, height);
-    return g.add(x, g.constant(table, "uv_embedding"));
+    // One table per shape for the whole graph: the depth and point heads share it (78 MB each at
+    // 294×518 for the last level).
+    const std::string key = "uv:" + std::to_string(x.dim(1)) + "x" + std::to_string(x.dim(2)) + "x" + std::to_string(x.dim(3)) +
+                            "@" + std::to_string(width) + "x" + std::to_string(height);
+    const auto table = g.shared_constant(key, [&] {
+      auto t = at::zeros({1, x.dim(1), x.dim(2), x.dim(3)});
+      add_uv_position_embedding_(t, width, height);
+      return t;
+    }, "uv_embedding");
+    return g.add(x, table);
   };
   const auto rcu = [&](ResidualConvUnitImpl& u, const V& x) {
     const auto r = g.unary("Relu", x);
@@ -807,7 +846,9 @@ OnnxExportSummary export_onnx(TrigModelImpl& model, const ExportSpec& spec, cons
   auto data_file = output;
   data_file += ".data";
   WeightSink sink(data_file, external);
-  Graph g(graph, &sink, options.fp16, keys);
+  TRIG_CHECK(options.attention_chunk >= -1, file, "--attention-chunk", "must be -1 (auto), 0 (plain) or a row count, got ",
+             options.attention_chunk);
+  Graph g(graph, &sink, options.fp16, keys, options.attention_chunk);
 
   const int64_t s = spec.frames * spec.cameras;
   const auto images = g.input("images", {1, s, 3, spec.height, spec.width});
@@ -844,6 +885,8 @@ OnnxExportSummary export_onnx(TrigModelImpl& model, const ExportSpec& spec, cons
   summary.weight_bytes = sink.total();
   summary.external = external;
   if (external) summary.data_file = data_file;
+  summary.chunked_attention_layers = g.chunked_layers;
+  summary.uv_tables = g.shared_constants("uv:");
   const auto size = static_cast<int64_t>(proto.ByteSizeLong());
   TRIG_CHECK(size < kOnnxProtobufLimit, file, "--external-data", "the model is ", size >> 20,
              " MiB, over ONNX's 2 GiB limit for one file; use --external-data always");
@@ -854,8 +897,9 @@ OnnxExportSummary export_onnx(TrigModelImpl& model, const ExportSpec& spec, cons
   }
   if (!external) std::filesystem::remove(data_file);
   summary.file_bytes = static_cast<int64_t>(std::filesystem::file_size(output));
-  spdlog::info("onnx: {} nodes, {} initializers, {:.1f} MB of weights{}, {:.1f} s", summary.nodes, summary.initializers,
-               summary.weight_bytes / 1e6, external ? " in " + data_file.filename().string() : std::string(),
+  spdlog::info("onnx: {} nodes, {} initializers, {:.1f} MB of weights{}, {} attention layers in query chunks, {:.1f} s",
+               summary.nodes, summary.initializers, summary.weight_bytes / 1e6,
+               external ? " in " + data_file.filename().string() : std::string(), summary.chunked_attention_layers,
                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   return summary;
 }

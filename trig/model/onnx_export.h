@@ -35,6 +35,12 @@ struct OnnxExportOptions {
   // Weights to a side file `<output>.data` (ONNX external data): "auto" when they exceed what one
   // protobuf file may hold, "always", or "never" (then a model over the limit is an error).
   std::string external_data = "auto";
+  // Attention in query chunks of this many rows, each MatMul → Softmax → MatMul over all keys and the
+  // chunks concatenated: the same rows as the plain form, with scores of [B,H,rows,N] at a time
+  // instead of [B,H,N,N], so that the memory is linear in N (docs/export.md, "Attention at the paper's
+  // size"). 0 = the plain form always; -1 (auto) = chunks wherever a layer's plain scores would exceed
+  // 256 MiB, of as many rows as fit in 64 MiB.
+  int64_t attention_chunk = -1;
 };
 
 struct OnnxExportSummary {
@@ -44,6 +50,8 @@ struct OnnxExportSummary {
   bool external = false;           // weights in `data_file`
   std::filesystem::path data_file;  // empty without external data
   int64_t file_bytes = 0;          // the .onnx file itself
+  int64_t chunked_attention_layers = 0;  // attention layers written in query chunks
+  int64_t uv_tables = 0;           // the DPT heads' UV position tables stored (each shape once, shared by the heads)
 };
 
 // Whether weights of `weight_bytes` must go to external data (with headroom for the graph itself).

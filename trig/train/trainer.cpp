@@ -15,6 +15,7 @@
 #include "trig/core/error.h"
 #include "trig/core/log.h"
 #include "trig/eval/metrics.h"
+#include "trig/geometry/odometry_drift.h"
 #include "trig/geometry/pose_encoding.h"
 #include "trig/model/weights.h"
 #include "trig/train/distributed.h"
@@ -78,7 +79,40 @@ void TrainOptions::check() const {
   check_choice(init_from, {"native", "vggt", "dinov2", "omnivggt"}, "init_from");
   TRIG_CHECK(distill.camera >= 0 && distill.depth >= 0 && distill.points >= 0, "", "distill",
              "the weights camera / depth / points must be >= 0");
+  TRIG_CHECK(prior_drift.probability >= 0 && prior_drift.probability <= 1, "", "prior_drift.probability",
+             "must be in [0, 1], got ", prior_drift.probability);
+  TRIG_CHECK(prior_drift.scale_pct >= 0 && prior_drift.scale_pct < 100 && prior_drift.heading_deg_per_100m >= 0, "",
+             "prior_drift", "scale_pct must be in [0, 100) and heading_deg_per_100m >= 0, got ", prior_drift.scale_pct, " and ",
+             prior_drift.heading_deg_per_100m);
 }
+
+namespace {
+
+// train.prior_drift: each clip's trajectory prior drifted with the options' probability, by a drift
+// drawn uniformly below the stated bounds (signs from a drawn seed); the targets stay exact.
+model::PriorInputs drift_priors(const model::PriorInputs& prior, const data::Batch& batch, int64_t frames,
+                                const PriorDriftOptions& options) {
+  model::PriorInputs out = prior;
+  const int64_t b = prior.cam_from_ref.size(0), s = prior.cam_from_ref.size(1), c = s / frames;
+  std::vector<at::Tensor> clips;
+  for (int64_t i = 0; i < b; ++i) {
+    const auto u = at::rand({3}, at::kDouble);
+    const auto cfr = prior.cam_from_ref[i].to(at::kCPU, at::kDouble).reshape({frames, c, 4, 4});
+    if (u[0].item<double>() >= options.probability) {
+      clips.push_back(cfr);
+      continue;
+    }
+    geometry::OdometryDrift drift;
+    drift.scale_pct = options.scale_pct * u[1].item<double>();
+    drift.heading_deg_per_100m = options.heading_deg_per_100m * u[2].item<double>();
+    drift.seed = static_cast<uint64_t>(at::randint(0, int64_t{1} << 62, {1}, at::kLong).item<int64_t>());
+    clips.push_back(geometry::drift_cam_from_ref(cfr, batch.ego_from_cam[i][0], drift));
+  }
+  out.cam_from_ref = at::stack(clips).reshape({b, s, 4, 4}).to(prior.cam_from_ref.options());
+  return out;
+}
+
+}  // namespace
 
 void Trainer::request_stop() { g_stop_requested.store(true); }
 
@@ -115,6 +149,9 @@ Trainer::Trainer(const Config& config, RunOptions run) : config_(config), run_(s
     }
   }
   model_->to(run_.device);
+  TRIG_CHECK(!options_.prior_drift.enabled() || (model_options_.prior.scale == "rig" && model_options_.prior.type != "none"),
+             config_.origin("train.prior_drift"), "train.prior_drift",
+             "needs a prior with model.prior.scale: rig (a drifted trajectory would move the clip scale the targets use)");
   if (options_.distill.enabled()) {
     TRIG_CHECK(model_options_.prior.dropout == 0, config_.origin("train.distill"), "train.distill",
                "needs model.prior.dropout: 0 (a dropped prior changes the student's units, not the teacher's)");
@@ -204,10 +241,12 @@ at::Tensor Trainer::forward_loss(const data::Batch& batch, std::map<std::string,
                                  model::ModelOutputs* outputs) {
   const auto t0 = Clock::now();
   const auto targets = make_targets(batch, options_.loss, run_.device, model_options_.prior.scale);
+  const bool drift = options_.prior_drift.enabled() && model_->is_training();
+  const auto prior = drift ? drift_priors(targets.prior, batch, targets.frames, options_.prior_drift) : targets.prior;
   model::ModelOutputs out;
   {
     const compat::CudaAutocastGuard autocast(run_.device.is_cuda() && options_.bf16);
-    out = model_->forward(targets.images, targets.frames, targets.prior);
+    out = model_->forward(targets.images, targets.frames, prior);
   }
   const auto t1 = Clock::now();
   auto terms = compute_losses(out, targets, options_.loss);

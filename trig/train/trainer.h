@@ -63,6 +63,24 @@ struct DistillOptions {
   bool enabled() const { return !teacher.empty(); }
 };
 
+// Drifting trajectory priors (docs/learning.md, "Drifting priors"; geometry::drift_cam_from_ref): with
+// `probability` per clip, the ego trajectory of the prior (not the targets) is drifted by a scale bias
+// drawn in [0, scale_pct] % and a heading drift in [0, heading_deg_per_100m] °/100 m, with random
+// signs, so that the model learns to correct a drifting odometry instead of copying it. Needs
+// model.prior.scale: rig (the drift must not move the scale the targets are divided by).
+struct PriorDriftOptions {
+  double probability = 0.0;
+  double scale_pct = 5.0;
+  double heading_deg_per_100m = 1.0;
+  template <class V>
+  void visit(V&& v) {
+    v("probability", probability);
+    v("scale_pct", scale_pct);
+    v("heading_deg_per_100m", heading_deg_per_100m);
+  }
+  bool enabled() const { return probability > 0; }
+};
+
 struct TrainOptions {
   int64_t steps = 1000;        // optimizer steps (the OneCycle length)
   int64_t batch_size = 1;      // clips per micro-batch (global: across all ranks)
@@ -82,6 +100,7 @@ struct TrainOptions {
   OptimOptions optim;
   DistributedOptions distributed;
   DistillOptions distill;
+  PriorDriftOptions prior_drift;
   template <class V>
   void visit(V&& v) {
     v("steps", steps);
@@ -102,6 +121,7 @@ struct TrainOptions {
     v("optim", optim);
     v("distributed", distributed);
     v("distill", distill);
+    v("prior_drift", prior_drift);
   }
   void check() const;
 };

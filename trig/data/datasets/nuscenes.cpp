@@ -478,6 +478,7 @@ std::vector<std::shared_ptr<NuScenesScene>> open_nuscenes(const ReaderOptions& o
         }
         info.images.push_back(view.image.string());
         info.depth.push_back(frame.lidar.string());
+        info.world_from_cam.push_back(view.world_from_cam);  // its own exposure's ego pose
         frame.views.push_back(std::move(view));
       }
       if (!scene->info_.frames.empty()) {

@@ -397,9 +397,10 @@ def load_drive(out: Path, scene_dir: Path | None = None, budget: int = DEFAULT_P
 
 
 def add_ground_truth(drive: Drive) -> None:
-    """scene.json's world_from_cam = world_from_ego · ego_from_cam, into the drive frame through
-    stream_stats.json's world_from_drive; in aligned mode (not metric) then by the Sim(3) of the camera
-    centres onto the stream's, as trig_eval --drive scores it."""
+    """scene.json's world_from_cam per view — a frame's own "world_from_cam" list where the cameras fire
+    at different times (nuScenes), else world_from_ego · ego_from_cam, as data::world_from_cam reads it —
+    into the drive frame through stream_stats.json's world_from_drive; with no prior (not metric) then by
+    the Sim(3) of the camera centres onto the stream's, as trig_eval --drive scores it."""
     scene, path = drive.scene, drive.scene_dir / "scene.json"
     wfd = np.array(drive.stats.get("world_from_drive", np.eye(4)), np.float64)
     if wfd.shape != (4, 4):
@@ -416,7 +417,11 @@ def add_ground_truth(drive: Drive) -> None:
     have = [c for c in drive.cameras if c.image_index >= 0]
     for cam in have:
         efc = np.array(scene["cameras"][cam.image_index]["ego_from_cam"], np.float64)
-        cam.gt = drive_from_world @ wfe @ efc
+        poses = []
+        for k, f in enumerate(drive.frames):
+            own = frames[f].get("world_from_cam") if isinstance(frames[f], dict) else None
+            poses.append(np.array(own[cam.image_index], np.float64) if own else wfe[k] @ efc)
+        cam.gt = drive_from_world @ np.array(poses)
     if not have:
         drive.gt_note = "no ground truth: no camera of the drive is in scene.json"
         return

@@ -105,6 +105,10 @@ void score_drives(const std::string& drive, const Config& cfg, const std::string
                  "Abs Rel {:.3f}, d<1.25 {:.1f} %, Acc {:.2f} m, Comp {:.2f} m",
                  name, r.mode, r.frames, r.ate.unaligned, unit, r.ate.se3, unit, r.ate.sim3, r.rpe.translation_pct,
                  r.rpe.rotation_deg_per_100m, r.abs_rel, 100 * r.delta, r.acc, r.comp);
+    if (r.mode == "rig" && r.steps > 0)
+      spdlog::info("{}: the model's own motion per timestamp is off by {:.3f} m and {:.3f} deg (RMS over {} steps): the "
+                   "sigma to give trig_infer --model-motion-sigma {:.3f},{:.3f}",
+                   name, r.step_rmse_m, r.step_rmse_deg, r.steps, r.step_rmse_m, r.step_rmse_deg);
     results.push_back(std::move(r));
   }
   const auto files = eval::write_drive_reports(output, results, method.empty() ? fs::path(drive).lexically_normal().filename().string() : method);

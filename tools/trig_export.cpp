@@ -33,6 +33,8 @@ int main(int argc, char** argv) {
   bool random_weights = false;
   app.add_option("--checkpoint", checkpoint, "Model weights (.safetensors, .pt or .pth)");
   app.add_flag("--random-weights", random_weights, "No checkpoint: the model's random initialisation (benchmarks, tests)");
+  int64_t seed = 0;
+  app.add_option("--seed", seed, "--random-weights: the initialisation's seed (the same seed gives the same weights)");
   app.add_option("--frames", spec.frames, "T")->required();
   app.add_option("--cameras", spec.cameras, "C")->required();
   app.add_option("--height", spec.height, "Input height (multiple of 14)")->required();
@@ -63,6 +65,7 @@ int main(int argc, char** argv) {
     TRIG_CHECK(std::filesystem::is_directory(folder), output, "--output", "the folder ", folder.string(), " does not exist");
     const auto config = trig::Config::load(config_path, overrides);
     const auto options = trig::read_options<trig::model::ModelOptions>(config, "model");
+    at::manual_seed(seed);  // --random-weights: reproducible files (a checkpoint overwrites them)
     trig::model::TrigModel model(options);
     TRIG_CHECK(!checkpoint.empty() != random_weights, "", "--checkpoint",
                "give either --checkpoint FILE or --random-weights (a model with untrained weights)");

@@ -17,7 +17,12 @@
 #    with 3e-3 (whose Comp was worse); docs/learning.md.
 _base_: [synthetic_tiny.yaml]
 model:
-  prior: {scale: rig}         # (as synthetic_tiny.yaml; restated because the recipe depends on it)
+  # scale: rig as synthetic_tiny.yaml (restated because the recipe depends on it). traj_dropout: half
+  # the clips train with the rig only, so that one checkpoint serves --prior full and --prior rig: the
+  # rig-only AUC@30 goes from 2 to 73 and the full-prior numbers stay within their spread
+  # (docs/learning.md, "Rig only"). Drifting priors (train.prior_drift) are off: they cost the
+  # full-prior Acc/Comp more than the spread.
+  prior: {scale: rig, traj_dropout: 0.5}
 data:
   clip: {frames: 2, frame_stride: 1}
   resize: {width: 168, height: 98}

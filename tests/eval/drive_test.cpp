@@ -5,6 +5,7 @@
 #include <cmath>
 #include <complex>
 #include <cstdio>
+#include <sstream>
 #include <nlohmann/json.hpp>
 
 #include "tests/support/oracle_predictor.h"
@@ -255,6 +256,9 @@ TEST(DriveEval, AnOracleStreamScoresPerfectly) {
   EXPECT_GT(r.rpe.pairs, 0);
   EXPECT_LT(r.rpe.translation_pct, 1e-9);
   EXPECT_LT(r.rpe.rotation_deg_per_100m, 1e-6);
+  EXPECT_EQ(r.steps, 23);
+  EXPECT_LT(r.step_rmse_m, 1e-6);
+  EXPECT_LT(r.step_rmse_deg, 1e-6);
   // The depth maps are the GT's own 1/256-m PNG values, written again: exact.
   EXPECT_EQ(r.abs_rel, 0.0);
   EXPECT_EQ(r.delta, 1.0);
@@ -285,6 +289,38 @@ TEST(DriveEval, AnOracleStreamScoresPerfectly) {
   const auto two = test::read_bytes(dir / "eval_two" / "drive.md");
   EXPECT_NE(two.find("| **mean of 2** |"), std::string::npos) << two;
   EXPECT_EQ(test::read_bytes(dir / "eval" / "drive.md").find("mean of"), std::string::npos);
+}
+
+// The step error (the σ of the fusion's model edges): camera 0 of every timestamp k moved by k · 0.1 m
+// along the drive frame's x, so that each step between consecutive timestamps is 0.1 m off and no
+// rotation is: the RMS is 0.1 m and 0°, exactly.
+TEST(DriveEval, TheStepErrorIsTheRmsOfConsecutiveMotionErrors) {
+  test::ScratchDir dir;
+  const auto out = dir / "stream";
+  const auto scene = oracle_stream(dir, out, 0);
+  const auto camera0 = scene->info().cameras[0].name;
+  std::istringstream lines(test::read_bytes(out / "poses.jsonl"));
+  std::string moved;
+  int64_t first = -1;
+  for (std::string line; std::getline(lines, line);) {
+    if (line.empty()) continue;
+    auto j = nlohmann::json::parse(line);
+    const int64_t f = j["frame"].get<int64_t>();
+    if (first < 0) first = f;
+    if (j["camera"] == camera0) j["world_from_cam"][0][3] = j["world_from_cam"][0][3].get<double>() + 0.1 * static_cast<double>(f - first);
+    moved += j.dump() + "\n";
+  }
+  test::write_bytes(out / "poses.jsonl", moved);
+  DriveEvalOptions o;
+  o.voxel = 0;
+  o.rpe_lengths = {20, 50};
+  const auto r = evaluate_drive(*scene, out, o);
+  EXPECT_EQ(r.steps, 23);
+  EXPECT_NEAR(r.step_rmse_m, 0.1, 1e-6);
+  EXPECT_LT(r.step_rmse_deg, 1e-6);
+  write_drive_reports(dir / "eval", {r}, "moved");
+  const auto j = nlohmann::json::parse(test::read_bytes(dir / "eval" / "results.json"));
+  EXPECT_NEAR(j["drives"][0]["step_error"]["translation_rmse_m"].get<double>(), 0.1, 1e-6);
 }
 
 // The grid that indexes the fused cloud once: a box query equals the brute-force box filter (cells

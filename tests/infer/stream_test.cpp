@@ -394,6 +394,21 @@ TEST(Stream, ADegenerateSeamIsChainedAndFlaggedNotFatal) {
   }
 }
 
+// The fused stream's worst pose error against the truth (every view) and the odometry's own worst
+// camera-0 position error, over the captured frames (each must carry the odometry fed in).
+std::pair<double, double> fused_errors(const CaptureSink& capture, const Drive& d) {
+  double worst = 0, odometry_worst = 0;
+  for (const auto& f : capture.frames) {
+    for (int64_t c = 0; c < 2; ++c)
+      worst = std::max(worst, (geometry::to_matrix4d(f.world_from_cam[c]) - d.gt_drive_from_cam(f.frame, c)).cwiseAbs().maxCoeff());
+    EXPECT_TRUE(f.odometry_drive_from_cam0.has_value());
+    if (!f.odometry_drive_from_cam0) continue;
+    odometry_worst = std::max(odometry_worst, (f.odometry_drive_from_cam0->topRightCorner<3, 1>() -
+                                               d.gt_drive_from_cam(f.frame, 0).topRightCorner<3, 1>()).norm());
+  }
+  return {worst, odometry_worst};
+}
+
 // Fused mode: the scene's poses drifted by 5 % and 1 °/100 m are the odometry, the oracle's motion is
 // exact: the pose graph puts every view back on the ground truth while the odometry alone is metres
 // off; the writer reports the odometry's own error beside the output's; the options are checked.
@@ -413,14 +428,7 @@ TEST(Stream, FusedModeCorrectsADriftingOdometryWithExactModelMotion) {
   EXPECT_EQ(summary.info.mode, "fused");
   EXPECT_TRUE(summary.info.metric);
   ASSERT_EQ(capture.frames.size(), 24u);
-  double worst = 0, odometry_worst = 0;
-  for (const auto& f : capture.frames) {
-    for (int64_t c = 0; c < 2; ++c)
-      worst = std::max(worst, (geometry::to_matrix4d(f.world_from_cam[c]) - d.gt_drive_from_cam(f.frame, c)).cwiseAbs().maxCoeff());
-    ASSERT_TRUE(f.odometry_drive_from_cam0.has_value());
-    odometry_worst = std::max(odometry_worst, (f.odometry_drive_from_cam0->topRightCorner<3, 1>() -
-                                               d.gt_drive_from_cam(f.frame, 0).topRightCorner<3, 1>()).norm());
-  }
+  const auto [worst, odometry_worst] = fused_errors(capture, d);
   std::printf("fused: worst pose error %.2e; the drifting odometry's worst position error %.3f m\n", worst, odometry_worst);
   EXPECT_GT(odometry_worst, 1.0);
   EXPECT_LT(worst, 1e-4);
@@ -462,14 +470,7 @@ TEST(Stream, CausalFusedModeCorrectsADriftingOdometryTimestampByTimestamp) {
   EXPECT_EQ(summary.info.stream_mode, "causal");
   ASSERT_EQ(capture.frames.size(), 24u);
   EXPECT_EQ(summary.latency_seconds.size(), 24u);
-  double worst = 0, odometry_worst = 0;
-  for (const auto& f : capture.frames) {
-    for (int64_t c = 0; c < 2; ++c)
-      worst = std::max(worst, (geometry::to_matrix4d(f.world_from_cam[c]) - d.gt_drive_from_cam(f.frame, c)).cwiseAbs().maxCoeff());
-    ASSERT_TRUE(f.odometry_drive_from_cam0.has_value());
-    odometry_worst = std::max(odometry_worst, (f.odometry_drive_from_cam0->topRightCorner<3, 1>() -
-                                               d.gt_drive_from_cam(f.frame, 0).topRightCorner<3, 1>()).norm());
-  }
+  const auto [worst, odometry_worst] = fused_errors(capture, d);
   std::printf("causal fused: worst pose error %.2e; the drifting odometry's worst position error %.3f m\n", worst, odometry_worst);
   EXPECT_GT(odometry_worst, 1.0);
   EXPECT_LT(worst, 1e-4);

@@ -11,7 +11,8 @@ receives it:
 - the poses: equal to the TUM files (parsed here, not by the viewer): every timestamp's axes and the
   tracks to float32, the frusta exactly at timestamps along the timeline;
 - the ground truth: scene.json's world_from_ego · ego_from_cam mapped by world_from_drive (metric
-  streams; an aligned-mode one is only checked for its nodes);
+  streams; a no-prior one is only checked for its nodes), and a frame's own per-camera world_from_cam
+  where scene.json gives one;
 - the depth on the timeline: as many points as the depth PNG has valid pixels (within its budget);
 - errors: a truncated drive.ply and a missing TUM file give one line naming the file, exit 1;
 - `view_drive.py --check` passes.
@@ -253,6 +254,31 @@ def main(argv):
         check(vd.read_back(server)["/cloud"]["visible"], "'fused cloud' on again: /cloud is hidden")
     finally:
         vd.stop_server(server)
+
+    # Cameras that fire at different times: a frame's own "world_from_cam" (nuScenes, prepared format)
+    # is each view's ground truth, as data::world_from_cam reads it; here camera 0 of every frame is
+    # moved 0.4 m along x in a copy of scene.json.
+    if scene_dir is not None and stats.get("metric", True) is not False:
+        with tempfile.TemporaryDirectory() as tmp:
+            moved_dir = Path(tmp) / scene_dir.name
+            shutil.copytree(scene_dir, moved_dir, ignore=shutil.ignore_patterns("images", "depth"))
+            scene = json.loads((scene_dir / "scene.json").read_text())
+            for fr in scene["frames"]:
+                views = [np.array(fr["world_from_ego"]) @ np.array(sc["ego_from_cam"]) for sc in scene["cameras"]]
+                views[0][0, 3] += 0.4
+                fr["world_from_cam"] = [v.tolist() for v in views]
+            (moved_dir / "scene.json").write_text(json.dumps(scene))
+            plain = vd.load_drive(out, scene_dir, find=False)
+            moved = vd.load_drive(out, moved_dir, find=False)
+            first = next(i for i, c in enumerate(moved.cameras) if c.image_index == 0)
+            other = next((i for i, c in enumerate(moved.cameras) if c.image_index > 0), None)
+            wfd = np.array(stats["world_from_drive"], np.float64)
+            shift = np.linalg.inv(wfd)[:3, :3] @ np.array([0.4, 0, 0])
+            d = moved.cameras[first].gt[:, :3, 3] - plain.cameras[first].gt[:, :3, 3]
+            check(np.abs(d - shift).max() < 1e-9, "a frame's own world_from_cam is not camera 0's ground truth")
+            if other is not None:
+                check(np.abs(moved.cameras[other].gt - plain.cameras[other].gt).max() < 1e-9,
+                      "a frame's own world_from_cam moved another camera's ground truth")
 
     # A small budget: exactly that many points, all drive.ply's, the same for the same seed.
     small = min(1000, max(1, declared // 2)) if declared > 1 else 1

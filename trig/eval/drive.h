@@ -99,6 +99,11 @@ struct DriveResult {
   std::map<std::string, double> stream;  // from stream_stats.json: timestamps_per_s, peak_rss_mb, seam means
   // The odometry fed in (odometry_<CAM0>.tum, prior and fused modes), scored as the output is, on
   // camera 0: beside the output's, so that an output equal to its input reads as an echo.
+  // Camera 0's motion between consecutive streamed timestamps against the truth, RMS over the steps
+  // (after the Sim(3) of a stream that is not metric): with the rig only, the measured σ of the
+  // model edges of the drifting-odometry fusion (trig_infer --model-motion-sigma M,DEG).
+  double step_rmse_m = 0, step_rmse_deg = 0;
+  int64_t steps = 0;
   bool has_odometry = false;
   AteResult odometry_ate;  // camera-0 centres
   RpeResult odometry_rpe;

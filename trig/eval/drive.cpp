@@ -312,6 +312,7 @@ void score_odometry(const data::SceneInfo& info, const fs::path& stream_dir, con
   r.has_odometry = true;
   r.odometry_ate = absolute_trajectory_error(centres(p_odo), centres(g_cam0));
   r.odometry_rpe = relative_pose_error(p_odo, g_cam0, options.rpe_lengths, options.rpe_step);
+  r.odometry_track = centres(p_odo);
 }
 
 // Per timestamp: the depth maps against the ground truth, and the GT points of its views
@@ -433,6 +434,7 @@ void plot_topdown(const fs::path& file, const DriveResult& r) {
   io::PlotCanvas canvas;
   canvas.image = cv::Mat(800, 800, CV_8UC3, cv::Scalar(255, 255, 255));
   auto all = at::cat({r.gt_track, r.pred_track});
+  if (r.odometry_track.defined()) all = at::cat({all, r.odometry_track});
   if (r.cloud.defined() && r.cloud.size(0) > 0) all = at::cat({all, r.cloud});
   const auto finite = all.isfinite().all(-1);
   all = all.index({finite});
@@ -461,6 +463,7 @@ void plot_topdown(const fs::path& file, const DriveResult& r) {
                {canvas.px(p[3 * i]), canvas.py(p[3 * i + 2])}, colour, 2, cv::LINE_AA);
   };
   track(r.gt_track, cv::Scalar(40, 160, 40));
+  if (r.odometry_track.defined()) track(r.odometry_track, cv::Scalar(0, 150, 240));  // orange (BGR)
   track(r.pred_track, cv::Scalar(40, 40, 220));
   const int legend_x = canvas.image.cols - canvas.right - 150;  // top right, clear of the axis titles
   cv::putText(canvas.image, "ground truth", {legend_x, canvas.top + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(40, 160, 40), 1,
@@ -469,6 +472,9 @@ void plot_topdown(const fs::path& file, const DriveResult& r) {
               cv::LINE_AA);
   cv::putText(canvas.image, "fused cloud", {legend_x, canvas.top + 60}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(150, 150, 150), 1,
               cv::LINE_AA);
+  if (r.odometry_track.defined())
+    cv::putText(canvas.image, "odometry fed in", {legend_x, canvas.top + 80}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 150, 240), 1,
+                cv::LINE_AA);
   io::write_png(file, canvas.image);
 }
 

@@ -109,6 +109,7 @@ struct DriveResult {
   RpeResult odometry_rpe;
   // For the picture (drive frame, GT units): centres of camera 0, and a sample of the fused cloud.
   at::Tensor pred_track, gt_track, cloud;
+  at::Tensor odometry_track;  // camera 0 by the odometry fed in (undefined without one)
 };
 
 // The fused cloud indexed once by a uniform grid of `cell` metres, so that a block's box gathers only

@@ -1,3 +1,4 @@
+#include <ATen/CPUGeneratorImpl.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -55,7 +56,8 @@ TEST(Umeyama, DegenerateInputsAreRejected) {
 }
 
 TEST(RobustSim3, IgnoresGrossOutliersAndNamesADegenerateOverlap) {
-  const auto src = at::rand({500, 3}, at::kDouble) * 10;
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(11);  // seeded: the same points in any suite order
+  const auto src = at::rand({500, 3}, gen, at::kDouble) * 10;
   Sim3 t;
   t.scale = 2.5;
   t.rotation = rotation_from_axis_angle(at::tensor({0.0, 0.6, 0.8}, at::kDouble), at::tensor(1.1, at::kDouble)).reshape({3, 3});
@@ -66,8 +68,9 @@ TEST(RobustSim3, IgnoresGrossOutliersAndNamesADegenerateOverlap) {
   EXPECT_NEAR(fit.transform.scale, 2.5, 1e-9);
   EXPECT_LT((fit.transform.translation - t.translation).abs().max().item<double>(), 1e-8);
   EXPECT_EQ(fit.inliers, 460);
-  // A plain (non-robust) Umeyama fit is pulled away by the same outliers.
-  EXPECT_GT(std::abs(umeyama_alignment(src, dst).scale - 2.5), 1e-3);
+  // A plain (non-robust) Umeyama fit is pulled away by the same outliers: 8 % of the points 30 m off
+  // move its translation by metres (its scale by less: the offset is uncorrelated with the points).
+  EXPECT_GT((umeyama_alignment(src, dst).translation - t.translation).abs().max().item<double>(), 0.5);
   try {
     robust_sim3(src.narrow(0, 0, 2), dst.narrow(0, 0, 2), {}, 4);
     ADD_FAILURE() << "2 points were fitted";

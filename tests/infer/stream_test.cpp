@@ -485,10 +485,7 @@ TEST(Stream, CausalFusedModeCorrectsADriftingOdometryTimestampByTimestamp) {
   CaptureSink plain;
   run_causal_stream(*d.scene, stepper, exact, {&plain});
   ASSERT_EQ(plain.frames.size(), 24u);
-  double plain_worst = 0;
-  for (const auto& f : plain.frames)
-    for (int64_t c = 0; c < 2; ++c)
-      plain_worst = std::max(plain_worst, (geometry::to_matrix4d(f.world_from_cam[c]) - d.gt_drive_from_cam(f.frame, c)).cwiseAbs().maxCoeff());
+  const auto plain_worst = fused_errors(plain, d).first;  // the full prior carries the odometry too
   EXPECT_LT(plain_worst, 1e-6);
 }
 

@@ -285,6 +285,9 @@ TEST(OnnxExport, BadRequestsAreClearErrors) {
   };
   expect_error([&] { export_onnx(*model, {1, 2, 30, 56, false}, dir / "m.onnx"); }, "multiples of the patch size");
   expect_error([&] { export_onnx(*model, {1, 2, 28, 56, false}, dir / "no_such_folder" / "m.onnx"); }, "does not exist");
+  OnnxExportOptions bad_chunk;
+  bad_chunk.attention_chunk = -2;
+  expect_error([&] { export_onnx(*model, {1, 2, 28, 56, false}, dir / "m.onnx", bad_chunk); }, "--attention-chunk");
   expect_error([&] { export_onnx(*model, {0, 2, 28, 56, false}, dir / "m.onnx"); }, "must be positive");
   OnnxExportOptions sometimes;
   sometimes.external_data = "sometimes";

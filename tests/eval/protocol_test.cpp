@@ -88,6 +88,35 @@ TEST(Protocol, GroundTruthScoresPerfectly) {
   EXPECT_DOUBLE_EQ(r.metrics.at("delta_1.25"), 1.0);
   for (const char* m : {"auc@5", "auc@10", "auc@15", "auc@30", "rra@30", "rta@30"}) EXPECT_DOUBLE_EQ(r.metrics.at(m), 100.0) << m;
   EXPECT_EQ(r.pair_errors.size(), 3u);
+  EXPECT_NEAR(r.metrics.at("ego_t_m"), 0.0, 1e-9);
+  EXPECT_NEAR(r.metrics.at("ego_len_pct"), 0.0, 1e-9);
+}
+
+// The AUC cannot see the ego motion's length; ego_t_m / ego_len_pct do. With camera 0 at the ego
+// origin, scaling every predicted translation by k scales each pair's relative translation by k: a
+// prediction that stands still is off by the whole motion L (100 %), one at half speed by L/2 (50 %),
+// and both keep AUC@30 at 100 (same directions; no motion counts as 90° only for the standing one).
+TEST(Protocol, EgoTranslationErrorSeesTheLengthTheAucCannot) {
+  const auto clip = synthetic_clip();
+  auto p = ground_truth_prediction(clip);
+  auto scaled = [&](double k) {
+    auto q = p;
+    q.cam_from_ref = p.cam_from_ref.clone();
+    q.cam_from_ref.select(-1, 3).narrow(-1, 0, 3).mul_(k);
+    return evaluate_clip(clip, q, small_options());
+  };
+  const auto still = scaled(0.0), half = scaled(0.5), doubled = scaled(2.0);
+  const double motion = still.metrics.at("ego_t_m");
+  EXPECT_GT(motion, 0.1);
+  EXPECT_NEAR(still.metrics.at("ego_len_pct"), 100.0, 1e-9);
+  EXPECT_NEAR(half.metrics.at("ego_t_m"), 0.5 * motion, 1e-9);
+  EXPECT_NEAR(half.metrics.at("ego_len_pct"), 50.0, 1e-9);
+  EXPECT_NEAR(doubled.metrics.at("ego_t_m"), motion, 1e-9);
+  EXPECT_NEAR(doubled.metrics.at("ego_len_pct"), 100.0, 1e-9);
+  EXPECT_DOUBLE_EQ(half.metrics.at("auc@30"), 100.0);
+  EXPECT_FALSE(higher_is_better("ego_t_m"));
+  EXPECT_FALSE(higher_is_better("prior_ego_len_pct"));
+  EXPECT_TRUE(higher_is_better("prior_auc@30"));
 }
 
 TEST(Protocol, DepthScaledByElevenTenths) {

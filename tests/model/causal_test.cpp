@@ -333,6 +333,30 @@ TEST(RigOnlyPrior, IgnoresTheEgoPosesAndStaysMetricThroughTheRig) {
   EXPECT_LE(relative_error(wide.depth, rig.depth), 1e-12);  // the normalised output does not move
 }
 
+// The reference camera's trajectory at frame 0 is the identity by definition, so the rig-only prior
+// keeps its embedding and drops frames 1..T−1 only: without it, the views of one camera at frames 0
+// and 1 get the same tokens and only the images tell which is earlier (the recipe's model learned the
+// direction of the ego motion but drove its length to zero: docs/learning.md, "Rig only"). With the
+// trajectory encoder's weight zeroed, z_traj is its bias b wherever it is kept: the rig-only output
+// differs from the one with b = 0 too (so frame 0 is kept) and from the full prior (so later frames
+// are not).
+TEST(RigOnlyPrior, KeepsFrameZerosTrajectoryAndDropsTheLaterFrames) {
+  auto o = causal_options(8);
+  o.causal.enabled = false;
+  auto net = random_model(o, at::kDouble);
+  const int64_t n = 3;
+  const auto images = make_images(n, 5, at::kDouble);
+  const auto drive = make_drive(n);
+  at::NoGradGuard no_grad;
+  net->aggregator->traj_encoder->weight.zero_();
+  const auto rig = net->forward(images, n, prior_of(drive, at::kDouble, false)).pose_enc;
+  const auto full = net->forward(images, n, prior_of(drive, at::kDouble)).pose_enc;
+  net->aggregator->traj_encoder->bias.zero_();
+  const auto none_kept = net->forward(images, n, prior_of(drive, at::kDouble, false)).pose_enc;
+  EXPECT_GT(relative_error(rig, none_kept), 1e-6) << "frame 0's trajectory embedding was dropped";
+  EXPECT_GT(relative_error(rig, full), 1e-6) << "the later frames' trajectory embedding was kept";
+}
+
 TEST(CausalConfig, BadSettingsAreErrorsNamingTheKey) {
   const std::string tiny = (test::source_dir() / "configs/model/tiny.yaml").string();
   using Overrides = std::vector<std::string>;

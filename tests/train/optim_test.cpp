@@ -183,5 +183,78 @@ TEST(ClipGradNorm, MatchesTheDefinition) {
   EXPECT_FALSE(std::isfinite(clip_grad_norm({{"a", a}}, 1.0)));
 }
 
+
+TEST(WeightEma, FixedDecayIsTheClosedFormOfAKnownSequence) {
+  // θ_k = k for k = 1..5 after updates from θ_0 = 0 (the initial copy), decay 0.5 without warm-up:
+  // ema_n = Σ_k (1 − d)·d^(n−k)·θ_k + d^n·θ_0.
+  auto p = at::zeros({3}, at::kDouble).requires_grad_(true);
+  EmaOptions o;
+  o.decay = 0.5;
+  o.warmup = false;
+  WeightEma ema({{"p", p}}, o);
+  double expected = 0;
+  for (int k = 1; k <= 5; ++k) {
+    p.detach().fill_(k);
+    ema.update(k - 1);
+    expected = 0.5 * expected + 0.5 * k;
+  }
+  EXPECT_DOUBLE_EQ(expected, 0.5 * 1 / 16 + 0.5 * 2 / 8.0 + 0.5 * 3 / 4.0 + 0.5 * 4 / 2.0 + 0.5 * 5);  // 4.03125
+  const auto avg = ema.averages();
+  ASSERT_EQ(avg.size(), 1u);
+  EXPECT_EQ(avg[0].first, "p");
+  EXPECT_TRUE(at::allclose(avg[0].second, at::full({3}, expected, at::kDouble), 0, 1e-15));
+  // A constant sequence stays itself.
+  WeightEma constant({{"p", p}}, o);
+  for (int k = 0; k < 4; ++k) constant.update(k);
+  EXPECT_TRUE(at::equal(constant.averages()[0].second, p.detach()));
+}
+
+TEST(WeightEma, WarmupFollowsTheRunningMeanFirstAndTheDecayLater) {
+  EmaOptions o;
+  o.decay = 0.999;
+  WeightEma ema({{"p", at::zeros({1}, at::kDouble)}}, o);
+  EXPECT_DOUBLE_EQ(ema.decay_at(0), 0.1);            // (1 + 0) / (10 + 0)
+  EXPECT_DOUBLE_EQ(ema.decay_at(10), 11.0 / 20.0);
+  EXPECT_DOUBLE_EQ(ema.decay_at(100000), 0.999);     // capped
+  o.warmup = false;
+  EXPECT_DOUBLE_EQ(WeightEma({{"p", at::zeros({1})}}, o).decay_at(0), 0.999);
+  // With warm-up the first update keeps 90 % of the new value: the initialisation fades at once.
+  auto p = at::zeros({2}, at::kDouble);
+  o.warmup = true;
+  WeightEma w({{"p", p}}, o);
+  p.fill_(10);
+  w.update(0);
+  EXPECT_DOUBLE_EQ(w.averages()[0].second[0].item<double>(), 9.0);
+}
+
+TEST(WeightEma, SwapExchangesAndRestoresAndLoadingIsStrict) {
+  auto p = at::tensor({1.0, 2.0}, at::kDouble);
+  EmaOptions o;
+  o.decay = 0.5;
+  o.warmup = false;
+  WeightEma ema({{"p", p}}, o);
+  p.fill_(5);
+  ema.update(0);  // average 3, 3.5
+  ema.swap();
+  EXPECT_TRUE(at::equal(p, at::tensor({3.0, 3.5}, at::kDouble)));
+  EXPECT_TRUE(at::equal(ema.averages()[0].second, at::full({2}, 5.0, at::kDouble)));
+  ema.swap();
+  EXPECT_TRUE(at::equal(p, at::full({2}, 5.0, at::kDouble)));
+  ema.load_averages({{"p", at::tensor({7.0, 8.0}, at::kDouble)}}, "ckpt/model.safetensors");
+  EXPECT_TRUE(at::equal(ema.averages()[0].second, at::tensor({7.0, 8.0}, at::kDouble)));
+  try {
+    ema.load_averages({{"q", at::zeros({2}, at::kDouble)}}, "ckpt/model.safetensors");
+    FAIL() << "a missing average was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("ckpt/model.safetensors"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("p"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(ema.load_averages({{"p", at::zeros({3}, at::kDouble)}}, "ckpt/model.safetensors"), Error);
+  o.decay = 1.0;
+  EXPECT_THROW(o.check(), Error);
+  o.decay = -0.1;
+  EXPECT_THROW(o.check(), Error);
+}
+
 }  // namespace
 }  // namespace trig::train

@@ -132,6 +132,41 @@ TEST(Trainer, ResumeContinuesBitExactly) {
   EXPECT_EQ(w.size(), pb.size());
 }
 
+TEST(Trainer, WeightAverageIsWhatTheCheckpointServesAndResumesExactly) {
+  test::ScratchDir tmp;
+  const std::string ema = "  ema: {decay: 0.5, warmup: false}\n";
+  auto tensor = [](const io::NamedTensors& all, const std::string& name) {
+    const auto* t = io::find_tensor(all, name);
+    EXPECT_NE(t, nullptr) << name;
+    return t ? *t : at::Tensor();
+  };
+  Trainer straight(make_config(4, ema), run_options(tmp.path() / "straight"));
+  straight.run();
+  const auto trained = parameters_of(straight);  // the live weights after 4 steps
+  const auto dir = tmp.path() / "straight" / "checkpoints" / "step_00000004";
+  const auto average = model::read_weights(dir);
+  const auto live = model::read_weights(dir / "train_weights.safetensors");
+  ASSERT_EQ(average.size(), trained.size());
+  int differ = 0;
+  for (const auto& [name, value] : trained) {
+    EXPECT_TRUE(at::equal(tensor(live, name), value)) << name;
+    if (!at::equal(tensor(average, name), value)) ++differ;
+  }
+  EXPECT_GE(differ, 10) << "model.safetensors should hold the average, not the trained weights";
+  // Split at step 2 and resumed: the same trained weights and the same average, bit for bit.
+  {
+    Trainer first(make_config(4, ema), run_options(tmp.path() / "split", "", 2));
+    first.run();
+  }
+  Trainer second(make_config(4, ema), run_options(tmp.path() / "split", "auto"));
+  second.run();
+  const auto resumed_average = model::read_weights(tmp.path() / "split" / "checkpoints" / "step_00000004");
+  for (const auto& [name, value] : parameters_of(second)) {
+    EXPECT_TRUE(at::equal(value, tensor(trained, name))) << name;
+    EXPECT_TRUE(at::equal(tensor(resumed_average, name), tensor(average, name))) << name;
+  }
+}
+
 TEST(Trainer, ValidationLogsLossesAndThePapersMetrics) {
   test::ScratchDir tmp;
   const auto text = config_text(2, "  val_every: 2\n  val_clips: 2\n") +

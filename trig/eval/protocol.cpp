@@ -64,6 +64,9 @@ std::vector<std::string> pose_metric_names(const EvalOptions& options) {
   const auto tmax = *std::max_element(options.auc_thresholds.begin(), options.auc_thresholds.end());
   names.push_back("rra@" + std::to_string(tmax));
   names.push_back("rta@" + std::to_string(tmax));
+  // The AUC scores directions only; these see the ego motion's length (metric predictions).
+  names.push_back("ego_t_m");
+  names.push_back("ego_len_pct");
   return names;
 }
 
@@ -78,7 +81,10 @@ std::vector<std::string> metric_names(const EvalOptions& options) {
   return names;
 }
 
-bool higher_is_better(const std::string& metric) { return !(metric == "acc" || metric == "comp" || metric == "abs_rel"); }
+bool higher_is_better(const std::string& metric) {
+  const auto base = metric.rfind("prior_", 0) == 0 ? metric.substr(6) : metric;
+  return !(base == "acc" || base == "comp" || base == "abs_rel" || base == "ego_t_m" || base == "ego_len_pct");
+}
 
 std::vector<data::ClipRef> evaluation_clips(const data::Scene& scene, const EvalOptions& options, int64_t scene_index) {
   data::ClipOptions copt;
@@ -148,6 +154,26 @@ void score_poses(const at::Tensor& cam_from_ref, const at::Tensor& gt_cam_from_r
   metrics[prefix + "rra@" + std::to_string(tmax)] = accuracy_below(errors.rotation_deg, static_cast<double>(tmax));
   metrics[prefix + "rta@" + std::to_string(tmax)] = accuracy_below(errors.translation_deg, static_cast<double>(tmax));
   if (pair_errors) *pair_errors = max_deg;
+  // The relative ego translation of each pair i < j (P_i·P_j⁻¹, as the AUC's pairs) in metres: the
+  // mean error vector length, and the mean length error in % of the true length (pairs that move).
+  double vector_error = 0, length_error = 0;
+  int64_t pairs = 0, moving = 0;
+  for (size_t a = 0; a < frames.size(); ++a)
+    for (size_t b = a + 1; b < frames.size(); ++b) {
+      auto translation = [&](const at::Tensor& poses) {
+        return geometry::translation_of(geometry::relative_transform(poses[frames[a]], poses[frames[b]]));
+      };
+      const auto tp = translation(pred_ego), tg = translation(gt_ego);
+      vector_error += (tp - tg).norm().item<double>();
+      ++pairs;
+      const double gt_length = tg.norm().item<double>();
+      if (gt_length > 1e-6) {
+        length_error += std::abs(tp.norm().item<double>() - gt_length) / gt_length;
+        ++moving;
+      }
+    }
+  metrics[prefix + "ego_t_m"] = pairs > 0 ? vector_error / static_cast<double>(pairs) : kNaN;
+  metrics[prefix + "ego_len_pct"] = moving > 0 ? 100.0 * length_error / static_cast<double>(moving) : kNaN;
 }
 
 }  // namespace

@@ -28,6 +28,17 @@ at::Tensor expand_special(const at::Tensor& token, int64_t batch, int64_t views)
   return at::cat({first, rest}, 1).reshape({batch * views, n, d});
 }
 
+// [B,T,1,1] float mask of the trajectory embedding z_traj[t] for clips whose trajectory is kept
+// (traj_keep [B] bool). Frame 0 is always kept: the reference camera's pose there is the identity by
+// definition, so it is known with the rig alone, and it is what tells a rig-only clip's frames apart
+// in time (without it frames 0 and t > 0 of one camera get the same tokens, and the motion between
+// them is as likely forward as backward: docs/learning.md, "Rig only").
+at::Tensor rig_only_trajectory_mask(const at::Tensor& traj_keep, int64_t frames) {
+  auto mask = traj_keep.view({-1, 1}).expand({traj_keep.size(0), frames}).clone();
+  mask.select(1, 0).fill_(true);
+  return mask.view({-1, frames, 1, 1});
+}
+
 }  // namespace
 
 const char* block_group_name(BlockKind kind) {
@@ -231,7 +242,7 @@ AggregatorOutput AggregatorImpl::forward(const at::Tensor& images, int64_t frame
     if (options_.prior == PriorType::kDecoupled) {
       const auto e = enc.to(camera_token.scalar_type()).view({b, t, c, 9});
       auto z_traj = traj_encoder->forward(e.select(2, 0)).unsqueeze(2);  // reference camera over time [B,T,1,D]
-      if (traj_keep.defined()) z_traj = z_traj * traj_keep.view({b, 1, 1, 1}).to(z_traj.scalar_type());
+      if (traj_keep.defined()) z_traj = z_traj * rig_only_trajectory_mask(traj_keep, t).to(z_traj.scalar_type());
       const auto z_rig = rig_encoder->forward(e.select(1, 0)).unsqueeze(1);  // each camera at t = 0 [B,1,C,D]
       z_geo = (z_traj + z_rig).reshape({b, s, d});
       if (prior_keep.defined()) z_geo = z_geo * prior_keep.view({b, 1, 1}).to(z_geo.scalar_type());
@@ -345,7 +356,8 @@ AggregatorOutput AggregatorImpl::step(const at::Tensor& images, AggregatorStream
       // The rig part is read at the anchor (t = 0) and kept; the trajectory part is this timestamp's.
       if (t == 0) state.z_rig = rig_encoder->forward(enc).unsqueeze(1);  // [B,1,C,D]
       auto z_traj = traj_encoder->forward(enc.select(1, 0)).view({b, 1, 1, d});
-      if (traj_keep.defined()) z_traj = z_traj * traj_keep.view({b, 1, 1, 1}).to(z_traj.scalar_type());
+      // The anchor's trajectory is the identity by definition, so a rig-only stream keeps it (as the batch does).
+      if (traj_keep.defined() && t > 0) z_traj = z_traj * traj_keep.view({b, 1, 1, 1}).to(z_traj.scalar_type());
       z_geo = (z_traj + state.z_rig).reshape({b, c, d});
     } else {
       TORCH_CHECK(!traj_keep.defined(), "Aggregator: dropping only the trajectory needs the decoupled prior");

@@ -102,7 +102,8 @@ struct ModelOptions {
     // docs/learning.md).
     std::string scale = "clip";
     // Training: probability of dropping only the trajectory part of a clip's decoupled prior (the ego
-    // poses), keeping the rig: what the rig-only prior (PriorInputs::trajectory = false) runs with.
+    // poses of frames 1..T−1; frame 0's is the identity by definition and stays), keeping the rig:
+    // what the rig-only prior (PriorInputs::trajectory = false) runs with.
     double traj_dropout = 0.0;
     template <class V>
     void visit(V&& v) {

@@ -77,6 +77,10 @@ fs::path write_checkpoint(const fs::path& checkpoints_dir, const CheckpointConte
     // Each file is written atomically and fsynced (io::write_file_atomic).
     io::save_safetensors(tmp / "model.safetensors", c.model, {{"format", "trig-checkpoint"}});
     done("model.safetensors");
+    if (!c.train_weights.empty()) {
+      io::save_safetensors(tmp / "train_weights.safetensors", c.train_weights, {{"format", "trig-checkpoint"}});
+      done("train_weights.safetensors");
+    }
     for (size_t r = 0; r < c.optimizer.size(); ++r) {
       io::save_safetensors(tmp / optimizer_file(r, c.optimizer.size()), c.optimizer[r]);
       done(optimizer_file(r, c.optimizer.size()));
@@ -133,6 +137,8 @@ CheckpointContents read_checkpoint(const fs::path& folder) {
              "step ", c.state.step, " does not match the folder name ", folder.filename().string());
 
   c.model = io::SafetensorsFile::open(folder / "model.safetensors").load_all();
+  if (fs::exists(folder / "train_weights.safetensors"))
+    c.train_weights = io::SafetensorsFile::open(folder / "train_weights.safetensors").load_all();
   for (int64_t r = 0; r < shards; ++r)
     c.optimizer.push_back(io::SafetensorsFile::open(folder / optimizer_file(static_cast<size_t>(r), static_cast<size_t>(shards))).load_all());
   const auto rng = io::SafetensorsFile::open(folder / "rng.safetensors").load_all();

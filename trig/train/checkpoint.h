@@ -2,7 +2,9 @@
 // Training checkpoints (DESIGN §7): complete and atomic.
 //
 //   <run>/checkpoints/step_00000100/
-//     model.safetensors        the model's state dict (what trig_eval / trig_infer / trig_export load)
+//     model.safetensors        the model's state dict (what trig_eval / trig_infer / trig_export load);
+//                              with train.ema, the weights' moving average
+//     train_weights.safetensors  with train.ema only: the weights being trained (resume reads them)
 //     optimizer.safetensors    AdamW state (ZeRO-1: optimizer.rank<r>-of-<n>.safetensors, one per shard)
 //     rng.safetensors          LibTorch's CPU generator state ("cpu")
 //     trainer_state.json       step, sampler position, counters, world size, schedule settings
@@ -39,6 +41,8 @@ struct TrainState {
 struct CheckpointContents {
   TrainState state;
   io::NamedTensors model;
+  // With train.ema: the weights being trained (model then holds their average); empty otherwise.
+  io::NamedTensors train_weights;
   // One entry without ZeRO-1; world_size entries (rank order) with it.
   std::vector<io::NamedTensors> optimizer;
   at::Tensor rng;  // uint8, at::Generator::get_state()

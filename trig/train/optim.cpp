@@ -2,6 +2,7 @@
 
 #include <ATen/core/grad_mode.h>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 
@@ -226,6 +227,57 @@ double clip_grad_norm(const std::vector<NamedParameter>& parameters, double max_
   const auto coef = (max_norm / (total + 1e-6)).clamp_max(1.0);
   for (auto& g : grads) g.mul_(coef);
   return value;
+}
+
+void EmaOptions::check() const {
+  TRIG_CHECK(decay >= 0 && decay < 1, "", "train.ema.decay", "must be in [0, 1) (0 = off), got ", decay);
+}
+
+WeightEma::WeightEma(const std::vector<NamedParameter>& parameters, const EmaOptions& options)
+    : parameters_(parameters), options_(options) {
+  options_.check();
+  at::NoGradGuard no_grad;
+  for (const auto& p : parameters_) averages_.push_back(p.param.detach().clone());
+}
+
+double WeightEma::decay_at(int64_t updates) const {
+  if (!options_.warmup) return options_.decay;
+  const double n = static_cast<double>(updates);
+  return std::min(options_.decay, (1.0 + n) / (10.0 + n));
+}
+
+void WeightEma::update(int64_t updates) {
+  at::NoGradGuard no_grad;
+  const double d = decay_at(updates);
+  // lerp_(θ, 1 − d) = ema + (1 − d)·(θ − ema), one pass over each tensor.
+  for (size_t i = 0; i < parameters_.size(); ++i) averages_[i].lerp_(parameters_[i].param.detach(), 1.0 - d);
+}
+
+void WeightEma::swap() {
+  at::NoGradGuard no_grad;
+  for (size_t i = 0; i < parameters_.size(); ++i) {
+    auto live = parameters_[i].param.detach();
+    const auto held = live.clone();
+    live.copy_(averages_[i]);
+    averages_[i].copy_(held);
+  }
+}
+
+io::NamedTensors WeightEma::averages() const {
+  io::NamedTensors out;
+  for (size_t i = 0; i < parameters_.size(); ++i) out.emplace_back(parameters_[i].name, averages_[i]);
+  return out;
+}
+
+void WeightEma::load_averages(const io::NamedTensors& tensors, const std::string& source) {
+  at::NoGradGuard no_grad;
+  for (size_t i = 0; i < parameters_.size(); ++i) {
+    const auto* t = io::find_tensor(tensors, parameters_[i].name);
+    TRIG_CHECK(t != nullptr, source, parameters_[i].name, "missing: the weight average has no entry for this parameter");
+    TRIG_CHECK(t->sizes() == averages_[i].sizes(), source, parameters_[i].name, "has shape ", t->sizes(), ", expected ",
+               averages_[i].sizes());
+    averages_[i].copy_(*t);
+  }
 }
 
 }  // namespace trig::train

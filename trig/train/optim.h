@@ -136,4 +136,44 @@ class AdamW {
 // gradient are ignored. A non-finite norm leaves the gradients untouched (the step is skipped).
 double clip_grad_norm(const std::vector<NamedParameter>& parameters, double max_norm);
 
+// `train.ema`: an exponential moving average of the weights (Polyak averaging), updated after every
+// optimizer step that was taken: ema ← d·ema + (1 − d)·θ. With `warmup`, d = min(decay, (1 + n) /
+// (10 + n)) after n earlier updates (TensorFlow's ExponentialMovingAverage num_updates, timm's
+// ModelEmaV2 warm-up), so the average does not remember the random initialisation for 1/(1 − decay)
+// steps. Validation and the checkpoint's model.safetensors (what trig_eval, trig_infer and trig_export
+// load) use the average; the weights being trained are kept beside it for resuming (checkpoint.h).
+struct EmaOptions {
+  double decay = 0.0;  // 0 = off
+  bool warmup = true;
+  template <class V>
+  void visit(V&& v) {
+    v("decay", decay);
+    v("warmup", warmup);
+  }
+  bool enabled() const { return decay > 0; }
+  void check() const;
+};
+
+class WeightEma {
+ public:
+  // Starts as a copy of the parameters' current values.
+  WeightEma(const std::vector<NamedParameter>& parameters, const EmaOptions& options);
+  // The decay of the update that follows `updates` earlier ones.
+  double decay_at(int64_t updates) const;
+  // One update from the parameters' current values; `updates` = the updates before this one.
+  void update(int64_t updates);
+  // Exchanges the averages and the parameters' values in place (a second call undoes it): validation
+  // and checkpoints run between two swaps.
+  void swap();
+  // The averages by parameter name.
+  io::NamedTensors averages() const;
+  // Strict: every parameter's average must be present with its shape; errors name `source`.
+  void load_averages(const io::NamedTensors& tensors, const std::string& source);
+
+ private:
+  std::vector<NamedParameter> parameters_;
+  std::vector<at::Tensor> averages_;
+  EmaOptions options_;
+};
+
 }  // namespace trig::train

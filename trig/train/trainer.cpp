@@ -77,6 +77,7 @@ void TrainOptions::check() const {
   TRIG_CHECK(keep_checkpoints >= 1, "", "keep_checkpoints", "must be >= 1");
   TRIG_CHECK(max_nonfinite_steps >= 1, "", "max_nonfinite_steps", "must be >= 1");
   check_choice(init_from, {"native", "vggt", "dinov2", "omnivggt"}, "init_from");
+  ema.check();
   TRIG_CHECK(distill.camera >= 0 && distill.depth >= 0 && distill.points >= 0, "", "distill",
              "the weights camera / depth / points must be >= 0");
   TRIG_CHECK(prior_drift.probability >= 0 && prior_drift.probability <= 1, "", "prior_drift.probability",
@@ -181,6 +182,9 @@ Trainer::Trainer(const Config& config, RunOptions run) : config_(config), run_(s
     at::manual_seed(static_cast<uint64_t>(data::mix_seed(static_cast<uint64_t>(options_.seed), static_cast<uint64_t>(comm_->rank()), 7)));
   }
 
+  // After the broadcast: every rank averages the same weights (ZeRO-1 gathers them after each step).
+  if (options_.ema.enabled()) ema_ = std::make_unique<WeightEma>(parameters_, options_.ema);
+
   if (!run_.resume.empty()) {
     std::optional<fs::path> folder;
     if (run_.resume == "auto") {
@@ -204,7 +208,20 @@ void Trainer::resume_from(const fs::path& folder) {
              "the checkpoint was written by ", c.state.world_size, " rank(s)", c.state.zero1 ? " with ZeRO-1" : "", "; this run has ",
              state_.world_size, c.state.zero1 != options_.distributed.zero1 ? " and a different train.distributed.zero1" : "",
              " (resume with the same world size and ZeRO setting)");
-  model::load_state_dict(*model_, c.model, (folder / "model.safetensors").string());
+  // With an average, model.safetensors holds it and train_weights.safetensors the weights being trained.
+  const bool has_train_weights = !c.train_weights.empty();
+  model::load_state_dict(*model_, has_train_weights ? c.train_weights : c.model,
+                         (folder / (has_train_weights ? "train_weights.safetensors" : "model.safetensors")).string());
+  if (ema_) {
+    if (has_train_weights) {
+      ema_->load_averages(c.model, (folder / "model.safetensors").string());
+    } else {
+      ema_ = std::make_unique<WeightEma>(parameters_, options_.ema);
+      spdlog::warn("resume: {} has no weight average (written without train.ema); it starts from the resumed weights", folder.string());
+    }
+  } else if (has_train_weights) {
+    spdlog::warn("resume: {} holds a weight average (train.ema) that this run (without it) leaves behind", folder.string());
+  }
   const int64_t rank = comm_ ? comm_->rank() : 0;
   if (options_.distributed.zero1) {
     TRIG_CHECK(static_cast<int64_t>(c.optimizer.size()) == state_.world_size, folder.string(), "optimizer", c.optimizer.size(),
@@ -330,6 +347,8 @@ StepResult Trainer::train_step(const std::vector<data::Batch>& micro_batches) {
   } else {
     optimizer_->step(sv.lr, sv.beta1);
     if (options_.distributed.zero1) all_gather_parameters();
+    // The updates before this one: the steps taken so far (skipped steps do not update).
+    if (ema_) ema_->update(state_.step - state_.skipped_steps);
     state_.nonfinite_in_a_row = 0;
   }
   times_.optimizer += seconds_between(optimizer_start, Clock::now());
@@ -427,6 +446,12 @@ std::map<std::string, double> Trainer::validate() {
   if (!val_options_) return sums;
   model_->eval();
   at::NoGradGuard no_grad;
+  // Validate the average, as the checkpoint holds it; swapped back however validation ends.
+  struct AverageIn {
+    WeightEma* ema;
+    explicit AverageIn(WeightEma* e) : ema(e) { if (ema) ema->swap(); }
+    ~AverageIn() { if (ema) ema->swap(); }
+  } average_in(ema_.get());
   auto loader = data::make_evaluation_loader(*val_options_);
   int64_t count = 0;
   std::vector<std::map<std::string, double>> per_clip;
@@ -484,6 +509,16 @@ fs::path Trainer::save_checkpoint() {
   c.state = state_;
   c.model = model::state_dict(*model_);
   for (auto& [k, v] : c.model) v = v.to(at::kCPU);
+  if (ema_) {
+    // model.safetensors: the average (what the tools load); train_weights.safetensors: for resuming.
+    // Copies: on the CPU the state dict's tensors are the parameters themselves, which swap() overwrites.
+    c.train_weights = std::move(c.model);
+    for (auto& [k, v] : c.train_weights) v = v.clone();
+    ema_->swap();
+    c.model = model::state_dict(*model_);
+    for (auto& [k, v] : c.model) v = v.to(at::kCPU).clone();
+    ema_->swap();
+  }
   c.rng = cpu_generator().get_state();
   if (options_.distributed.zero1) {
     // Gather every rank's shard state (equal sizes) so that rank 0 can write them all.

@@ -101,6 +101,7 @@ struct TrainOptions {
   DistributedOptions distributed;
   DistillOptions distill;
   PriorDriftOptions prior_drift;
+  EmaOptions ema;
   template <class V>
   void visit(V&& v) {
     v("steps", steps);
@@ -122,6 +123,7 @@ struct TrainOptions {
     v("distributed", distributed);
     v("distill", distill);
     v("prior_drift", prior_drift);
+    v("ema", ema);
   }
   void check() const;
 };
@@ -213,6 +215,7 @@ class Trainer {
   model::TrigModel teacher_{nullptr};  // train.distill
   std::vector<NamedParameter> parameters_;
   std::unique_ptr<AdamW> optimizer_;
+  std::unique_ptr<WeightEma> ema_;  // train.ema; null when off
   std::unique_ptr<LearningRateSchedule> schedule_;
   TrainState state_;
   bool is_root_ = true;

@@ -12,7 +12,9 @@
 # e.g. LEARN_OUT=learn (scripts/learn_synthetic.sh), CAUSAL_OUT=causal (scripts/train_causal.sh),
 # DATA_ROOT=data with data/drive/synth-s4242-0000 from
 #   trig_synth --output data/drive --scenes 1 --frames 200 --cameras 6 --width 336 --height 196 --seed 4242
-# ROWS="chunked causal" picks the streams (default both); CAUSAL_OUT "-" skips the causal rows.
+# ROWS="chunked causal" picks the streams (default both); CAUSAL_OUT "-" skips the causal rows;
+# NO_PRIOR_ROW=1 leaves out the rows without a prior (slow: every segment is placed by Sim(3)).
+# (The drifting rows need the rig-only row of the same stream: they fuse with its measured σ.)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [[ $# -ne 5 ]]; then
@@ -71,5 +73,5 @@ for stream in ${ROWS:-chunked causal}; do
     PRIOR_LABEL="odometry drifting ${drift/,/ %, } °/100 m, fused (σ $s)" row "${stream}_drift_${drift/,/_}" "$stream" "$cfg" "$ckpt" \
       "${args[@]}" --odometry-drift "$drift" --simulate-drift --drift-seed 1 --model-motion-sigma "$s"
   done
-  PRIOR_LABEL="none" row "${stream}_none" "$stream" "$cfg" "$ckpt" "${args[@]}" --prior none
+  [[ ${NO_PRIOR_ROW:-0} == 1 ]] || PRIOR_LABEL="none" row "${stream}_none" "$stream" "$cfg" "$ckpt" "${args[@]}" --prior none
 done

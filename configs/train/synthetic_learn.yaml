@@ -30,6 +30,12 @@ val_data:
   clip: {frames: 2, frame_stride: 1}
   resize: {width: 168, height: 98}
 train:
+  # rotation_weight 1.0, not π³'s 0.1 (per radian): at 0.1 a 2° pose error costs a thousandth of a
+  # one-unit translation error and the rotations stay ~2° off even where the prior gives them; with the
+  # rig only, that heading error per timestamp is what bends a streamed track. At 1.0 (one run, 8
+  # held-out scenes): Comp −0.12 ± 0.05 m, Abs Rel −0.011 ± 0.009, rig-only stream RPE 55 → 46 %
+  # (docs/learning.md, "Rotation weight"; docs/design_notes.md).
+  loss: {rotation_weight: 1.0}
   steps: 720
   log_every: 10
   val_every: 240

@@ -14,6 +14,8 @@
 #include <sstream>
 #include <thread>
 
+#include <nlohmann/json.hpp>
+
 #include "tests/support/process.h"
 #include "tests/support/shared_data.h"
 #include "trig/data/synth.h"
@@ -550,6 +552,37 @@ TEST(Trainer, ConfigErrorsNameTheKey) {
 int run_command(const std::string& cmd) {
   const int rc = std::system(cmd.c_str());
   return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+// A model trained with the trajectory always dropped (traj_dropout 1: the rig only) runs `trig_eval
+// --prior rig` end to end: the prior mode is recorded and the pose metrics, the ego motion's length
+// included, are finite (the rig fixes the scale, so they are metric).
+TEST(TrainerTool, RigOnlyTrainedModelIsScoredWithThePriorRig) {
+  test::ScratchDir tmp;
+  auto text = config_text(2);
+  const std::string model_line = "model: {prior: {dropout: 0.3}}";
+  text.replace(text.find(model_line), model_line.size(), "model: {prior: {dropout: 0.0, scale: rig, traj_dropout: 1.0}}");
+  Trainer trainer(Config::from_string(text, "rig_only.yaml"), run_options(tmp.path() / "run"));
+  ASSERT_EQ(trainer.run().steps_done, 2);
+  const auto ckpt = tmp.path() / "run" / "checkpoints" / "step_00000002";
+  const auto out = tmp.path() / "eval";
+  const std::string tool = std::string(TRIG_TOOLS_DIR) + "/trig_eval";
+  const auto log = tmp.path() / "eval.txt";
+  ASSERT_EQ(run_command(tool + " --threads 1 --config " + (tmp.path() / "run" / "config.yaml").string() + " --checkpoint " +
+                        ckpt.string() + " --benchmark synthetic --data-root " + scenes_dir().parent_path().string() +
+                        " --set eval.root=" + scenes_dir().filename().string() +
+                        " --set eval.clip_frames=2 --set eval.resize.width=112 --set eval.resize.height=56 --prior rig --output " +
+                        out.string() + " > " + log.string() + " 2>&1"),
+            0)
+      << io::read_file(log);
+  const auto r = nlohmann::json::parse(io::read_file(out / "results.json"));
+  EXPECT_EQ(r["protocol"]["prior"], "rig");
+  const auto& m = r["benchmarks"][0]["metrics"];
+  for (const char* k : {"auc@30", "ego_t_m", "ego_len_pct", "abs_rel"}) {
+    ASSERT_TRUE(m.contains(k) && m[k].is_number()) << k << ": " << m.dump();
+    EXPECT_TRUE(std::isfinite(m[k].get<double>())) << k;
+  }
+  EXPECT_FALSE(m.contains("prior_auc@30")) << "a rig-only run has no trajectory prior to score";
 }
 
 TEST(TrainerTool, TrainsWritesLogsAndStopsCleanlyOnSigint) {

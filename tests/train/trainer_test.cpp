@@ -569,7 +569,7 @@ TEST(TrainerTool, RigOnlyTrainedModelIsScoredWithThePriorRig) {
   const std::string tool = std::string(TRIG_TOOLS_DIR) + "/trig_eval";
   const auto log = tmp.path() / "eval.txt";
   ASSERT_EQ(run_command(tool + " --threads 1 --config " + (tmp.path() / "run" / "config.yaml").string() + " --checkpoint " +
-                        ckpt.string() + " --benchmark synthetic --data-root " + scenes_dir().parent_path().string() +
+                        ckpt.string() + " --benchmark " + (test::source_dir() / "configs/eval/synthetic.yaml").string() + " --data-root " + scenes_dir().parent_path().string() +
                         " --set eval.root=" + scenes_dir().filename().string() +
                         " --set eval.clip_frames=2 --set eval.resize.width=112 --set eval.resize.height=56 --prior rig --output " +
                         out.string() + " > " + log.string() + " 2>&1"),

@@ -59,6 +59,7 @@ trig_add_test_binary(trig_train_tests COMPAT
           train/distributed_test.cpp
   LIBS trig_train)
 if(TARGET trig_train_tool)
-  add_dependencies(trig_train_tests trig_train_tool)
+  # trig_eval: a model trained with the rig only is scored by it (TrainerTool.RigOnly...).
+  add_dependencies(trig_train_tests trig_train_tool trig_eval_tool)
   target_compile_definitions(trig_train_tests PRIVATE TRIG_TOOLS_DIR="$<TARGET_FILE_DIR:trig_train_tool>")
 endif()

@@ -249,7 +249,8 @@ TEST(WeightEma, SwapExchangesAndRestoresAndLoadingIsStrict) {
     EXPECT_NE(std::string(e.what()).find("ckpt/model.safetensors"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("p"), std::string::npos) << e.what();
   }
-  EXPECT_THROW(ema.load_averages({{"p", at::zeros({3}, at::kDouble)}}, "ckpt/model.safetensors"), Error);
+  EXPECT_THROW(ema.load_averages({{"p", at::zeros({3}, at::kDouble)}}, "ckpt/model.safetensors"), Error);  // shape
+  EXPECT_THROW(ema.load_averages({{"p", at::zeros({2}, at::kFloat)}}, "ckpt/model.safetensors"), Error);   // dtype
   o.decay = 1.0;
   EXPECT_THROW(o.check(), Error);
   o.decay = -0.1;

@@ -282,6 +282,13 @@ TEST(Trainer, CorruptCheckpointFilesAreNamed) {
   fs::remove(folder / "optimizer.safetensors");
   expect_named("optimizer.safetensors", "");
   io::save_safetensors(folder / "optimizer.safetensors", c.optimizer[0]);
+  // The weights being trained (written with train.ema): truncated, then read back whole.
+  io::save_safetensors(folder / "train_weights.safetensors", c.model);
+  EXPECT_EQ(read_checkpoint(folder).train_weights.size(), 1u);
+  const auto weights = io::read_file(folder / "train_weights.safetensors");
+  io::write_file_atomic(folder / "train_weights.safetensors", weights.substr(0, weights.size() - 3));
+  expect_named("train_weights.safetensors", "");
+  fs::remove(folder / "train_weights.safetensors");
   const std::string state = io::read_file(folder / "trainer_state.json");
   // A state file whose step disagrees with the folder name.
   io::write_file_atomic(folder / "trainer_state.json", std::string(io::read_file(folder / "trainer_state.json")).replace(

@@ -209,6 +209,9 @@ PairErrors relative_pose_errors(const at::Tensor& pred_from_world, const at::Ten
       out.rotation_deg.push_back(rotation_error_deg_eigen(rel_p.topLeftCorner<3, 3>(), rel_g.topLeftCorner<3, 3>()));
       out.translation_deg.push_back(translation_error_deg_eigen(rel_p.topRightCorner<3, 1>(),
                                                                 rel_g.topRightCorner<3, 1>(), zero_translation));
+      out.translation_error.push_back((rel_p.topRightCorner<3, 1>() - rel_g.topRightCorner<3, 1>()).norm());
+      out.pred_translation.push_back(rel_p.topRightCorner<3, 1>().norm());
+      out.gt_translation.push_back(rel_g.topRightCorner<3, 1>().norm());
     }
   }
   return out;

@@ -48,6 +48,9 @@ DepthMetrics depth_metrics(const at::Tensor& predicted, const at::Tensor& ground
 struct PairErrors {
   std::vector<double> rotation_deg;     // RRA per pair
   std::vector<double> translation_deg;  // RTA per pair
+  // In the poses' units, per pair: ‖t_pred − t_gt‖, ‖t_pred‖ and ‖t_gt‖ of the relative translations
+  // (the AUC sees directions only; these see the ego motion's length).
+  std::vector<double> translation_error, pred_translation, gt_translation;
   std::vector<double> max_deg() const;  // max(RRA, RTA) per pair
   size_t size() const { return rotation_deg.size(); }
 };

@@ -154,24 +154,19 @@ void score_poses(const at::Tensor& cam_from_ref, const at::Tensor& gt_cam_from_r
   metrics[prefix + "rra@" + std::to_string(tmax)] = accuracy_below(errors.rotation_deg, static_cast<double>(tmax));
   metrics[prefix + "rta@" + std::to_string(tmax)] = accuracy_below(errors.translation_deg, static_cast<double>(tmax));
   if (pair_errors) *pair_errors = max_deg;
-  // The relative ego translation of each pair i < j (P_i·P_j⁻¹, as the AUC's pairs) in metres: the
-  // mean error vector length, and the mean length error in % of the true length (pairs that move).
+  // The relative ego translation of each pair (metres): the mean error vector length, and the mean
+  // length error in % of the true length over the pairs that move.
   double vector_error = 0, length_error = 0;
-  int64_t pairs = 0, moving = 0;
-  for (size_t a = 0; a < frames.size(); ++a)
-    for (size_t b = a + 1; b < frames.size(); ++b) {
-      auto translation = [&](const at::Tensor& poses) {
-        return geometry::translation_of(geometry::relative_transform(poses[frames[a]], poses[frames[b]]));
-      };
-      const auto tp = translation(pred_ego), tg = translation(gt_ego);
-      vector_error += (tp - tg).norm().item<double>();
-      ++pairs;
-      const double gt_length = tg.norm().item<double>();
-      if (gt_length > 1e-6) {
-        length_error += std::abs(tp.norm().item<double>() - gt_length) / gt_length;
-        ++moving;
-      }
+  int64_t moving = 0;
+  for (size_t k = 0; k < errors.size(); ++k) {
+    vector_error += errors.translation_error[k];
+    const double gt_length = errors.gt_translation[k];
+    if (gt_length > 1e-6) {
+      length_error += std::abs(errors.pred_translation[k] - gt_length) / gt_length;
+      ++moving;
     }
+  }
+  const auto pairs = static_cast<int64_t>(errors.size());
   metrics[prefix + "ego_t_m"] = pairs > 0 ? vector_error / static_cast<double>(pairs) : kNaN;
   metrics[prefix + "ego_len_pct"] = moving > 0 ? 100.0 * length_error / static_cast<double>(moving) : kNaN;
 }

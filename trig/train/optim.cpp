@@ -276,6 +276,8 @@ void WeightEma::load_averages(const io::NamedTensors& tensors, const std::string
     TRIG_CHECK(t != nullptr, source, parameters_[i].name, "missing: the weight average has no entry for this parameter");
     TRIG_CHECK(t->sizes() == averages_[i].sizes(), source, parameters_[i].name, "has shape ", t->sizes(), ", expected ",
                averages_[i].sizes());
+    TRIG_CHECK(t->scalar_type() == averages_[i].scalar_type(), source, parameters_[i].name, "has dtype ", t->scalar_type(),
+               ", expected ", averages_[i].scalar_type());
     averages_[i].copy_(*t);
   }
 }

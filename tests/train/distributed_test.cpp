@@ -16,6 +16,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -724,6 +725,15 @@ TEST(DistWorker, Run) {
   ASSERT_EQ(comm->rank(), env.rank);
 
   if (scenario == "collectives") {
+    // A write to a peer that has gone must fail with EPIPE, not kill the rank with SIGPIPE (which is
+    // how a Gloo rank died when its peer threw): the communicator ignores SIGPIPE.
+    int fds[2];
+    ASSERT_EQ(pipe(fds), 0);
+    close(fds[0]);
+    const char byte = 0;
+    EXPECT_EQ(write(fds[1], &byte, 1), -1);
+    EXPECT_EQ(errno, EPIPE);
+    close(fds[1]);
     collectives_scenario(*comm);
   } else if (scenario == "ring") {
     ring_scenario(*comm);

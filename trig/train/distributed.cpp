@@ -11,6 +11,7 @@
 #endif
 
 #include <dlfcn.h>
+#include <signal.h>
 
 #include <algorithm>
 #include <condition_variable>
@@ -571,6 +572,13 @@ std::unique_ptr<Communicator::Backend> make_backend(const DistributedEnv& env, c
              "venv's nvidia-nccl package present, or train on --device cpu");
 #endif
   const std::string at_addr = detail::cat(env.master_addr, ":", env.master_port);
+
+  // A write to a peer that has just died raises SIGPIPE, whose default action kills this rank before
+  // the collective can fail with an error (Gloo's TCP pairs write without MSG_NOSIGNAL). Python ignores
+  // SIGPIPE at start-up, which is what c10d assumes; a C++ host must do the same. Only the default
+  // action is replaced: a handler the application installed is kept.
+  struct sigaction current {};
+  if (sigaction(SIGPIPE, nullptr, &current) == 0 && current.sa_handler == SIG_DFL) signal(SIGPIPE, SIG_IGN);
 
   // c10d 1.13 stops retrying a refused connection (rank 0 not listening yet) about a second before its
   // timeout, so at once for short timeouts: retry until our own deadline.

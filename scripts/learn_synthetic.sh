@@ -69,7 +69,10 @@ rm -rf "$OUT/checkpoint"
 cp -r "$last" "$OUT/checkpoint"
 cp "$OUT/train/config.yaml" "$OUT/config.yaml"
 echo "learn: $(basename "$last") -> $OUT/checkpoint after $((SECONDS - start)) s; scoring the held-out scenes"
-for points in head depth; do
+# A model trained without the point head (model.dpt.points: false) is scored from its depth only.
+POINT_SOURCES="head depth"
+grep -Eq "^  dpt:.*points: false" "$OUT/config.yaml" && POINT_SOURCES=depth
+for points in $POINT_SOURCES; do
   out=$OUT/eval
   extra=(--save-predictions "$OUT/predictions")
   [[ $points == head ]] && out=$OUT/eval_point_head && extra=()
@@ -90,8 +93,10 @@ else
   echo "learn: with the rig only (--prior rig: the model's own ego motion):"
   bash scripts/scene_spread.sh "$OUT/eval_rig/scenes.csv" "held-out, rig only" | tee "$OUT/eval_rig/spread.md"
 fi
-echo "learn: the point head's Acc/Comp (eval.points: head):"
-grep -A4 "^### Reconstruction" "$OUT/eval_point_head/results.md" | tail -1
+if [[ -f $OUT/eval_point_head/results.md ]]; then
+  echo "learn: the point head's Acc/Comp (eval.points: head):"
+  grep -A4 "^### Reconstruction" "$OUT/eval_point_head/results.md" | tail -1
+fi
 cat "$OUT/eval/results.md"
 bash scripts/scene_spread.sh "$OUT/eval/scenes.csv" "held-out" | tee "$OUT/eval/spread.md"
 PY=${PYTHON:-.venv/bin/python}

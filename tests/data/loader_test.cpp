@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <optional>
 #include <thread>
 
 #include "tests/support/shared_data.h"
@@ -166,6 +167,61 @@ TEST(Sampler, LoadClipResizesEveryViewAndKeepsPoses) {
   // A broken file names the view it belongs to.
   std::filesystem::remove(dir / "s" / "images/CAM_BACK/000004.png");
   test::expect_error([&] { load_clip(*scene, ref, r); }, "000004.png", "unit/s/frame 4/CAM_BACK");
+}
+
+// data.progressive: the step of sample k is k / samples_per_step, and each stage holds while
+// step < until × steps; the sizes reach the clips, also on a resumed or sharded stream.
+TEST(Pipeline, ProgressiveResizingFollowsTheStepSchedule) {
+  test::ScratchDir dir;
+  small_scene(dir / "set" / "s1", 8, "s1");
+  const std::string yaml = "data:\n  datasets:\n    - {type: prepared, root: " + (dir / "set").string() +
+                           "}\n  clip: {frames: 2}\n  resize: {width: 56, height: 28}\n"
+                           "  progressive: [{until: 0.25, width: 28, height: 14}, {until: 0.5, width: 42, height: 28}]\n";
+  auto options = read_options<DataOptions>(Config::from_string(yaml, "data.yaml"), "data");
+  const auto size = [&](int64_t step, int64_t steps) {
+    const auto r = resize_at_step(options, step, steps);
+    return std::to_string(r.width) + "x" + std::to_string(r.height);
+  };
+  // 8 steps: 0-1 (< 2), 2-3 (< 4), then data.resize; 10 steps: 0-2 (< 2.5), 3-4 (< 5), 5-9.
+  const std::vector<std::string> eight{"28x14", "28x14", "42x28", "42x28", "56x28", "56x28", "56x28", "56x28"};
+  for (int64_t s = 0; s < 8; ++s) EXPECT_EQ(size(s, 8), eight[s]) << "step " << s;
+  const std::vector<std::string> ten{"28x14", "28x14", "28x14", "42x28", "42x28", "56x28", "56x28", "56x28", "56x28", "56x28"};
+  for (int64_t s = 0; s < 10; ++s) EXPECT_EQ(size(s, 10), ten[s]) << "step " << s;
+  EXPECT_EQ(resize_at_step(options, 0, 8).patch_size, options.resize.patch_size);  // the rest of data.resize kept
+
+  const auto width_of = [](const std::optional<Clip>& clip) { return clip->images.size(-1); };
+  // 2 clips a step over 4 steps: samples 0-1 are step 0 (28), 2-3 step 1 (42), 4-7 steps 2-3 (56).
+  {
+    auto loader = make_training_loader(options, 0, 0, 1, false, /*samples_per_step=*/2, /*steps=*/4);
+    const std::vector<int64_t> widths{28, 28, 42, 42, 56, 56, 56, 56};
+    for (int64_t k = 0; k < 8; ++k) {
+      const auto clip = loader->next();
+      EXPECT_EQ(width_of(clip), widths[k]) << "sample " << k;
+      if (k == 0) {
+        EXPECT_EQ(clip->images.size(-2), 14);
+      }
+    }
+  }
+  auto resumed = make_training_loader(options, /*first=*/3, 0, 1, false, 2, 4);
+  EXPECT_EQ(width_of(resumed->next()), 42);
+  EXPECT_EQ(width_of(resumed->next()), 56);
+  auto rank1 = make_training_loader(options, 0, /*rank=*/1, /*world_size=*/2, false, 2, 4);  // samples 1, 3, 5
+  for (int64_t w : {28, 42, 56}) EXPECT_EQ(width_of(rank1->next()), w);
+
+  test::expect_error([&] { make_training_loader(options); }, "data.progressive", "needs the run's step count");
+  test::expect_error([&] { make_evaluation_loader(options); }, "progressive", "for training");
+  auto bad = options;
+  bad.progressive[1].until = 0.2;
+  test::expect_error([&] { check_progressive(bad); }, "data.progressive[1]", "increasing");
+  bad = options;
+  bad.progressive[0].width = 30;
+  test::expect_error([&] { check_progressive(bad); }, "data.progressive[0]", "multiple of 14");
+  bad = options;
+  bad.progressive[1].until = 1.5;
+  test::expect_error([&] { check_progressive(bad); }, "data.progressive[1]", "(0.25, 1]");
+  test::expect_error(
+      [&] { read_options<DataOptions>(Config::from_string("data: {progressive: [{until: half}]}", "p.yaml"), "data"); },
+      "p.yaml", "progressive");
 }
 
 TEST(Pipeline, ConfigDrivenLoadersAreReproducible) {

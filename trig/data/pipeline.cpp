@@ -47,9 +47,44 @@ void check_rig(const Clip& clip) {
   }
 }
 
+void check_progressive(const DataOptions& options) {
+  double previous = 0;
+  for (size_t i = 0; i < options.progressive.size(); ++i) {
+    const auto& stage = options.progressive[i];
+    const std::string key = detail::cat("data.progressive[", i, "]");
+    TRIG_CHECK(stage.until > previous && stage.until <= 1, "", key, "until must be in (", previous,
+               ", 1] (a fraction of the steps, increasing from stage to stage), got ", stage.until);
+    previous = stage.until;
+    ResizeOptions resize = options.resize;
+    resize.width = stage.width;
+    resize.height = stage.height;
+    try {
+      resize.check();
+    } catch (const Error& e) {
+      TRIG_FAIL("", key, e.what());
+    }
+  }
+}
+
+ResizeOptions resize_at_step(const DataOptions& options, int64_t step, int64_t steps) {
+  for (const auto& stage : options.progressive) {
+    if (static_cast<double>(step) < stage.until * static_cast<double>(steps)) {
+      ResizeOptions resize = options.resize;
+      resize.width = stage.width;
+      resize.height = stage.height;
+      return resize;
+    }
+  }
+  return options.resize;
+}
+
 std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int64_t first, int64_t rank, int64_t world_size,
-                                                 bool check_rig) {
+                                                 bool check_rig, int64_t samples_per_step, int64_t steps) {
   TRIG_CHECK(world_size >= 1 && rank >= 0 && rank < world_size, "", "rank", "rank ", rank, " outside a world of ", world_size);
+  check_progressive(options);
+  TRIG_CHECK(options.progressive.empty() || (samples_per_step >= 1 && steps >= 1), "", "data.progressive",
+             "a progressive schedule needs the run's step count and clips per step (given ", steps, " and ",
+             samples_per_step, ")");
   auto datasets = open_datasets(options);
   std::vector<double> weights;
   for (const auto& d : options.datasets) weights.push_back(d.weight);
@@ -59,10 +94,13 @@ std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int
   const auto augment = options.augment;
   augment.check();
   const auto seed = static_cast<uint64_t>(options.seed);
-  auto produce = [sampler, resize, jitter, augment, seed, rank, world_size, check_rig](int64_t j) {
+  const auto sizes = options;  // for resize_at_step (the datasets' entries come along, a few strings)
+  auto produce = [sampler, resize, sizes, samples_per_step, steps, jitter, augment, seed, rank, world_size,
+                  check_rig](int64_t j) {
     const int64_t k = j * world_size + rank;
     const auto ref = sampler->sample(k);
-    auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, resize);
+    const auto input = sizes.progressive.empty() ? resize : resize_at_step(sizes, k / samples_per_step, steps);
+    auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, input);
     if (augment.flip_probability > 0 || augment.cameras > 0)
       clip = augment_clip(clip, augment, at::make_generator<at::CPUGeneratorImpl>(mix_seed(seed, k, 5)));
     if (check_rig) data::check_rig(clip);
@@ -75,6 +113,8 @@ std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int
 }
 
 std::unique_ptr<ClipLoader> make_evaluation_loader(const DataOptions& options) {
+  TRIG_CHECK(options.progressive.empty(), "", "progressive",
+             "progressive resizing is for training; an evaluation or validation set takes one size (resize)");
   auto datasets = std::make_shared<std::vector<std::vector<ScenePtr>>>(open_datasets(options));
   auto clips = std::make_shared<std::vector<ClipRef>>();
   for (size_t i = 0; i < datasets->size(); ++i) {

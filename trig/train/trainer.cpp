@@ -558,7 +558,11 @@ RunResult Trainer::run() {
   // Rig-scaled targets need a rig baseline: a clip without one is an error (skipped with
   // data.loader.skip_bad_samples) before it reaches a step.
   auto loader = data::make_training_loader(data_options_, state_.samples / world, rank, world,
-                                           model_options_.prior.scale == "rig");
+                                           model_options_.prior.scale == "rig", per_step, options_.steps);
+  for (const auto& stage : data_options_.progressive) {
+    spdlog::info("progressive resizing: steps before {} train at {}x{}", static_cast<int64_t>(std::ceil(stage.until * options_.steps)),
+                 stage.width, stage.height);
+  }
 
   std::vector<std::string> columns = loss_term_names();
   columns.insert(columns.end(), {"lr", "grad_norm", "skipped", "step_seconds", "clips_per_second"});

@@ -248,7 +248,7 @@ print('K $k: timestamps/s %.2f, latency p50 %.3f s p95 %.3f s, cache %.0f MB, pe
   # bf16 autocast for TRIG_GPU_TRAIN_SECONDS (240; the dry run 20): as many steps as that allows, stopped
   # by SIGINT (trig_train then writes its checkpoint and exits 0), then scored with trig_eval on 8
   # held-out scenes of 4 seeds (2000, 2001, 2002, 2003: 2 scenes each) at the recipe's 168×98. The
-  # schedule keeps train.steps (TRIG_GPU_TRAIN_STEPS, 3000), so a short budget stops mid-schedule.
+  # schedule keeps train.steps (TRIG_GPU_TRAIN_STEPS, 5000: the recipe's), so a short budget stops mid-schedule.
   local train_s="${TRIG_GPU_TRAIN_SECONDS:-240}" tscenes=64 tframes=12 hsize=(--width 336 --height 196)
   [ "$dev" = cpu ] && train_s="${TRIG_GPU_TRAIN_SECONDS:-20}" && tscenes=2 && tframes=4
   "$bin/trig_synth" --output "$work/learn/train" --scenes $tscenes --frames $tframes --seed 100 "${hsize[@]}" > "$work/learn.log" 2>&1 &&
@@ -262,7 +262,7 @@ print('K $k: timestamps/s %.2f, latency p50 %.3f s p95 %.3f s, cache %.0f MB, pe
     timeout -s INT $train_s '$bin/trig_train' --device $dev --config '$ROOT/configs/train/synthetic_learn_long.yaml' --no-progress \
       --output '$work/learn/run' --set 'data.datasets=[{type: prepared, root: $work/learn/train}]' \
       --set 'val_data.datasets=[{type: prepared, root: $work/learn/val}]' --set train.bf16=true \
-      --set train.steps=${TRIG_GPU_TRAIN_STEPS:-3000} --set train.val_every=0; rc=\$?
+      --set train.steps=${TRIG_GPU_TRAIN_STEPS:-5000} --set train.val_every=0; rc=\$?
     [ \$rc -eq 0 ] || [ \$rc -eq 124 ] || exit \$rc
     '$py' -c \"
 import csv

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The learning recipes end to end (docs/learning.md):
 #   bash scripts/learn_synthetic.sh [--long] OUT      (BUILD_DIR=build by default; the build is not part of it)
-# Default, 9–13 minutes on 2 cores (549 s measured): configs/train/synthetic_learn.yaml on 8 training scenes × 12
-# frames (trig_synth seed 100, scenes 0-7). --long, about 40 minutes (estimated): configs/train/synthetic_learn_long.yaml
+# Default, 9–13 minutes on 2 cores (1050 steps at 0.46–0.56 s): configs/train/synthetic_learn.yaml on 8 training
+# scenes × 12 frames (trig_synth seed 100, scenes 0-7). --long, 40–50 minutes (5000 steps): configs/train/synthetic_learn_long.yaml
 # on 64 scenes × 12 frames (seed 100, scenes 0-63). Both validate on one scene of seed 900 and are
 # scored on 8 held-out scenes of seed 2000 that they never train or validate on.
 # Leaves the final checkpoint at OUT/checkpoint (a training checkpoint folder, which trig_infer and
@@ -10,8 +10,9 @@
 # at the recipe's resolution (168x98) and clip length (2 frames), metric, no alignment, with the points
 # from the depth map and the predicted cameras (eval.points: depth; trig/infer/predict.h): that table
 # is kept in OUT/eval/results.md with one row per scene in OUT/eval/scenes.csv, the mean ± sd over the
-# scenes in OUT/eval/spread.md (printed), the point head's scores in OUT/eval_point_head/, and, where
-# .venv has numpy and Pillow, the held-out views as image | ground truth | prediction in OUT/depth.png.
+# scenes in OUT/eval/spread.md (printed), a point head's scores in OUT/eval_point_head/ (for a model that
+# has one; the recipes do not), and, where .venv has numpy and Pillow, the held-out views as image |
+# ground truth | prediction in OUT/depth.png.
 # The same scenes with the rig only (--prior rig, the model's own ego motion) in OUT/eval_rig/.
 # The lever runs of docs/learning.md change one thing through the environment:
 #   TRIG_LEARN_SCENES / TRIG_LEARN_FRAMES  training scenes and frames per scene (default 8 / 12, --long 64 / 12)
@@ -105,4 +106,8 @@ if [[ -x $PY ]] && "$PY" -c "import numpy, PIL" 2>/dev/null; then
 else
   echo "learn: depth figure skipped ($PY lacks numpy or Pillow: $PY -m pip install numpy pillow)"
 fi
+# The step count and seconds per step (trig_train's closing line): minutes alone do not compare
+# across machines that differ 3x in speed.
+steps_line=$(grep -h "time per step" "$OUT/train/train.log" | tail -n 1 | sed 's/.*time per step (\([0-9]*\) steps, \([0-9.]*\) s).*/\1 steps at \2 s a step/')
+echo "learn: trained ${steps_line:-(no step timing in $OUT/train/train.log)}"
 echo "learn: done in $((SECONDS - start)) s (targets: Abs Rel <= 0.10, delta<1.25 >= 90 %, AUC@30 >= 95, Acc, Comp <= 1.0 m)"

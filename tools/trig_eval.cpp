@@ -272,6 +272,7 @@ int main(int argc, char** argv) {
         std::vector<int64_t> clip_in_scene(refs.size());
         for (size_t k = 0; k < refs.size(); ++k) clip_in_scene[k] = (k > 0 && refs[k].scene == refs[k - 1].scene) ? clip_in_scene[k - 1] + 1 : 0;
         const auto resize = options.resize;
+        const std::string points = infer::resolve_points(net, options.points, "eval.points");
         data::LoaderOptions lo;
         data::ClipLoader loader([&, resize](int64_t k) { return data::load_clip(*scenes[refs[k].scene], refs[k], resize); },
                                 static_cast<int64_t>(refs.size()), lo);
@@ -287,7 +288,7 @@ int main(int argc, char** argv) {
           const auto prior_mode = !options.use_prior ? infer::PriorMode::kNone
                                   : options.prior_trajectory ? infer::PriorMode::kFull
                                                              : infer::PriorMode::kRig;
-          const auto pred = infer::predict_clip(net, *clip, prior_mode, options.points, device);
+          const auto pred = infer::predict_clip(net, *clip, prior_mode, points, device);
           if (!warned && (!options.use_prior || model_options.prior.type == "none") && options.align == "none") {
             spdlog::warn("no camera prior: predictions are in normalised units; consider --align sim3");
             warned = true;

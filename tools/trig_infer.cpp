@@ -65,7 +65,7 @@ struct SceneArgs {
   double conf_quantile = 0.5;  // keep the points above this quantile of the point confidence
   double voxel = 0.0;          // metres; 0 = no down-sampling
   bool colmap = false;
-  std::string points = "head";  // head | depth (trig/infer/predict.h)
+  std::string points = "auto";  // auto | head | depth (infer::resolve_points)
 };
 
 using trig::io::frame_file;
@@ -79,9 +79,10 @@ trig::data::RigFolderScene open_scene_folder(const std::string& scene_dir) {
   return {trig::data::PreparedScene::open(scene_dir), true};
 }
 
-int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, const SceneArgs& a,
+int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const std::string& output, SceneArgs a,
               c10::Device device) {
   namespace fs = std::filesystem;
+  a.points = trig::infer::resolve_points(model, a.points, "--points");
   const auto opened = open_scene_folder(scene_dir);
   const auto& scene = opened.scene;
   auto prior = a.prior;
@@ -185,7 +186,7 @@ int run_scene(trig::model::TrigModel& model, const std::string& scene_dir, const
 struct StreamArgs {
   trig::infer::StreamOptions stream;
   trig::infer::DriveWriterOptions writer;
-  std::string points = "head";
+  std::string points = "auto";
   bool bf16 = false;
   std::string mode = "chunked";  // --stream-mode
 };
@@ -200,6 +201,7 @@ int run_drive(trig::model::TrigModel& model, const std::string& scene_dir, const
   TRIG_CHECK(opened.has_poses || a.stream.prior != PriorMode::kFull, (fs::path(scene_dir) / "rig.yaml").string(), "--prior",
              "the rig folder gives no ego poses (no frames: in rig.yaml), which the full prior places the "
              "segments with; add them or stream with --prior rig or --prior none");
+  a.points = trig::infer::resolve_points(model, a.points, "--points");
   const bool causal = a.mode == "causal";
   std::unique_ptr<trig::infer::SegmentPredictor> chunked;
   std::unique_ptr<trig::infer::StepPredictor> stepper;
@@ -389,8 +391,10 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"full", "rig", "none"}));
   app.add_option("--conf-quantile", scene_args.conf_quantile, "--scene: keep points above this confidence quantile");
   app.add_option("--voxel", scene_args.voxel, "--scene: voxel size (m) for down-sampling the point cloud (0 = off)");
-  app.add_option("--points", scene_args.points, "--scene: point map from the point head or from depth + predicted cameras")
-      ->check(CLI::IsMember({"head", "depth"}));
+  app.add_option("--points", scene_args.points,
+                 "--scene / --stream: point map from the point head or from depth + predicted cameras (auto: the head "
+                 "where the model has one)")
+      ->check(CLI::IsMember({"auto", "head", "depth"}));
   app.add_flag("--colmap", scene_args.colmap, "--scene: also write a COLMAP text model per clip");
   app.add_option("--frames", frames, "T: timestamps per clip (--tensors: S = T·C time-major, default S; --scene: default 4)");
   app.add_flag("--bf16", bf16, "--tensors / --stream on CUDA: run the forward under bf16 autocast (outputs are written as float32)");

@@ -87,6 +87,35 @@ TEST(Predict, RunsTheModelInEvalModeAndRestoresTheCallersMode) {
   EXPECT_TRUE(at::equal(again.cam_from_ref, reference.cam_from_ref));
 }
 
+// points: auto (the tools' default) takes the point head where the model has one and the depth where
+// it has none (the learning recipes); a model without the head asked for it fails naming the option.
+TEST(Predict, AutoPointsFollowTheModelsHeads) {
+  test::ScratchDir dir;
+  const auto scene_dir = data::write_synthetic_scenes(dir / "drive", test::one_scene(2), 1).at(0);
+  const data::ScenePtr scene = data::PreparedScene::open(scene_dir);
+  data::ClipOptions co;
+  co.frames = 2;
+  data::ResizeOptions ro;
+  ro.width = 112;
+  ro.height = 56;
+  const auto clip = data::load_clip(*scene, data::enumerate_clips({scene}, co).at(0), ro);
+  const std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
+  model::TrigModel with_head(read_options<model::ModelOptions>(Config::load(config), "model"));
+  model::TrigModel depth_only(read_options<model::ModelOptions>(Config::load(config, {"model.dpt.points=false"}), "model"));
+  EXPECT_EQ(resolve_points(with_head, "auto"), "head");
+  EXPECT_EQ(resolve_points(depth_only, "auto"), "depth");
+  EXPECT_EQ(resolve_points(with_head, "depth"), "depth");
+  test::expect_error([&] { resolve_points(with_head, "heads", "--points"); }, "--points", "auto, head or depth");
+  const c10::Device cpu(c10::kCPU);
+  const auto from_depth = predict_clip(depth_only, clip, PriorMode::kFull, resolve_points(depth_only, "auto"), cpu);
+  EXPECT_TRUE(at::isfinite(from_depth.points).all().item<bool>());
+  test::expect_error([&] { predict_clip(depth_only, clip, PriorMode::kFull, "head", cpu); }, "model", "point head");
+  // The head's points differ from the depth's on an untrained model: auto really took the head.
+  const auto head = predict_clip(with_head, clip, PriorMode::kFull, resolve_points(with_head, "auto"), cpu);
+  const auto depth = predict_clip(with_head, clip, PriorMode::kFull, "depth", cpu);
+  EXPECT_FALSE(at::allclose(head.points, depth.points));
+}
+
 TEST(StreamCli, OneSegmentCoveringTheDriveEqualsTheClipPath) {
   TinyDrive d(4);
   const auto clip_out = d.dir / "clip", stream_out = d.dir / "stream";

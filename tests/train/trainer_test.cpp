@@ -368,7 +368,9 @@ TEST(TrainConfigs, EveryRecipeParsesAndThePaperMixIsThePapers) {
   EXPECT_GT(causal.prior.traj_dropout, 0);
   EXPECT_GT(parsed.at("synthetic_causal").second.distill.camera, 0);
   // The long learning recipe is the short one for longer (docs/learning.md, "The two recipes").
-  EXPECT_EQ(parsed.at("synthetic_learn_long").second.steps, 3000);
+  EXPECT_EQ(parsed.at("synthetic_learn_long").second.steps, 5000);
+  EXPECT_FALSE(parsed.at("synthetic_learn").first.dpt.points);  // points from the depth (docs/learning.md)
+  EXPECT_EQ(parsed.at("synthetic_learn").second.loss.point_weight, 0.0);
   EXPECT_EQ(parsed.at("synthetic_learn_long").second.optim.lr, parsed.at("synthetic_learn").second.optim.lr);
   // Paper, appendix "Training Details" and the dataset table.
   const auto cfg = Config::load((dir / "paper_mix.yaml").string());
@@ -461,6 +463,9 @@ TEST(TrainConfigs, LearningRecipeAndAblationsBuildTheirModelAndStep) {
     // The pose loss the config asks for: L_traj + L_rig, or VGGT's.
     EXPECT_EQ(r.terms.count("pose_traj"), e.pose_loss == "decoupled" ? 1u : 0u) << e.file;
     EXPECT_EQ(r.terms.count("pose_T"), e.pose_loss == "vggt" ? 1u : 0u) << e.file;
+    // The recipes train no point head (their points come from the depth), so no point terms.
+    EXPECT_FALSE(m.dpt.points) << e.file;
+    EXPECT_EQ(r.terms.count("point_conf"), 0u) << e.file;
   }
   // The recipe with the geometric augmentations (trig/data/augment.h) on every clip also steps.
   auto cfg = Config::from_string(on_test_scenes(dir / "synthetic_learn.yaml"), "synthetic_learn.yaml");

@@ -48,7 +48,7 @@ std::vector<std::string> read_split_list(const std::filesystem::path& file) {
 
 void EvalOptions::check() const {
   check_choice(align, {"none", "sim3"}, "align");
-  check_choice(points, {"head", "depth"}, "points");
+  check_choice(points, {"auto", "head", "depth"}, "points");
   TRIG_CHECK(clip_frames >= 1, "", "clip_frames", "must be >= 1, got ", clip_frames);
   TRIG_CHECK(frame_stride >= 1, "", "frame_stride", "must be >= 1, got ", frame_stride);
   TRIG_CHECK(min_depth >= 0, "", "min_depth", "must be >= 0, got ", min_depth);

@@ -55,7 +55,7 @@ struct EvalOptions {
   std::vector<int64_t> auc_thresholds{5, 10, 15, 30};  // degrees
   bool use_prior = true;                // --checkpoint: feed the GT rig/trajectory as the pose prior
   bool prior_trajectory = true;         // --checkpoint: false = the rig only (trig_eval --prior rig)
-  std::string points = "head";          // --checkpoint: head | depth (depth + cameras; trig/infer/predict.h)
+  std::string points = "auto";          // --checkpoint: auto | head | depth (depth + cameras; infer::resolve_points)
   int64_t threads = 0;                  // nearest-neighbour threads; 0 = hardware threads
   data::ResizeOptions resize;           // --checkpoint: the model input size
   // Not a config key: the pose prior the scored predictions were made with, set by trig_eval —

@@ -49,6 +49,13 @@ at::Tensor cam_from_view0(const at::Tensor& cam_from_x) {
   return geometry::relative_transform(cam_from_x, view0.expand_as(cam_from_x));
 }
 
+std::string resolve_points(const model::TrigModel& net, const std::string& points, const std::string& option) {
+  TRIG_CHECK(points == "head" || points == "depth" || points == "auto", "", option, "must be auto, head or depth, got '",
+             points, "'");
+  if (points != "auto") return points;
+  return net->options().dpt.points ? "head" : "depth";
+}
+
 ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t frames, int64_t height, int64_t width,
                                        const at::Tensor& frame_index, const std::string& points, at::Tensor* gauge) {
   TRIG_CHECK(points == "head" || points == "depth", "", "eval.points", "must be head or depth, got '", points, "'");

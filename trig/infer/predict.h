@@ -43,6 +43,11 @@ std::optional<model::PriorInputs> prior_inputs(const model::TrigModel& net, cons
 // cam_from_x [...,S,4,4] (any common frame x) -> cam_from_ref [...,S,4,4] with view 0 the identity.
 at::Tensor cam_from_view0(const at::Tensor& cam_from_x);
 
+// The point source a `points` option names for this model: "head" or "depth" as given, and "auto"
+// (the tools' default) resolved to "head" where the model has a point head and "depth" where it has
+// none (the learning recipes train without one). Anything else is a trig::Error naming `option`.
+std::string resolve_points(const model::TrigModel& net, const std::string& points, const std::string& option = "points");
+
 // Model outputs of a clip of T frames (views time-major) at H×W -> predictions. `points` as above;
 // anything else is a trig::Error naming eval.points. gauge: the causal step path's, view 0 of the
 // stream's first timestamp (its cam0_from_x [4,4] float64): when defined it fixes the

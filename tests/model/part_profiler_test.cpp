@@ -94,6 +94,46 @@ TEST(PartProfiler, NestedPartsHaveTheirOwnPathAndTime) {
   EXPECT_THROW(PartProfiler second(false), c10::Error);  // one at a time
 }
 
+// The backward is split by the part whose forward made each autograd node: "backward/first" holds
+// the gradients of the product made in "first" (two products of the forward's count: dA and dB), the
+// loss made outside every part stays in "backward", and the nodes are listed under their part.
+TEST(PartProfiler, TheBackwardIsBookedToThePartsWhoseForwardMadeIt) {
+  const auto a = at::randn({32, 48}).requires_grad_(), b = at::randn({48, 16}).requires_grad_();
+  const auto c = at::randn({16, 8}).requires_grad_();
+  for (bool count : {true, false}) {
+    PartProfiler profiler(count);
+    at::Tensor y, z;
+    {
+      TRIG_PART("first");
+      y = at::mm(a, b);
+    }
+    {
+      TRIG_PART("second");
+      z = at::mm(y, c);
+    }
+    const auto loss = z.sum();
+    {
+      TRIG_PART("backward");
+      loss.backward();
+    }
+    const auto parts = profiler.parts();
+    ASSERT_TRUE(parts.count("backward/first") && parts.count("backward/second")) << "count_flops " << count;
+    EXPECT_GT(parts.at("backward/first").seconds, 0.0);
+    EXPECT_EQ(parts.at("backward/second").calls, 1);  // one MmBackward0 node
+    if (!count) continue;
+    EXPECT_DOUBLE_EQ(flops_of(parts, "backward/first"), 2 * 2.0 * 32 * 48 * 16);
+    EXPECT_DOUBLE_EQ(flops_of(parts, "backward/second"), 2 * 2.0 * 32 * 16 * 8);
+    EXPECT_DOUBLE_EQ(flops_of(parts, "backward"), 0.0);  // SumBackward0, AccumulateGrad
+    EXPECT_EQ(parts.count("backward/backward"), 0u);
+    const auto ops = profiler.ops();
+    EXPECT_EQ(ops.count("backward/second:MmBackward0"), 1u);
+    EXPECT_EQ(ops.count("backward:SumBackward0"), 1u);
+    a.mutable_grad().reset();
+    b.mutable_grad().reset();
+    c.mutable_grad().reset();
+  }
+}
+
 TEST(PartProfiler, TheModelsPartsAndTheDinoCountFromItsShapes) {
   const auto cfg = Config::load((test::source_dir() / "configs/model/tiny.yaml").string());
   auto o = read_options<ModelOptions>(cfg, "model");

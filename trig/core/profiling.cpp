@@ -2,9 +2,11 @@
 
 #include "trig/core/runtime.h"
 
+#include <ATen/SequenceNumber.h>
 #include <ATen/core/ivalue.h>
 #include <c10/util/Exception.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -75,6 +77,9 @@ struct State {
   std::vector<OpenPart> open;
   std::map<std::string, PartStats> stats;
   std::map<std::string, PartStats> ops;  // "part:operator"
+  // From which autograd sequence number on the forward ran in which part ("" = none): a backward
+  // node carries its forward's number, which names the part whose backward it is.
+  std::vector<std::pair<int64_t, std::string>> forward_parts;
 };
 State& state() {
   static State s;
@@ -87,12 +92,8 @@ thread_local int t_op_depth = 0;
 
 bool is_part(const at::RecordFunction& fn) { return std::strncmp(fn.name(), kPrefix, kPrefixLength) == 0; }
 
-std::unique_ptr<at::ObserverContext> part_enter(const at::RecordFunction& fn) {
-  if (!is_part(fn)) return nullptr;
-  auto& s = state();
-  const auto now = Clock::now();
-  std::lock_guard<std::mutex> lock(s.mutex);
-  std::string path = fn.name() + kPrefixLength;
+// Opens `name` as a part nested in the one open (caller holds the mutex).
+void open_part(State& s, std::string path, Clock::time_point now) {
   const bool rss = g_track_rss.load();
   if (!s.open.empty()) {
     auto& outer = s.open.back();
@@ -103,14 +104,9 @@ std::unique_ptr<at::ObserverContext> part_enter(const at::RecordFunction& fn) {
   ++s.stats[path].calls;
   if (rss) reset_resident_peak();
   s.open.push_back({std::move(path), now, 0.0});
-  return nullptr;
 }
 
-void part_exit(const at::RecordFunction& fn, at::ObserverContext*) {
-  if (!is_part(fn)) return;
-  auto& s = state();
-  const auto now = Clock::now();
-  std::lock_guard<std::mutex> lock(s.mutex);
+void close_part(State& s, Clock::time_point now) {
   if (s.open.empty()) return;  // opened before the profiler started
   auto& part = s.stats[s.open.back().path];
   part.seconds += std::chrono::duration<double>(now - s.open.back().resumed).count();
@@ -124,6 +120,64 @@ void part_exit(const at::RecordFunction& fn, at::ObserverContext*) {
     s.open.back().resumed = now;
     s.open.back().peak_rss_mb = std::max(s.open.back().peak_rss_mb, peak);
   }
+}
+
+// The part now open, from the next autograd sequence number on (this thread's: the model's).
+void mark_forward_part(State& s) {
+  const auto next = static_cast<int64_t>(at::sequence_number::peek());
+  std::string path = s.open.empty() ? std::string() : s.open.back().path;
+  if (!s.forward_parts.empty() && s.forward_parts.back().first == next) {
+    s.forward_parts.back().second = std::move(path);
+  } else {
+    s.forward_parts.emplace_back(next, std::move(path));
+  }
+}
+
+std::unique_ptr<at::ObserverContext> part_enter(const at::RecordFunction& fn) {
+  if (!is_part(fn)) return nullptr;
+  auto& s = state();
+  const auto now = Clock::now();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  open_part(s, fn.name() + kPrefixLength, now);
+  mark_forward_part(s);
+  return nullptr;
+}
+
+void part_exit(const at::RecordFunction& fn, at::ObserverContext*) {
+  if (!is_part(fn)) return;
+  auto& s = state();
+  const auto now = Clock::now();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  close_part(s, now);
+  mark_forward_part(s);
+}
+
+// An autograd node of the backward pass, run inside a part (the step's "backward"): it opens, nested
+// there, the part its forward ran in, so that "backward/depth_head" is the depth head's backward, with
+// its own time, FLOPs and operators. Nodes of work outside every part (the loss) and nodes without a
+// forward (AccumulateGrad) stay in the enclosing part.
+struct GradNode : at::ObserverContext {};
+
+std::unique_ptr<at::ObserverContext> grad_enter(const at::RecordFunction& fn) {
+  const int64_t seq = fn.seqNr();
+  if (seq < 0) return nullptr;
+  auto& s = state();
+  const auto now = Clock::now();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  if (s.open.empty()) return nullptr;
+  const auto it = std::upper_bound(s.forward_parts.begin(), s.forward_parts.end(), seq,
+                                   [](int64_t v, const std::pair<int64_t, std::string>& e) { return v < e.first; });
+  if (it == s.forward_parts.begin() || std::prev(it)->second.empty()) return nullptr;
+  open_part(s, std::prev(it)->second, now);
+  return std::make_unique<GradNode>();
+}
+
+void grad_exit(const at::RecordFunction&, at::ObserverContext* context) {
+  if (context == nullptr) return;
+  auto& s = state();
+  const auto now = Clock::now();
+  std::lock_guard<std::mutex> lock(s.mutex);
+  close_part(s, now);
 }
 
 // A counted call: its FLOPs are fixed at the start (the boxed operands do not outlive the start
@@ -241,7 +295,17 @@ struct TimedOp : at::ObserverContext {
   Clock::time_point start;
 };
 
-std::unique_ptr<at::ObserverContext> op_enter(const at::RecordFunction&) {
+// The engine's wrapper record around each node ("autograd::engine::evaluate_function: MmBackward0",
+// which carries no sequence number) is not an operator of its own: the node inside it is, so that it
+// is booked under its forward's part (grad_enter). The wrapper's gradient accumulation then shows as
+// the aten::add calls it makes.
+constexpr const char* kEvaluatePrefix = "autograd::engine::evaluate_function: ";
+bool is_node_wrapper(const at::RecordFunction& fn) {
+  return std::strncmp(fn.name(), kEvaluatePrefix, std::strlen(kEvaluatePrefix)) == 0;
+}
+
+std::unique_ptr<at::ObserverContext> op_enter(const at::RecordFunction& fn) {
+  if (is_node_wrapper(fn)) return nullptr;
   if (t_op_depth++ != 0) return nullptr;
   auto op = std::make_unique<TimedOp>();
   op->start = Clock::now();
@@ -249,6 +313,7 @@ std::unique_ptr<at::ObserverContext> op_enter(const at::RecordFunction&) {
 }
 
 void op_exit(const at::RecordFunction& fn, at::ObserverContext* context) {
+  if (is_node_wrapper(fn)) return;
   --t_op_depth;
   auto* op = static_cast<TimedOp*>(context);
   if (op == nullptr) return;
@@ -276,6 +341,10 @@ PartProfiler::PartProfiler(bool count_flops) {
     handles_.push_back(at::addGlobalCallback(
         at::RecordFunctionCallback(op_enter, op_exit).scopes({at::RecordScope::FUNCTION, at::RecordScope::BACKWARD_FUNCTION})));
   }
+  // Registered last: a node's part opens after op_enter has started the node's timer and closes after
+  // op_exit has booked it, so the node is listed under its part ("backward/depth_head:ConvolutionBackward0").
+  handles_.push_back(
+      at::addGlobalCallback(at::RecordFunctionCallback(grad_enter, grad_exit).scopes({at::RecordScope::BACKWARD_FUNCTION})));
 }
 
 PartProfiler::~PartProfiler() {
@@ -306,6 +375,7 @@ void PartProfiler::reset() {
   s.stats.clear();
   s.ops.clear();
   s.open.clear();
+  s.forward_parts.clear();
 }
 
 }  // namespace trig

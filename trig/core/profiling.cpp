@@ -60,6 +60,7 @@ struct OpenPart {
   std::string path;
   Clock::time_point resumed;
   double peak_rss_mb = 0;  // resident peak seen so far inside the part (nested parts fold in on exit)
+  bool rss = false;        // whether this part resets and reads the resident peak
 };
 
 // Resets VmHWM to the current resident size; false where the kernel does not allow it.
@@ -92,18 +93,20 @@ thread_local int t_op_depth = 0;
 
 bool is_part(const at::RecordFunction& fn) { return std::strncmp(fn.name(), kPrefix, kPrefixLength) == 0; }
 
-// Opens `name` as a part nested in the one open (caller holds the mutex).
-void open_part(State& s, std::string path, Clock::time_point now) {
-  const bool rss = g_track_rss.load();
+// Opens `name` as a part nested in the one open (caller holds the mutex). track_rss: reset and read
+// the resident peak around it (two /proc accesses: fine for a model's few parts, too slow for each of
+// a backward pass's thousands of nodes, which take their enclosing part's peak instead).
+void open_part(State& s, std::string path, Clock::time_point now, bool track_rss) {
+  const bool rss = track_rss && g_track_rss.load();
   if (!s.open.empty()) {
     auto& outer = s.open.back();
     s.stats[outer.path].seconds += std::chrono::duration<double>(now - outer.resumed).count();
-    if (rss) outer.peak_rss_mb = std::max(outer.peak_rss_mb, trig::resident_peak_mb());
+    if (rss && outer.rss) outer.peak_rss_mb = std::max(outer.peak_rss_mb, trig::resident_peak_mb());
     path = outer.path + "/" + path;
   }
   ++s.stats[path].calls;
   if (rss) reset_resident_peak();
-  s.open.push_back({std::move(path), now, 0.0});
+  s.open.push_back({std::move(path), now, 0.0, rss});
 }
 
 void close_part(State& s, Clock::time_point now) {
@@ -111,7 +114,7 @@ void close_part(State& s, Clock::time_point now) {
   auto& part = s.stats[s.open.back().path];
   part.seconds += std::chrono::duration<double>(now - s.open.back().resumed).count();
   double peak = 0;
-  if (g_track_rss.load()) {
+  if (s.open.back().rss) {
     peak = std::max(s.open.back().peak_rss_mb, trig::resident_peak_mb());
     part.peak_rss_mb = std::max(part.peak_rss_mb, peak);
   }
@@ -138,7 +141,7 @@ std::unique_ptr<at::ObserverContext> part_enter(const at::RecordFunction& fn) {
   auto& s = state();
   const auto now = Clock::now();
   std::lock_guard<std::mutex> lock(s.mutex);
-  open_part(s, fn.name() + kPrefixLength, now);
+  open_part(s, fn.name() + kPrefixLength, now, /*track_rss=*/true);
   mark_forward_part(s);
   return nullptr;
 }
@@ -168,7 +171,7 @@ std::unique_ptr<at::ObserverContext> grad_enter(const at::RecordFunction& fn) {
   const auto it = std::upper_bound(s.forward_parts.begin(), s.forward_parts.end(), seq,
                                    [](int64_t v, const std::pair<int64_t, std::string>& e) { return v < e.first; });
   if (it == s.forward_parts.begin() || std::prev(it)->second.empty()) return nullptr;
-  open_part(s, std::prev(it)->second, now);
+  open_part(s, std::prev(it)->second, now, /*track_rss=*/false);
   return std::make_unique<GradNode>();
 }
 

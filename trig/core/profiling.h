@@ -20,7 +20,11 @@
 // A call nested in a counted call (addmm inside a fused op, bmm inside SDPA's math path) is not counted
 // again. Element-wise work (norms, GELU, softmax outside SDPA, interpolation) is not counted: it is time
 // without FLOPs, which is what lowers a part's rate. Parts nested in an open part are reported under
-// "outer/inner" (e.g. "backward/aggregator" for recomputation).
+// "outer/inner". The backward pass is split the same way: an autograd node run inside a part (the
+// step's "backward") counts under "backward/<the part its forward ran in>", found by the node's
+// sequence number, so "backward/depth_head" is the depth head's backward; nodes of work outside every
+// part (the loss) and AccumulateGrad stay in "backward". Those node parts take their enclosing part's
+// resident peak (reading /proc per node would cost more than the nodes).
 //
 // Memory: on entry to a part the process's resident high-water mark is reset (Linux: "5" written to
 // /proc/self/clear_refs) and read back (VmHWM) on exit, so peak_rss_mb is the most resident memory the

@@ -62,12 +62,8 @@ struct TinyDrive {
   std::string log(const fs::path& file) const { return test::read_bytes(file); }
 };
 
-}  // namespace
-
-// predict_clip runs the model in eval mode whatever mode the caller left it in (prior dropout 1 in
-// training mode would drop the prior on every call), and hands it back in that mode.
-TEST(Predict, RunsTheModelInEvalModeAndRestoresTheCallersMode) {
-  test::ScratchDir dir;
+// The first 2-frame clip of a rendered 2-camera scene at 112×56 (written under dir).
+data::Clip first_test_clip(const fs::path& dir) {
   const auto scene_dir = data::write_synthetic_scenes(dir / "drive", test::one_scene(2), 1).at(0);
   const data::ScenePtr scene = data::PreparedScene::open(scene_dir);
   data::ClipOptions co;
@@ -75,7 +71,16 @@ TEST(Predict, RunsTheModelInEvalModeAndRestoresTheCallersMode) {
   data::ResizeOptions ro;
   ro.width = 112;
   ro.height = 56;
-  const auto clip = data::load_clip(*scene, data::enumerate_clips({scene}, co).at(0), ro);
+  return data::load_clip(*scene, data::enumerate_clips({scene}, co).at(0), ro);
+}
+
+}  // namespace
+
+// predict_clip runs the model in eval mode whatever mode the caller left it in (prior dropout 1 in
+// training mode would drop the prior on every call), and hands it back in that mode.
+TEST(Predict, RunsTheModelInEvalModeAndRestoresTheCallersMode) {
+  test::ScratchDir dir;
+  const auto clip = first_test_clip(dir.path());
   const std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
   model::TrigModel net(read_options<model::ModelOptions>(Config::load(config, {"model.prior.dropout=1"}), "model"));
   net->eval();
@@ -91,14 +96,7 @@ TEST(Predict, RunsTheModelInEvalModeAndRestoresTheCallersMode) {
 // it has none (the learning recipes); a model without the head asked for it fails naming the option.
 TEST(Predict, AutoPointsFollowTheModelsHeads) {
   test::ScratchDir dir;
-  const auto scene_dir = data::write_synthetic_scenes(dir / "drive", test::one_scene(2), 1).at(0);
-  const data::ScenePtr scene = data::PreparedScene::open(scene_dir);
-  data::ClipOptions co;
-  co.frames = 2;
-  data::ResizeOptions ro;
-  ro.width = 112;
-  ro.height = 56;
-  const auto clip = data::load_clip(*scene, data::enumerate_clips({scene}, co).at(0), ro);
+  const auto clip = first_test_clip(dir.path());
   const std::string config = (test::source_dir() / "configs/model/tiny.yaml").string();
   model::TrigModel with_head(read_options<model::ModelOptions>(Config::load(config), "model"));
   model::TrigModel depth_only(read_options<model::ModelOptions>(Config::load(config, {"model.dpt.points=false"}), "model"));

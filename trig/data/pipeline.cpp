@@ -47,6 +47,16 @@ void check_rig(const Clip& clip) {
   }
 }
 
+namespace {
+// data.resize with a stage's size (patch, padding and decoding as data.resize says).
+ResizeOptions stage_resize(const DataOptions& options, const ResizeStage& stage) {
+  ResizeOptions resize = options.resize;
+  resize.width = stage.width;
+  resize.height = stage.height;
+  return resize;
+}
+}  // namespace
+
 void check_progressive(const DataOptions& options) {
   double previous = 0;
   for (size_t i = 0; i < options.progressive.size(); ++i) {
@@ -55,11 +65,8 @@ void check_progressive(const DataOptions& options) {
     TRIG_CHECK(stage.until > previous && stage.until <= 1, "", key, "until must be in (", previous,
                ", 1] (a fraction of the steps, increasing from stage to stage), got ", stage.until);
     previous = stage.until;
-    ResizeOptions resize = options.resize;
-    resize.width = stage.width;
-    resize.height = stage.height;
     try {
-      resize.check();
+      stage_resize(options, stage).check();
     } catch (const Error& e) {
       TRIG_FAIL("", key, e.what());
     }
@@ -68,12 +75,7 @@ void check_progressive(const DataOptions& options) {
 
 ResizeOptions resize_at_step(const DataOptions& options, int64_t step, int64_t steps) {
   for (const auto& stage : options.progressive) {
-    if (static_cast<double>(step) < stage.until * static_cast<double>(steps)) {
-      ResizeOptions resize = options.resize;
-      resize.width = stage.width;
-      resize.height = stage.height;
-      return resize;
-    }
+    if (static_cast<double>(step) < stage.until * static_cast<double>(steps)) return stage_resize(options, stage);
   }
   return options.resize;
 }
@@ -89,17 +91,15 @@ std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int
   std::vector<double> weights;
   for (const auto& d : options.datasets) weights.push_back(d.weight);
   auto sampler = std::make_shared<MixtureSampler>(datasets, weights, options.clip, static_cast<uint64_t>(options.seed));
-  const auto resize = options.resize;
   const auto jitter = options.jitter;
   const auto augment = options.augment;
   augment.check();
   const auto seed = static_cast<uint64_t>(options.seed);
   const auto sizes = options;  // for resize_at_step (the datasets' entries come along, a few strings)
-  auto produce = [sampler, resize, sizes, samples_per_step, steps, jitter, augment, seed, rank, world_size,
-                  check_rig](int64_t j) {
+  auto produce = [sampler, sizes, samples_per_step, steps, jitter, augment, seed, rank, world_size, check_rig](int64_t j) {
     const int64_t k = j * world_size + rank;
     const auto ref = sampler->sample(k);
-    const auto input = sizes.progressive.empty() ? resize : resize_at_step(sizes, k / samples_per_step, steps);
+    const auto input = resize_at_step(sizes, k / samples_per_step, steps);
     auto clip = load_clip(*sampler->datasets()[ref.dataset][ref.scene], ref, input);
     if (augment.flip_probability > 0 || augment.cameras > 0)
       clip = augment_clip(clip, augment, at::make_generator<at::CPUGeneratorImpl>(mix_seed(seed, k, 5)));

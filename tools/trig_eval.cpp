@@ -106,9 +106,11 @@ void score_drives(const std::string& drive, const Config& cfg, const std::string
                  name, r.mode, r.frames, r.ate.unaligned, unit, r.ate.se3, unit, r.ate.sim3, r.rpe.translation_pct,
                  r.rpe.rotation_deg_per_100m, r.abs_rel, 100 * r.delta, r.acc, r.comp);
     if (r.mode == "rig" && r.steps > 0)
-      spdlog::info("{}: the model's own motion per timestamp is off by {:.3f} m and {:.3f} deg (RMS over {} steps): the "
-                   "sigma to give trig_infer --model-motion-sigma {:.3f},{:.3f}",
-                   name, r.step_rmse_m, r.step_rmse_deg, r.steps, r.step_rmse_m, r.step_rmse_deg);
+      spdlog::info("{}: the model's own motion per timestamp is off by {:.3f} m and {:.3f} deg (RMS over {} steps) and "
+                   "{:.3f}x the true length (median); divided by it, {:.3f} m. The calibration to give trig_infer on other "
+                   "drives: --model-length-factor {:.4f} --model-motion-sigma {:.3f},{:.3f}",
+                   name, r.step_rmse_m, r.step_rmse_deg, r.steps, r.step_length_factor, r.step_rmse_m_calibrated,
+                   r.step_length_factor, r.step_rmse_m_calibrated, r.step_rmse_deg);
     results.push_back(std::move(r));
   }
   const auto files = eval::write_drive_reports(output, results, method.empty() ? fs::path(drive).lexically_normal().filename().string() : method);

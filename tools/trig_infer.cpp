@@ -423,6 +423,9 @@ int main(int argc, char** argv) {
   app.add_option("--model-motion-sigma", model_sigma,
                  "--odometry-drift: M,DEG, the model's error per timestamp of relative motion (default 0.05,0.1)");
   app.add_option("--fusion-window", stream_args.stream.fusion_window, "--odometry-drift: timestamps the pose graph re-optimises");
+  app.add_option("--model-length-factor", stream_args.stream.model_length_factor,
+                 "--prior rig or --odometry-drift: the model's ego-motion length over the true one, measured by trig_eval "
+                 "--drive on a validation drive streamed with --prior rig; its motion is divided by it (default 1)");
   app.add_option("--stream-mode", stream_args.mode,
                  "--stream: chunked (overlapping segments through the batch model) or causal (one timestamp at a time "
                  "through a causal model's step path; docs/streaming.md)")
@@ -449,7 +452,7 @@ int main(int argc, char** argv) {
     const auto prior_mode = no_prior ? trig::infer::PriorMode::kNone : trig::infer::parse_prior_mode(prior_name);
     for (const char* opt : {"--segment", "--overlap", "--start", "--max-frames", "--export-clips", "--voxel-memory", "--no-maps",
                             "--stream-mode", "--odometry-drift", "--simulate-drift", "--drift-seed", "--model-motion-sigma",
-                            "--fusion-window"})
+                            "--fusion-window", "--model-length-factor"})
       TRIG_CHECK(stream || app.count(opt) == 0, "", "--stream", opt, " is an option of --stream; add --stream");
     if (stream) {
       // The segment length and input size default to the config's clip when it has a data: section.

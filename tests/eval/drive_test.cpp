@@ -323,6 +323,39 @@ TEST(DriveEval, TheStepErrorIsTheRmsOfConsecutiveMotionErrors) {
   EXPECT_NEAR(j["drives"][0]["step_error"]["translation_rmse_m"].get<double>(), 0.1, 1e-6);
 }
 
+// The length calibration (trig_infer --model-length-factor): camera 0's positions scaled by 1.5 about
+// the drive frame's origin make every step 1.5× its true length with its rotation exact, so the median
+// ratio is 1.5 and the step error divided by it is 0, while the raw step error is half a step.
+TEST(DriveEval, TheLengthFactorIsTheMedianStepRatioAndCalibratesTheStepError) {
+  test::ScratchDir dir;
+  const auto out = dir / "stream";
+  const auto scene = oracle_stream(dir, out, 0);
+  const auto camera0 = scene->info().cameras[0].name;
+  std::istringstream lines(test::read_bytes(out / "poses.jsonl"));
+  std::string moved;
+  for (std::string line; std::getline(lines, line);) {
+    if (line.empty()) continue;
+    auto j = nlohmann::json::parse(line);
+    if (j["camera"] == camera0)
+      for (int k = 0; k < 3; ++k) j["world_from_cam"][k][3] = 1.5 * j["world_from_cam"][k][3].get<double>();
+    moved += j.dump() + "\n";
+  }
+  test::write_bytes(out / "poses.jsonl", moved);
+  DriveEvalOptions o;
+  o.voxel = 0;
+  o.rpe_lengths = {20, 50};
+  const auto r = evaluate_drive(*scene, out, o);
+  EXPECT_EQ(r.steps, 23);
+  EXPECT_NEAR(r.step_length_factor, 1.5, 1e-6);
+  EXPECT_LT(r.step_rmse_m_calibrated, 1e-6);
+  EXPECT_GT(r.step_rmse_m, 0.1);
+  write_drive_reports(dir / "eval", {r}, "stretched");
+  const auto j = nlohmann::json::parse(test::read_bytes(dir / "eval" / "results.json"));
+  EXPECT_NEAR(j["drives"][0]["step_error"]["length_factor"].get<double>(), 1.5, 1e-6);
+  const auto csv = test::read_bytes(dir / "eval" / "drives.csv");
+  EXPECT_NE(csv.find(",step_length_factor,step_rmse_m_calibrated\n"), std::string::npos) << csv;
+}
+
 // The grid that indexes the fused cloud once: a box query equals the brute-force box filter (cells
 // straddling the box, negative coordinates, empty boxes), and touches only the cells of the box.
 TEST(PointGrid, BoxQueriesEqualTheBruteForceFilter) {

@@ -134,6 +134,85 @@ TEST(PoseGraph, ALinearChainWithKnownCovariancesEqualsTheClosedFormSolution) {
   }
 }
 
+// An odometry that reads every distance 5 % long (a bias: exact up to its scale) and weak but exact
+// model edges: with the scale in the state, the graph finds s = 1 ± 0.05 and the ground truth; without
+// it, the precise odometry edges win and the solution keeps the odometry's metres of error.
+TEST(PoseGraph, AScaleBiasedOdometryIsUndoneAndItsScaleEstimated) {
+  const auto gt = winding_drive(60, 6);
+  const OdometryDrift drift{5, 0, 1};
+  const auto odo = drift_odometry(gt, drift);
+  const double s_true = 1 + 0.05 * drift.scale_sign();
+  auto solve = [&](bool with_scale) {
+    PoseGraph g;
+    if (with_scale) g.estimate_scale(10.0);  // a prior that says next to nothing
+    for (size_t i = 0; i < gt.size(); ++i) g.add_node(static_cast<int64_t>(i), odo[i], i == 0);
+    for (int64_t i = 1; i < 60; ++i) {
+      auto o = edge(i - 1, i, odo, 1e-4, 1e-3);  // precise, up to its scale
+      o.scaled = true;
+      g.add_edge(o);
+      g.add_edge(edge(i - 1, i, gt, 0.05, 0.3));  // weak, exact
+    }
+    g.solve(100);
+    return g;
+  };
+  const auto g = solve(true);
+  EXPECT_NEAR(g.scale(), s_true, 1e-6);
+  EXPECT_LT(worst_error(g, gt), 1e-4);  // metres over 90 m
+  const auto plain = solve(false);
+  EXPECT_EQ(plain.scale(), 1.0);
+  EXPECT_GT(worst_error(plain, gt), 1.0);  // metres: the bias stays where the scale is not estimated
+  PoseGraph bad;
+  EXPECT_THROW(bad.estimate_scale(0), Error);
+  bad.estimate_scale(0.05);
+  EXPECT_THROW(bad.estimate_scale(0.05), Error);
+}
+
+// The fixed-lag graph forgets the edges behind its window but not what they said of the scale: a
+// 4-timestamp window over 200 steps of a 5 %-long odometry and noisy model edges (0.2 m a step,
+// 13 % of the step) estimates s as the whole graph solved at once does. A window that dropped that
+// information would know s from its last 4 steps only (± 4 %).
+TEST(PoseGraph, FixedLagKeepsTheScaleThatForgottenEdgesGave) {
+  const int n = 200, window = 4;
+  const auto gt = winding_drive(n, 7);
+  const OdometryDrift drift{5, 0, 2};
+  const auto odo = drift_odometry(gt, drift);
+  const double s_true = 1 + 0.05 * drift.scale_sign();
+  std::mt19937_64 rng(8);
+  std::normal_distribution<double> noise(0, 0.2);
+  std::vector<PoseEdge> model, odometry;
+  for (int64_t i = 1; i < n; ++i) {
+    auto o = edge(i - 1, i, odo, 1e-4, 0.05 * (invert_rigid(odo[i - 1]) * odo[i]).topRightCorner<3, 1>().norm());
+    o.scaled = true;
+    odometry.push_back(o);
+    auto m = edge(i - 1, i, gt, 0.01, 0.2);
+    for (int k = 0; k < 3; ++k) m.from_T_to(k, 3) += noise(rng);
+    model.push_back(m);
+  }
+  PoseGraph batch;
+  batch.estimate_scale(0.05);
+  for (int64_t i = 0; i < n; ++i) batch.add_node(i, odo[i], i == 0);
+  for (int64_t i = 0; i + 1 < n; ++i) {
+    batch.add_edge(odometry[i]);
+    batch.add_edge(model[i]);
+  }
+  batch.solve(100);
+  PoseGraph lag;
+  lag.estimate_scale(0.05);
+  lag.add_node(0, odo[0], true);
+  for (int64_t i = 1; i < n; ++i) {
+    lag.add_node(i, lag.pose(i - 1) * odometry[i - 1].from_T_to);
+    lag.add_edge(odometry[i - 1]);
+    lag.add_edge(model[i - 1]);
+    lag.fix_before(std::max<int64_t>(1, i + 1 - window));
+    lag.solve(50);
+    lag.forget_before(i - window);
+  }
+  EXPECT_LE(lag.nodes(), window + 2);
+  EXPECT_NEAR(batch.scale(), s_true, 0.01);
+  EXPECT_NEAR(lag.scale(), batch.scale(), 0.003);
+  EXPECT_LT(lag.scale_sigma_log(), 0.01);  // the prior alone is 0.05
+}
+
 TEST(PoseGraph, FixedLagWindowAndBadInputs) {
   const auto gt = winding_drive(20, 5);
   PoseGraph g;

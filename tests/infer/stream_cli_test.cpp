@@ -340,6 +340,10 @@ TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
   fails_naming(d.base + " --stream --segment 3 --odometry-drift 5,0.25 --prior rig", "needs --prior full");
   fails_naming(d.base + " --stream --segment 3 --odometry-drift 5,0.25 --prior none", "needs --prior full");
   fails_naming(rig_base + " --odometry-drift 5,0.25", "no ego poses");  // the fusion needs the scene's poses
+  // --model-length-factor: not positive, without --stream, where the motion is not the model's.
+  fails_naming(d.base + " --stream --segment 3 --prior rig --model-length-factor 0", "must be > 0");
+  fails_naming(d.base + " --model-length-factor 1.5", "--stream");
+  fails_naming(d.base + " --stream --segment 3 --model-length-factor 1.5", "needs --prior rig or --odometry-drift");
 }
 
 // The drive viewer (scripts/view_drive.py, docs/viewer.md) on a drive streamed here: its scene read

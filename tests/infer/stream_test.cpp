@@ -489,6 +489,109 @@ TEST(Stream, CausalFusedModeCorrectsADriftingOdometryTimestampByTimestamp) {
   EXPECT_LT(plain_worst, 1e-6);
 }
 
+// The length calibration against its closed form: camera 0 of every timestamp ends at its predicted
+// pose with the translation divided by the factor (the rotation unchanged), every other view keeps
+// its pose relative to camera 0 (the rig), and the points stay those of the unchanged depth seen
+// from the moved views.
+TEST(Stream, ScalingTheEgoMotionMovesEachTimestampRigidly) {
+  Drive d(6);
+  data::ClipRef ref;
+  ref.frames = {0, 2, 4};
+  ref.cameras = {0, 1};
+  const auto clip = data::load_clip(*d.scene, ref, d.options.resize);
+  test::OraclePredictor oracle;
+  const auto before = oracle.predict(clip, PriorMode::kRig);
+  auto after = before;
+  scale_ego_motion(after, 1.6);
+  EXPECT_TRUE(at::equal(after.depth, before.depth));
+  double camera0 = 0, rig = 0, points = 0;
+  for (int64_t t = 0; t < 3; ++t) {
+    const Eigen::Matrix4d b0 = geometry::invert_rigid(geometry::to_matrix4d(before.cam_from_ref[t][0]));
+    const Eigen::Matrix4d a0 = geometry::invert_rigid(geometry::to_matrix4d(after.cam_from_ref[t][0]));
+    Eigen::Matrix4d want = b0;
+    want.topRightCorner<3, 1>() /= 1.6;
+    camera0 = std::max(camera0, (a0 - want).cwiseAbs().maxCoeff());
+    const Eigen::Matrix4d b1 = geometry::to_matrix4d(before.cam_from_ref[t][1]) * b0;  // cam1_from_cam0
+    const Eigen::Matrix4d a1 = geometry::to_matrix4d(after.cam_from_ref[t][1]) * a0;
+    rig = std::max(rig, (a1 - b1).cwiseAbs().maxCoeff());
+    const auto from_depth = geometry::points_in_ref_from_depth(after.depth[t], clip.intrinsics[t].to(at::kDouble),
+                                                               geometry::invert_rigid(after.cam_from_ref[t]));
+    points = std::max(points, (from_depth - after.points[t]).abs().max().item<double>());
+  }
+  EXPECT_LT(camera0, 1e-12);
+  EXPECT_LT(rig, 1e-12);
+  EXPECT_LT(points, 1e-9);
+  EXPECT_GT((before.cam_from_ref - after.cam_from_ref).abs().max().item<double>(), 0.1);  // it moved
+  auto same = before;
+  scale_ego_motion(same, 1.0);
+  EXPECT_TRUE(at::equal(same.cam_from_ref, before.cam_from_ref));
+  test::expect_error([&] { scale_ego_motion(same, 0.0); }, "", "--model-length-factor");
+}
+
+// A model whose every motion is 1.6× too long (the oracle's, stretched): the rig-only chain with the
+// calibration --model-length-factor 1.6 is back on the ground truth, without it metres off; the
+// factor is refused where the motion is not the model's.
+TEST(Stream, TheLengthFactorCalibratesARigOnlyStream) {
+  Drive d(16);
+  d.options.prior = PriorMode::kRig;
+  test::OraclePredictor oracle;
+  oracle.transform = [](int64_t, ClipPrediction& p) { scale_ego_motion(p, 1 / 1.6); };
+  auto worst = [&](double factor) {
+    d.options.model_length_factor = factor;
+    CaptureSink capture;
+    run_stream(*d.scene, oracle, d.options, {&capture});
+    EXPECT_EQ(capture.frames.size(), 16u);
+    double w = 0;
+    for (const auto& f : capture.frames)
+      for (int64_t c = 0; c < 2; ++c)
+        w = std::max(w, (geometry::to_matrix4d(f.world_from_cam[c]) - d.gt_drive_from_cam(f.frame, c)).cwiseAbs().maxCoeff());
+    return w;
+  };
+  const double calibrated = worst(1.6), raw = worst(1.0);
+  std::printf("rig only, motion 1.6x long: worst pose error %.2e calibrated, %.3f m raw\n", calibrated, raw);
+  EXPECT_LT(calibrated, 1e-6);
+  EXPECT_GT(raw, 0.5);
+  StreamOptions bad = d.options;
+  bad.prior = PriorMode::kFull;
+  bad.model_length_factor = 1.6;
+  test::expect_error([&] { plan_segments(16, bad); }, "", "--model-length-factor");
+  bad.prior = PriorMode::kRig;
+  bad.model_length_factor = -1;
+  test::expect_error([&] { plan_segments(16, bad); }, "", "--model-length-factor");
+}
+
+// The odometry reads every distance 5 % long and the model's motion, 1.6× long, is calibrated: with
+// model edges as uncertain as the odometry's (σ 0.1 m a step), the fused track is back on the ground
+// truth to centimetres and the scale the graph estimated (stream_stats.json) is the drift's 1 ± 0.05,
+// up to the pull of its prior (log s ~ N(0, 0.05²)): a posterior σ of 0.013 leaves (0.013/0.05)² ≈ 7 %
+// of the bias, 0.0035.
+TEST(Stream, FusedModeEstimatesTheOdometrysScaleFromTheCalibratedModelMotion) {
+  Drive d(24);
+  d.options.odometry_drift = {5, 0, 4};
+  d.options.simulate_drift = true;
+  d.options.model_sigma_m = 0.1;
+  d.options.model_sigma_deg = 1;
+  d.options.fusion_window = 8;
+  d.options.model_length_factor = 1.6;
+  test::OraclePredictor oracle;
+  oracle.transform = [](int64_t, ClipPrediction& p) { scale_ego_motion(p, 1 / 1.6); };
+  CaptureSink capture;
+  test::ScratchDir out;
+  DriveWriter writer(out / "w", DriveWriterOptions{});
+  const auto summary = run_stream(*d.scene, oracle, d.options, {&capture, &writer});
+  const auto [worst, odometry_worst] = fused_errors(capture, d);
+  const double s_true = 1 + 0.05 * d.options.odometry_drift.scale_sign();
+  std::printf("fused, scale estimated: worst pose error %.4f m (odometry %.3f m), scale %.5f (true %.2f) +- %.4f\n", worst,
+              odometry_worst, summary.odometry_scale, s_true, summary.odometry_scale_sigma);
+  EXPECT_GT(odometry_worst, 1.0);
+  EXPECT_LT(worst, 0.02 * odometry_worst);
+  EXPECT_NEAR(summary.odometry_scale, s_true, 0.005);
+  EXPECT_LT(summary.odometry_scale_sigma, 0.05);  // the prior alone: the drive told it more
+  const auto stats = nlohmann::json::parse(test::read_bytes(out / "w" / "stream_stats.json"));
+  EXPECT_EQ(stats["odometry"]["estimated_scale"]["scale"].get<double>(), summary.odometry_scale);
+  EXPECT_EQ(stats["model_length_factor"].get<double>(), 1.6);
+}
+
 TEST(Stream, QuantileOfLargeInputsMatchesATenOnSmallOnes) {
   const auto v = at::randn({100001}, at::kDouble);
   for (double q : {0.0, 0.25, 0.5, 0.9, 1.0}) EXPECT_DOUBLE_EQ(quantile_of(v, q), at::quantile(v, q).item<double>()) << q;

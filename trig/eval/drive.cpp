@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "trig/core/error.h"
+#include "trig/core/stats.h"
 #include "trig/data/sampler.h"
 #include "trig/eval/metrics.h"
 #include "trig/geometry/camera.h"
@@ -284,16 +285,34 @@ OutputAlignment score_trajectory(const data::SceneInfo& info, const StreamRun& r
   std::vector<Eigen::Matrix4d> p_rpe;
   for (const auto& w : p_cam0) p_rpe.push_back(align.apply(w));
   r.rpe = relative_pose_error(p_rpe, g_cam0, options.rpe_lengths, options.rpe_step);
-  double t2 = 0, r2 = 0;
+  std::vector<Eigen::Matrix4d> pred_steps, gt_steps;
+  std::vector<double> ratios;
   for (size_t i = 1; i < p_rpe.size(); ++i) {
-    const Eigen::Matrix4d e = geometry::invert_rigid(Eigen::Matrix4d(geometry::invert_rigid(p_rpe[i - 1]) * p_rpe[i])) *
-                              geometry::invert_rigid(g_cam0[i - 1]) * g_cam0[i];
-    t2 += e.topRightCorner<3, 1>().squaredNorm();
-    r2 += std::pow(rotation_angle_rad(e.topLeftCorner<3, 3>()) * 180.0 / M_PI, 2);
-    ++r.steps;
+    pred_steps.push_back(geometry::invert_rigid(p_rpe[i - 1]) * p_rpe[i]);
+    gt_steps.push_back(geometry::invert_rigid(g_cam0[i - 1]) * g_cam0[i]);
+    const double truth = gt_steps.back().topRightCorner<3, 1>().norm();
+    if (truth >= 0.01) ratios.push_back(pred_steps.back().topRightCorner<3, 1>().norm() / truth);
   }
-  r.step_rmse_m = r.steps ? std::sqrt(t2 / r.steps) : kNaN;
-  r.step_rmse_deg = r.steps ? std::sqrt(r2 / r.steps) : kNaN;
+  // RMS of the consecutive motion errors, the predicted translation divided by `factor`.
+  auto step_rms = [&](double factor, double* rmse_deg) {
+    double t2 = 0, r2 = 0;
+    for (size_t i = 0; i < pred_steps.size(); ++i) {
+      Eigen::Matrix4d p = pred_steps[i];
+      p.topRightCorner<3, 1>() /= factor;
+      const Eigen::Matrix4d e = geometry::invert_rigid(p) * gt_steps[i];
+      t2 += e.topRightCorner<3, 1>().squaredNorm();
+      r2 += std::pow(rotation_angle_rad(e.topLeftCorner<3, 3>()) * 180.0 / M_PI, 2);
+    }
+    if (rmse_deg) *rmse_deg = std::sqrt(r2 / static_cast<double>(pred_steps.size()));
+    return std::sqrt(t2 / static_cast<double>(pred_steps.size()));
+  };
+  r.steps = static_cast<int64_t>(pred_steps.size());
+  r.step_rmse_m = r.steps ? step_rms(1.0, &r.step_rmse_deg) : kNaN;
+  if (!r.steps) r.step_rmse_deg = kNaN;
+  r.step_length_factor = ratios.empty() ? kNaN : quantile_of(at::tensor(ratios, at::kDouble), 0.5);
+  r.step_rmse_m_calibrated = r.steps && std::isfinite(r.step_length_factor) && r.step_length_factor > 0
+                                 ? step_rms(r.step_length_factor, nullptr)
+                                 : kNaN;
   r.pred_track = centres(p_rpe);
   r.gt_track = centres(g_cam0);
   return align;
@@ -485,7 +504,7 @@ std::vector<fs::path> write_drive_reports(const fs::path& out, const std::vector
   auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
   nlohmann::json all = nlohmann::json::array();
   std::string csv =
-      "scene,mode,metric,frames,ate,ate_se3,ate_sim3,sim3_scale,rpe_t_pct,rpe_r_deg_100m,step_rmse_m,step_rmse_deg,abs_rel,delta_1.25,acc,comp\n";
+      "scene,mode,metric,frames,ate,ate_se3,ate_sim3,sim3_scale,rpe_t_pct,rpe_r_deg_100m,step_rmse_m,step_rmse_deg,abs_rel,delta_1.25,acc,comp,step_length_factor,step_rmse_m_calibrated\n";
   std::string md = "# Drive evaluation: " + method + "\n\n"
                    "| scene | mode | frames | ATE | ATE SE(3) | ATE Sim(3) (m) | RPE t (%) | RPE r (°/100 m) | Abs Rel | δ<1.25 | Acc (m) | Comp (m) "
                    "| odometry fed in: ATE cam 0 (m) | RPE t (%) | RPE r (°/100 m) |\n"
@@ -504,8 +523,12 @@ std::vector<fs::path> write_drive_reports(const fs::path& out, const std::vector
                    {"ate", {{"unaligned", num(r.ate.unaligned)}, {"se3", num(r.ate.se3)}, {"sim3", num(r.ate.sim3)}, {"sim3_scale", num(r.ate.sim3_scale)}}},
                    {"rpe", {{"translation_pct", num(r.rpe.translation_pct)}, {"rotation_deg_per_100m", num(r.rpe.rotation_deg_per_100m)}, {"pairs", r.rpe.pairs}, {"per_length", per_length}}},
                    {"step_error", {{"translation_rmse_m", num(r.step_rmse_m)}, {"rotation_rmse_deg", num(r.step_rmse_deg)}, {"steps", r.steps},
+                                   {"length_factor", num(r.step_length_factor)},
+                                   {"translation_rmse_m_calibrated", num(r.step_rmse_m_calibrated)},
                                    {"note", "camera 0's motion between consecutive timestamps against the truth: with the rig only, "
-                                            "the sigma of --model-motion-sigma"}}},
+                                            "length_factor is the calibration of --model-length-factor (the median of predicted over "
+                                            "true step lengths) and the calibrated RMS with rotation_rmse_deg the sigma of "
+                                            "--model-motion-sigma"}}},
                    {"abs_rel", num(r.abs_rel)},
                    {"delta_1.25", num(r.delta)},
                    {"acc", num(r.acc)},
@@ -520,7 +543,7 @@ std::vector<fs::path> write_drive_reports(const fs::path& out, const std::vector
     auto f = [](double v, int d) { return io::format_fixed(v, d); };
     csv += r.scene + "," + r.mode + "," + (r.metric ? "true" : "false") + "," + std::to_string(r.frames) + "," + f(r.ate.unaligned, 4) +
            "," + f(r.ate.se3, 4) + "," + f(r.ate.sim3, 4) + "," + f(r.ate.sim3_scale, 4) + "," + f(r.rpe.translation_pct, 3) + "," +
-           f(r.rpe.rotation_deg_per_100m, 3) + "," + f(r.step_rmse_m, 4) + "," + f(r.step_rmse_deg, 4) + "," + f(r.abs_rel, 4) + "," + f(r.delta, 4) + "," + f(r.acc, 3) + "," + f(r.comp, 3) + "\n";
+           f(r.rpe.rotation_deg_per_100m, 3) + "," + f(r.step_rmse_m, 4) + "," + f(r.step_rmse_deg, 4) + "," + f(r.abs_rel, 4) + "," + f(r.delta, 4) + "," + f(r.acc, 3) + "," + f(r.comp, 3) + "," + f(r.step_length_factor, 4) + "," + f(r.step_rmse_m_calibrated, 4) + "\n";
     // Unaligned and SE(3)-aligned errors are in the stream's own units: metres only for a metric stream.
     const std::string unit = r.metric ? " m" : " u";
     md += "| " + r.scene + " | " + r.mode + " | " + std::to_string(r.frames) + " | " + f(r.ate.unaligned, 3) + unit + " | " + f(r.ate.se3, 3) + unit +

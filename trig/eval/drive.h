@@ -104,6 +104,10 @@ struct DriveResult {
   // model edges of the drifting-odometry fusion (trig_infer --model-motion-sigma M,DEG).
   double step_rmse_m = 0, step_rmse_deg = 0;
   int64_t steps = 0;
+  // The median over the steps (of ≥ 1 cm) of the predicted step length over the true one: with the rig
+  // only, the calibration of trig_infer --model-length-factor; and the step RMS with the predicted
+  // translations divided by it (the σ to fuse the calibrated motion with).
+  double step_length_factor = 0, step_rmse_m_calibrated = 0;
   bool has_odometry = false;
   AteResult odometry_ate;  // camera-0 centres
   RpeResult odometry_rpe;

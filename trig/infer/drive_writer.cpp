@@ -252,6 +252,11 @@ void DriveWriter::write_stats(bool complete, const StreamSummary* summary) {
                      {"output_ate_vs_scene_m", std::sqrt(output_sq_ / n)},
                      {"note", "camera 0, unaligned, against the scene's poses (its ground truth where the scene has exact poses)"}};
   }
+  if (info_.model_length_factor != 1.0) j["model_length_factor"] = info_.model_length_factor;
+  if (summary && info_.mode == "fused" && j.contains("odometry"))
+    j["odometry"]["estimated_scale"] = {{"scale", summary->odometry_scale},
+                                        {"sigma_log", summary->odometry_scale_sigma},
+                                        {"note", "the odometry reads this times the distance, as the pose graph estimated it (1: not estimated)"}};
   if (!options_.device.is_cpu()) j["device_peak_allocated_mb"] = device_peak_allocated_mb(options_.device);
   if (summary) {
     j["predict_seconds"] = summary->predict_seconds;

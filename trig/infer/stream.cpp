@@ -247,7 +247,13 @@ class OdometrySource {
 // edge per segment between consecutive timestamps.
 class MotionFusion {
  public:
-  MotionFusion(const StreamOptions& options, int64_t first) : options_(options), first_(first) {}
+  MotionFusion(const StreamOptions& options, int64_t first) : options_(options), first_(first) {
+    // A stated translation drift is a scale bias: the graph estimates it, with the statement as its prior.
+    if (scaled()) graph_.estimate_scale(options_.odometry_drift.scale_pct / 100.0);
+  }
+  bool scaled() const { return options_.odometry_drift.scale_pct > 0; }
+  double odometry_scale() const { return graph_.scale(); }
+  double odometry_scale_sigma() const { return graph_.scale_sigma_log(); }
 
   // Adds timestamp `frame` (once; later calls are ignored) with its odometry edge from the previous
   // timestamp: `drive_from_cam0` is the odometry's pose of camera 0 (drive frame).
@@ -261,7 +267,7 @@ class MotionFusion {
       const double metres = step.topRightCorner<3, 1>().norm();
       const double st = std::max(options_.odometry_drift.scale_pct / 100.0 * metres, 1e-4);
       const double sr = std::max(options_.odometry_drift.heading_deg_per_100m / 100.0 * M_PI / 180.0 * metres, 1e-6);
-      graph_.add_edge({frame - 1, frame, step, {sr, sr, sr, st, st, st}});
+      graph_.add_edge({frame - 1, frame, step, {sr, sr, sr, st, st, st}, scaled()});
     }
     last_odometry_ = drive_from_cam0;
   }
@@ -322,10 +328,34 @@ DriveInfo drive_info(const data::Scene& scene, const std::vector<int64_t>& camer
   di.mode = prior_mode_name(prior);
   di.metric = metric;
   di.world_from_drive = world_from_cam0(scene, plan.front().begin, cameras[0]);
+  di.model_length_factor = options.model_length_factor;
   return di;
 }
 
 }  // namespace
+
+void scale_ego_motion(ClipPrediction& prediction, double length_factor) {
+  if (length_factor == 1.0) return;
+  TRIG_CHECK(length_factor > 0 && std::isfinite(length_factor), "", "--model-length-factor", "must be > 0, got ", length_factor);
+  auto& cam_from_ref = prediction.cam_from_ref;
+  const auto pose_type = cam_from_ref.scalar_type();
+  auto poses = cam_from_ref.to(at::kDouble).clone();  // [T,C,4,4]
+  std::vector<at::Tensor> points;
+  for (int64_t t = 0; t < poses.size(0); ++t) {
+    const Eigen::Matrix4d ref_from_cam0 = geometry::invert_rigid(geometry::to_matrix4d(poses[t][0]));
+    Eigen::Matrix4d scaled = ref_from_cam0;
+    scaled.topRightCorner<3, 1>() /= length_factor;
+    const Eigen::Matrix4d moved_from_ref = scaled * geometry::invert_rigid(ref_from_cam0);
+    poses[t] = at::matmul(poses[t], geometry::to_tensor(geometry::invert_rigid(moved_from_ref)));
+    if (prediction.points.defined()) {
+      const auto m = geometry::to_tensor(moved_from_ref).to(prediction.points.scalar_type());
+      const auto p = prediction.points[t];  // [C,H,W,3]
+      points.push_back(at::matmul(p, m.slice(0, 0, 3).slice(1, 0, 3).t()) + m.slice(0, 0, 3).select(1, 3));
+    }
+  }
+  cam_from_ref = poses.to(pose_type);
+  if (prediction.points.defined()) prediction.points = at::stack(points);
+}
 
 StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, const StreamOptions& options,
                          const std::vector<StreamSink*>& sinks, const std::function<void(int64_t, int64_t)>& progress) {
@@ -364,8 +394,9 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
     const auto& seg = plan[k];
     const auto clip = cache.segment(seg.begin, seg.end);
     const auto tp = Clock::now();
-    const auto pred = predictor.predict(clip, prior);
+    auto pred = predictor.predict(clip, prior);
     summary.predict_seconds += seconds_since(tp);
+    if (prior == PriorMode::kRig) scale_ego_motion(pred, options.model_length_factor);
     TRIG_CHECK(pred.depth.dim() == 4 && pred.depth.size(0) == seg.end - seg.begin, info.scene, "prediction",
                "segment ", k, ": expected [", seg.end - seg.begin, ",C,H,W] depth, got ", pred.depth.sizes());
 
@@ -420,6 +451,8 @@ StreamSummary run_stream(const data::Scene& scene, SegmentPredictor& predictor, 
   }
   summary.seconds = seconds_since(t0);
   summary.peak_rss_mb = resident_peak_mb();
+  summary.odometry_scale = fusion.odometry_scale();
+  summary.odometry_scale_sigma = fusion.odometry_scale_sigma();
   for (auto* s : sinks) s->end(summary);
   check_some_seam_fitted(summary, info.scene);
   return summary;
@@ -501,6 +534,7 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
       const auto tp = Clock::now();
       preds.push_back(seg->session->step(clip));
       summary.predict_seconds += seconds_since(tp);
+      if (prior == PriorMode::kRig) scale_ego_motion(preds.back(), options.model_length_factor);
       TRIG_CHECK(preds.back().depth.dim() == 4 && preds.back().depth.size(0) == 1, info.scene, "prediction", "frame ", f,
                  ": expected [1,C,H,W] depth, got ", preds.back().depth.sizes());
     }
@@ -583,6 +617,8 @@ StreamSummary run_causal_stream(const data::Scene& scene, StepPredictor& predict
   }
   summary.seconds = seconds_since(t0);
   summary.peak_rss_mb = resident_peak_mb();
+  summary.odometry_scale = fusion.odometry_scale();
+  summary.odometry_scale_sigma = fusion.odometry_scale_sigma();
   for (auto* s : sinks) s->end(summary);
   check_some_seam_fitted(summary, info.scene);
   return summary;

@@ -101,6 +101,7 @@ struct DriveInfo {
   Eigen::Matrix4d world_from_drive = Eigen::Matrix4d::Identity();
   geometry::OdometryDrift odometry_drift;  // stated (fused mode)
   bool simulated_drift = false;             // the odometry was drifted from the scene's poses
+  double model_length_factor = 1.0;         // the calibration the model's motion was divided by
 };
 
 struct StreamSummary {
@@ -114,6 +115,9 @@ struct StreamSummary {
   std::vector<double> latency_seconds;
   int64_t cache_bytes = 0;  // causal: the step path's caches, all live segments together (their peak)
   std::vector<SeamStats> seams;
+  // Fused mode: the odometry's scale as the pose graph estimated it (the odometry reads s × the true
+  // distance; 1 when the stated drift has no translation part) and its σ on log s.
+  double odometry_scale = 1.0, odometry_scale_sigma = 0.0;
 };
 
 // Receives a drive as it is streamed: begin once, then frames in order (each exactly once) and the
@@ -126,6 +130,12 @@ class StreamSink {
   virtual void seam(const SeamStats& seam) = 0;
   virtual void end(const StreamSummary& summary) = 0;
 };
+
+// The model's ego motion divided by `length_factor` (StreamOptions::model_length_factor): timestamp t
+// moves rigidly, by the rigid map that takes its predicted camera 0 (ref_from_cam0) to the same pose
+// with the translation divided by the factor; every view's cam_from_ref and the points of that
+// timestamp follow it, the depth is unchanged (the rig keeps its shape, the scene its scale).
+void scale_ego_motion(ClipPrediction& prediction, double length_factor);
 
 // Streams `scene` through `predictor` into `sinks`. `progress(done, total)` after each segment.
 // In the chunked mode a timestamp's latency is its segment's wall time (every timestamp of a segment

@@ -1,5 +1,7 @@
 #include "trig/infer/stream_plan.h"
 
+#include <cmath>
+
 #include "trig/core/error.h"
 
 namespace trig::infer {
@@ -14,6 +16,11 @@ void StreamOptions::check() const {
   TRIG_CHECK(odometry_drift.scale_pct >= 0 && odometry_drift.heading_deg_per_100m >= 0, "", "--odometry-drift",
              "must be >= 0, got ", odometry_drift.scale_pct, ",", odometry_drift.heading_deg_per_100m);
   TRIG_CHECK(!simulate_drift || fuses_odometry(), "", "--simulate-drift", "needs a drift: give --odometry-drift PCT,DEG");
+  TRIG_CHECK(model_length_factor > 0 && std::isfinite(model_length_factor), "", "--model-length-factor",
+             "must be > 0, got ", model_length_factor);
+  TRIG_CHECK(model_length_factor == 1.0 || fuses_odometry() || prior == PriorMode::kRig, "", "--model-length-factor",
+             "calibrates the model's own motion: it needs --prior rig or --odometry-drift PCT,DEG (with --prior ",
+             prior == PriorMode::kFull ? "full the motion is the odometry's" : "none the stream's scale is its own", ")");
   if (fuses_odometry()) {
     TRIG_CHECK(prior == PriorMode::kFull, "", "--odometry-drift",
                "fuses the scene's ego poses with the model's motion: it needs --prior full (the default), not --prior ",

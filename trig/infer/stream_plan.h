@@ -33,6 +33,11 @@ struct StreamOptions {
   double model_sigma_m = 0.05;        // the model's relative motion per timestamp: translation σ, metres
   double model_sigma_deg = 0.1;       // ... and rotation σ, degrees
   int64_t fusion_window = 32;         // timestamps the pose graph re-optimises (older ones are held)
+  // The model's own ego motion, calibrated (rig-only and fused modes): its predicted length over the
+  // true one, as trig_eval --drive measures it on a validation drive streamed with --prior rig. Every
+  // timestamp's predicted motion from the segment's reference is divided by it (the timestamp moved
+  // rigidly, its depth unchanged). 1 = as predicted.
+  double model_length_factor = 1.0;
   bool fuses_odometry() const { return !odometry_drift.exact(); }
   int64_t overlap_or_default() const { return overlap == -1 ? std::max<int64_t>(1, segment / 4) : overlap; }
   void check() const;  // trig::Error naming the option (--segment, --overlap, --start, --max-frames)

@@ -423,6 +423,9 @@ int main(int argc, char** argv) {
   app.add_option("--model-motion-sigma", model_sigma,
                  "--odometry-drift: M,DEG, the model's error per timestamp of relative motion (default 0.05,0.1)");
   app.add_option("--fusion-window", stream_args.stream.fusion_window, "--odometry-drift: timestamps the pose graph re-optimises");
+  app.add_flag("--estimate-odometry-scale", stream_args.stream.estimate_odometry_scale,
+               "--odometry-drift: estimate the scale the odometry reads in the pose graph (its prior the stated PCT), "
+               "for a model whose own motion is unbiased (see --model-length-factor)");
   app.add_option("--model-length-factor", stream_args.stream.model_length_factor,
                  "--prior rig or --odometry-drift: the model's ego-motion length over the true one, measured by trig_eval "
                  "--drive on a validation drive streamed with --prior rig; its motion is divided by it (default 1)");
@@ -452,7 +455,7 @@ int main(int argc, char** argv) {
     const auto prior_mode = no_prior ? trig::infer::PriorMode::kNone : trig::infer::parse_prior_mode(prior_name);
     for (const char* opt : {"--segment", "--overlap", "--start", "--max-frames", "--export-clips", "--voxel-memory", "--no-maps",
                             "--stream-mode", "--odometry-drift", "--simulate-drift", "--drift-seed", "--model-motion-sigma",
-                            "--fusion-window", "--model-length-factor"})
+                            "--fusion-window", "--model-length-factor", "--estimate-odometry-scale"})
       TRIG_CHECK(stream || app.count(opt) == 0, "", "--stream", opt, " is an option of --stream; add --stream");
     if (stream) {
       // The segment length and input size default to the config's clip when it has a data: section.

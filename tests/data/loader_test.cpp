@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <map>
+
 #include <chrono>
 #include <optional>
 #include <thread>
@@ -132,6 +134,41 @@ TEST(Sampler, EnumerationAndMixtureAreDeterministic) {
   EXPECT_EQ(same_seed, 4000);
   EXPECT_LT(other_seed, 4000);
   EXPECT_NEAR(from_a / 4000.0, 0.75, 0.03);  // weights 3:1
+}
+
+// frame_strides: each training clip's stride drawn uniformly from the list (0: the same frame
+// repeated, a stationary ego), a stride too long for a scene giving way to the next; one stride draws
+// exactly the samples of frame_stride; a negative stride names the field.
+TEST(Sampler, FrameStridesAreDrawnUniformlyAndZeroRepeatsTheFrame) {
+  test::ScratchDir dir;
+  std::vector<ScenePtr> a = {small_scene(dir / "a1", 9, "a1"), small_scene(dir / "a2", 3, "a2")};
+  ClipOptions o;
+  o.frames = 2;
+  o.frame_strides = {0, 1, 3};
+  const MixtureSampler s(std::vector<std::vector<ScenePtr>>{a}, {1.0}, o, 7);
+  std::map<int64_t, int> by_stride;
+  std::map<int64_t, int> short_scene;
+  for (int64_t k = 0; k < 6000; ++k) {
+    const auto r = s.sample(k);
+    ASSERT_EQ(r.frames.size(), 2u);
+    const int64_t stride = r.frames[1] - r.frames[0];
+    ++by_stride[stride];
+    if (r.scene == 1) ++short_scene[stride];
+    ASSERT_LE(r.frames.back(), static_cast<int64_t>(a[r.scene]->info().frames.size()) - 1);
+  }
+  EXPECT_EQ(by_stride.size(), 3u);
+  for (const int64_t stride : {0, 1, 3}) EXPECT_NEAR(by_stride[stride] / 6000.0, 1.0 / 3, 0.03) << stride;
+  EXPECT_EQ(short_scene.count(3), 0u);  // 3 frames hold no clip of stride 3
+  EXPECT_GT(short_scene[0], 0);
+  // One stride in the list draws what frame_stride alone draws.
+  ClipOptions one = o, plain = o;
+  one.frame_strides = {2};
+  plain.frame_strides = {};
+  plain.frame_stride = 2;
+  const MixtureSampler s1(std::vector<std::vector<ScenePtr>>{a}, {1.0}, one, 7), s2(std::vector<std::vector<ScenePtr>>{a}, {1.0}, plain, 7);
+  for (int64_t k = 0; k < 200; ++k) EXPECT_EQ(s1.sample(k).frames, s2.sample(k).frames) << k;
+  o.frame_strides = {1, -1};
+  test::expect_error([&] { MixtureSampler(std::vector<std::vector<ScenePtr>>{a}, {1.0}, o, 7); }, "", "frame_strides");
 }
 
 TEST(Sampler, LoadClipResizesEveryViewAndKeepsPoses) {

@@ -344,6 +344,7 @@ TEST(StreamCli, BadOptionsAreClearErrorsNamingTheOption) {
   fails_naming(d.base + " --stream --segment 3 --prior rig --model-length-factor 0", "must be > 0");
   fails_naming(d.base + " --model-length-factor 1.5", "--stream");
   fails_naming(d.base + " --stream --segment 3 --model-length-factor 1.5", "needs --prior rig or --odometry-drift");
+  fails_naming(d.base + " --stream --segment 3 --estimate-odometry-scale --odometry-drift 0,0.25", "needs a translation drift");
 }
 
 // The drive viewer (scripts/view_drive.py, docs/viewer.md) on a drive streamed here: its scene read

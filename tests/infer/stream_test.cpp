@@ -560,7 +560,8 @@ TEST(Stream, TheLengthFactorCalibratesARigOnlyStream) {
   test::expect_error([&] { plan_segments(16, bad); }, "", "--model-length-factor");
 }
 
-// The odometry reads every distance 5 % long and the model's motion, 1.6× long, is calibrated: with
+// The odometry reads every distance 5 % long and the model's motion, 1.6× long, is calibrated (and its
+// scale estimated, --estimate-odometry-scale): with
 // model edges as uncertain as the odometry's (σ 0.1 m a step), the fused track is back on the ground
 // truth to centimetres and the scale the graph estimated (stream_stats.json) is the drift's 1 ± 0.05,
 // up to the pull of its prior (log s ~ N(0, 0.05²)): a posterior σ of 0.013 leaves (0.013/0.05)² ≈ 7 %
@@ -573,6 +574,7 @@ TEST(Stream, FusedModeEstimatesTheOdometrysScaleFromTheCalibratedModelMotion) {
   d.options.model_sigma_deg = 1;
   d.options.fusion_window = 8;
   d.options.model_length_factor = 1.6;
+  d.options.estimate_odometry_scale = true;
   test::OraclePredictor oracle;
   oracle.transform = [](int64_t, ClipPrediction& p) { scale_ego_motion(p, 1 / 1.6); };
   CaptureSink capture;
@@ -590,6 +592,18 @@ TEST(Stream, FusedModeEstimatesTheOdometrysScaleFromTheCalibratedModelMotion) {
   const auto stats = nlohmann::json::parse(test::read_bytes(out / "w" / "stream_stats.json"));
   EXPECT_EQ(stats["odometry"]["estimated_scale"]["scale"].get<double>(), summary.odometry_scale);
   EXPECT_EQ(stats["model_length_factor"].get<double>(), 1.6);
+  // Without the scale in the state the graph keeps part of the odometry's bias (σ_odometry ≈ σ_model).
+  d.options.estimate_odometry_scale = false;
+  CaptureSink fixed;
+  const auto plain = run_stream(*d.scene, oracle, d.options, {&fixed});
+  const double fixed_worst = fused_errors(fixed, d).first;
+  std::printf("fused, scale as the odometry reads it: worst pose error %.3f m\n", fixed_worst);
+  EXPECT_EQ(plain.odometry_scale, 1.0);
+  EXPECT_GT(fixed_worst, 5 * worst);
+  StreamOptions bad = d.options;
+  bad.estimate_odometry_scale = true;
+  bad.odometry_drift = {0, 1, 0};
+  test::expect_error([&] { plan_segments(24, bad); }, "", "--estimate-odometry-scale");
 }
 
 TEST(Stream, QuantileOfLargeInputsMatchesATenOnSmallOnes) {

@@ -115,6 +115,8 @@ std::unique_ptr<ClipLoader> make_training_loader(const DataOptions& options, int
 std::unique_ptr<ClipLoader> make_evaluation_loader(const DataOptions& options) {
   TRIG_CHECK(options.progressive.empty(), "", "progressive",
              "progressive resizing is for training; an evaluation or validation set takes one size (resize)");
+  TRIG_CHECK(options.clip.frame_strides.empty(), "", "clip.frame_strides",
+             "drawn strides are for training; an evaluation or validation set takes one (clip.frame_stride)");
   auto datasets = std::make_shared<std::vector<std::vector<ScenePtr>>>(open_datasets(options));
   auto clips = std::make_shared<std::vector<ClipRef>>();
   for (size_t i = 0; i < datasets->size(); ++i) {

@@ -12,6 +12,7 @@ void ClipOptions::check() const {
   TRIG_CHECK(frames >= 1, "", "frames", "must be >= 1, got ", frames);
   TRIG_CHECK(frame_stride >= 1, "", "frame_stride", "must be >= 1, got ", frame_stride);
   TRIG_CHECK(clip_stride >= 0, "", "clip_stride", "must be >= 0, got ", clip_stride);
+  for (const auto s : frame_strides) TRIG_CHECK(s >= 0, "", "frame_strides", "every stride must be >= 0, got ", s);
 }
 
 uint64_t mix_seed(uint64_t seed, uint64_t index, uint64_t salt) {
@@ -39,10 +40,10 @@ std::vector<int64_t> select_cameras(const Scene& scene, const ClipOptions& optio
 }
 
 namespace {
+// The callers check the options (a training stride drawn from frame_strides may be 0).
 std::vector<ClipRef> clips_of(const std::vector<ScenePtr>& scenes, const ClipOptions& o, int64_t dataset, int64_t stride) {
-  o.check();
   std::vector<ClipRef> out;
-  const int64_t span = (o.frames - 1) * o.frame_stride + 1;
+  const int64_t span = (o.frames - 1) * o.frame_stride + 1;  // a stride of 0 (a stationary ego) spans one frame
   for (size_t s = 0; s < scenes.size(); ++s) {
     const auto cams = select_cameras(*scenes[s], o);
     const int64_t n = static_cast<int64_t>(scenes[s]->info().frames.size());
@@ -57,6 +58,7 @@ std::vector<ClipRef> clips_of(const std::vector<ScenePtr>& scenes, const ClipOpt
 }  // namespace
 
 std::vector<ClipRef> enumerate_clips(const std::vector<ScenePtr>& scenes, const ClipOptions& o, int64_t dataset) {
+  o.check();
   const int64_t stride = o.clip_stride > 0 ? o.clip_stride : o.frames * o.frame_stride;
   return clips_of(scenes, o, dataset, stride);
 }
@@ -67,13 +69,23 @@ MixtureSampler::MixtureSampler(std::vector<std::vector<ScenePtr>> datasets, std:
   TRIG_CHECK(!datasets_.empty(), "", "datasets", "no datasets to sample from");
   TRIG_CHECK(weights.size() == datasets_.size(), "", "weights", "one weight per dataset expected (", datasets_.size(),
              "), got ", weights.size());
+  options.check();
+  std::vector<int64_t> strides = options.frame_strides;
+  if (strides.empty()) strides.push_back(options.frame_stride);
+  clips_.resize(strides.size());
+  for (size_t k = 0; k < strides.size(); ++k) {
+    auto o = options;
+    o.frame_stride = strides[k];
+    for (size_t i = 0; i < datasets_.size(); ++i)
+      clips_[k].push_back(clips_of(datasets_[i], o, static_cast<int64_t>(i), options.clip_stride > 0 ? options.clip_stride : 1));
+  }
   double total = 0;
   for (size_t i = 0; i < datasets_.size(); ++i) {
     TRIG_CHECK(weights[i] >= 0 && std::isfinite(weights[i]), "", "weights", "weight ", i, " must be >= 0");
-    clips_.push_back(clips_of(datasets_[i], options, static_cast<int64_t>(i),
-                              options.clip_stride > 0 ? options.clip_stride : 1));
-    // A dataset too short for one clip cannot be drawn.
-    total += clips_.back().empty() ? 0.0 : weights[i];
+    // A dataset too short for one clip (at any stride) cannot be drawn.
+    bool any = false;
+    for (const auto& by_dataset : clips_) any |= !by_dataset[i].empty();
+    total += any ? weights[i] : 0.0;
     cumulative_.push_back(total);
   }
   TRIG_CHECK(total > 0, "", "datasets", "no dataset has a scene long enough for a ", options.frames, "-frame clip");
@@ -86,8 +98,17 @@ ClipRef MixtureSampler::sample(int64_t index) const {
   const double target = u * cumulative_.back();
   size_t d = std::upper_bound(cumulative_.begin(), cumulative_.end(), target) - cumulative_.begin();
   d = std::min(d, cumulative_.size() - 1);
-  while (clips_[d].empty()) d = (d + 1) % clips_.size();
-  return clips_[d][b % clips_[d].size()];
+  auto drawable = [&](size_t dataset) {
+    for (const auto& by_dataset : clips_)
+      if (!by_dataset[dataset].empty()) return true;
+    return false;
+  };
+  while (!drawable(d)) d = (d + 1) % cumulative_.size();
+  // The stride from a third stream (one stride: none drawn, so the samples are those of frame_stride);
+  // a stride too long for this dataset's scenes gives way to the next one.
+  size_t k = clips_.size() == 1 ? 0 : mix_seed(seed_, static_cast<uint64_t>(index), 3) % clips_.size();
+  while (clips_[k][d].empty()) k = (k + 1) % clips_.size();
+  return clips_[k][d][b % clips_[k][d].size()];
 }
 
 Clip load_clip(const Scene& scene, const ClipRef& ref, const ResizeOptions& resize) {

@@ -21,12 +21,18 @@ struct ClipOptions {
   int64_t frame_stride = 1;  // scene frames between consecutive clip frames (the scenes are at 2 Hz)
   int64_t clip_stride = 0;   // scene frames between clip starts; 0 = frames·frame_stride (non-overlapping)
   std::vector<std::string> cameras;  // subset by name, in this order; empty = all, in the scene's order
+  // Training only (MixtureSampler): each clip's frame stride drawn uniformly from this list in place of
+  // frame_stride, so the ego moves 0×, 1×, 2×… a scene step between frames and the length of the
+  // motion must come from the images (docs/learning.md, "The step length"). 0 is a stationary ego:
+  // the same frame repeated. Empty = frame_stride.
+  std::vector<int64_t> frame_strides;
   template <class V>
   void visit(V&& v) {
     v("frames", frames);
     v("frame_stride", frame_stride);
     v("clip_stride", clip_stride);
     v("cameras", cameras);
+    v("frame_strides", frame_strides);
   }
   void check() const;
 };
@@ -52,12 +58,15 @@ class MixtureSampler {
                  uint64_t seed);
   ClipRef sample(int64_t index) const;
   const std::vector<std::vector<ScenePtr>>& datasets() const { return datasets_; }
-  int64_t num_clips(int64_t dataset) const { return static_cast<int64_t>(clips_[dataset].size()); }
+  // Clips of a dataset at the first frame stride drawn.
+  int64_t num_clips(int64_t dataset) const { return static_cast<int64_t>(clips_.front()[dataset].size()); }
 
  private:
   std::vector<std::vector<ScenePtr>> datasets_;
   std::vector<double> cumulative_;
-  std::vector<std::vector<ClipRef>> clips_;  // every overlapping clip start (stride 1) per dataset
+  // Every overlapping clip start (stride 1) per dataset, once per frame stride drawn (frame_strides, or
+  // frame_stride alone): clips_[stride][dataset].
+  std::vector<std::vector<std::vector<ClipRef>>> clips_;
   uint64_t seed_;
 };
 

@@ -251,7 +251,7 @@ class MotionFusion {
     // A stated translation drift is a scale bias: the graph estimates it, with the statement as its prior.
     if (scaled()) graph_.estimate_scale(options_.odometry_drift.scale_pct / 100.0);
   }
-  bool scaled() const { return options_.odometry_drift.scale_pct > 0; }
+  bool scaled() const { return options_.estimate_odometry_scale && options_.odometry_drift.scale_pct > 0; }
   double odometry_scale() const { return graph_.scale(); }
   double odometry_scale_sigma() const { return graph_.scale_sigma_log(); }
 

@@ -21,6 +21,8 @@ void StreamOptions::check() const {
   TRIG_CHECK(model_length_factor == 1.0 || fuses_odometry() || prior == PriorMode::kRig, "", "--model-length-factor",
              "calibrates the model's own motion: it needs --prior rig or --odometry-drift PCT,DEG (with --prior ",
              prior == PriorMode::kFull ? "full the motion is the odometry's" : "none the stream's scale is its own", ")");
+  TRIG_CHECK(!estimate_odometry_scale || odometry_drift.scale_pct > 0, "", "--estimate-odometry-scale",
+             "needs a translation drift to estimate: give --odometry-drift PCT,DEG with PCT > 0");
   if (fuses_odometry()) {
     TRIG_CHECK(prior == PriorMode::kFull, "", "--odometry-drift",
                "fuses the scene's ego poses with the model's motion: it needs --prior full (the default), not --prior ",

@@ -38,6 +38,10 @@ struct StreamOptions {
   // timestamp's predicted motion from the segment's reference is divided by it (the timestamp moved
   // rigidly, its depth unchanged). 1 = as predicted.
   double model_length_factor = 1.0;
+  // Fused mode: put the odometry's scale into the pose graph's state (its prior the stated PCT), so the
+  // model's motion corrects a scale bias. Only for a model whose own length is unbiased (calibrated by
+  // model_length_factor where it is off by a constant factor): a biased one moves the scale to its bias.
+  bool estimate_odometry_scale = false;
   bool fuses_odometry() const { return !odometry_drift.exact(); }
   int64_t overlap_or_default() const { return overlap == -1 ? std::max<int64_t>(1, segment / 4) : overlap; }
   void check() const;  // trig::Error naming the option (--segment, --overlap, --start, --max-frames)

@@ -357,6 +357,30 @@ TEST(RigOnlyPrior, KeepsFrameZerosTrajectoryAndDropsTheLaterFrames) {
   EXPECT_GT(relative_error(rig, full), 1e-6) << "the later frames' trajectory embedding was kept";
 }
 
+// With the rig only, the ego motion can come from nothing but the images, so the predicted translation
+// of timestamp 1 must depend on timestamp 1's images: at a fresh initialisation (as training starts)
+// its gradient with respect to them is not zero, and of the order of its gradient with respect to
+// timestamp 0's images (docs/learning.md, "The step length").
+TEST(RigOnlyPrior, TheLaterTimestampsPredictedMotionDependsOnItsImages) {
+  auto o = causal_options(8);
+  o.causal.enabled = false;
+  at::manual_seed(3);
+  TrigModel net(o);
+  net->to(at::kDouble);
+  net->eval();
+  const int64_t n = 2;
+  const auto images = make_images(n, 7, at::kDouble).requires_grad_(true);
+  const auto out = net->forward(images, n, prior_of(make_drive(n), at::kDouble, false));
+  // Camera 0 at timestamp 1: view kCameras; the encoding's first 3 entries are its translation.
+  out.pose_enc.select(1, kCameras).narrow(-1, 0, 3).sum().backward();
+  const auto g = images.grad();
+  const double later = g.narrow(1, kCameras, kCameras).norm().item<double>();
+  const double first = g.narrow(1, 0, kCameras).norm().item<double>();
+  std::printf("d t(1) / d images: timestamp 1 %.3e, timestamp 0 %.3e\n", later, first);
+  EXPECT_GT(later, 0.0);
+  EXPECT_GT(later, 1e-3 * first);
+}
+
 TEST(CausalConfig, BadSettingsAreErrorsNamingTheKey) {
   const std::string tiny = (test::source_dir() / "configs/model/tiny.yaml").string();
   using Overrides = std::vector<std::string>;

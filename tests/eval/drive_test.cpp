@@ -5,6 +5,7 @@
 #include <cmath>
 #include <complex>
 #include <cstdio>
+#include <functional>
 #include <sstream>
 #include <nlohmann/json.hpp>
 
@@ -291,11 +292,11 @@ TEST(DriveEval, AnOracleStreamScoresPerfectly) {
   EXPECT_EQ(test::read_bytes(dir / "eval" / "drive.md").find("mean of"), std::string::npos);
 }
 
-// The step error (the σ of the fusion's model edges): camera 0 of every timestamp k moved by k · 0.1 m
-// along the drive frame's x, so that each step between consecutive timestamps is 0.1 m off and no
-// rotation is: the RMS is 0.1 m and 0°, exactly.
-TEST(DriveEval, TheStepErrorIsTheRmsOfConsecutiveMotionErrors) {
-  test::ScratchDir dir;
+namespace {
+
+// An oracle drive whose camera-0 poses in poses.jsonl are rewritten by `move(frame offset, pose)`
+// (the pose a JSON 4×4), scored by evaluate_drive.
+DriveResult moved_camera0(const test::ScratchDir& dir, const std::function<void(int64_t, nlohmann::json&)>& move) {
   const auto out = dir / "stream";
   const auto scene = oracle_stream(dir, out, 0);
   const auto camera0 = scene->info().cameras[0].name;
@@ -307,14 +308,24 @@ TEST(DriveEval, TheStepErrorIsTheRmsOfConsecutiveMotionErrors) {
     auto j = nlohmann::json::parse(line);
     const int64_t f = j["frame"].get<int64_t>();
     if (first < 0) first = f;
-    if (j["camera"] == camera0) j["world_from_cam"][0][3] = j["world_from_cam"][0][3].get<double>() + 0.1 * static_cast<double>(f - first);
+    if (j["camera"] == camera0) move(f - first, j["world_from_cam"]);
     moved += j.dump() + "\n";
   }
   test::write_bytes(out / "poses.jsonl", moved);
   DriveEvalOptions o;
   o.voxel = 0;
   o.rpe_lengths = {20, 50};
-  const auto r = evaluate_drive(*scene, out, o);
+  return evaluate_drive(*scene, out, o);
+}
+
+}  // namespace
+
+// The step error (the σ of the fusion's model edges): camera 0 of every timestamp k moved by k · 0.1 m
+// along the drive frame's x, so that each step between consecutive timestamps is 0.1 m off and no
+// rotation is: the RMS is 0.1 m and 0°, exactly.
+TEST(DriveEval, TheStepErrorIsTheRmsOfConsecutiveMotionErrors) {
+  test::ScratchDir dir;
+  const auto r = moved_camera0(dir, [](int64_t k, nlohmann::json& m) { m[0][3] = m[0][3].get<double>() + 0.1 * static_cast<double>(k); });
   EXPECT_EQ(r.steps, 23);
   EXPECT_NEAR(r.step_rmse_m, 0.1, 1e-6);
   EXPECT_LT(r.step_rmse_deg, 1e-6);
@@ -328,23 +339,9 @@ TEST(DriveEval, TheStepErrorIsTheRmsOfConsecutiveMotionErrors) {
 // ratio is 1.5 and the step error divided by it is 0, while the raw step error is half a step.
 TEST(DriveEval, TheLengthFactorIsTheMedianStepRatioAndCalibratesTheStepError) {
   test::ScratchDir dir;
-  const auto out = dir / "stream";
-  const auto scene = oracle_stream(dir, out, 0);
-  const auto camera0 = scene->info().cameras[0].name;
-  std::istringstream lines(test::read_bytes(out / "poses.jsonl"));
-  std::string moved;
-  for (std::string line; std::getline(lines, line);) {
-    if (line.empty()) continue;
-    auto j = nlohmann::json::parse(line);
-    if (j["camera"] == camera0)
-      for (int k = 0; k < 3; ++k) j["world_from_cam"][k][3] = 1.5 * j["world_from_cam"][k][3].get<double>();
-    moved += j.dump() + "\n";
-  }
-  test::write_bytes(out / "poses.jsonl", moved);
-  DriveEvalOptions o;
-  o.voxel = 0;
-  o.rpe_lengths = {20, 50};
-  const auto r = evaluate_drive(*scene, out, o);
+  const auto r = moved_camera0(dir, [](int64_t, nlohmann::json& m) {
+    for (int k = 0; k < 3; ++k) m[k][3] = 1.5 * m[k][3].get<double>();
+  });
   EXPECT_EQ(r.steps, 23);
   EXPECT_NEAR(r.step_length_factor, 1.5, 1e-6);
   EXPECT_LT(r.step_rmse_m_calibrated, 1e-6);

@@ -477,7 +477,8 @@ TEST(CommunicatorTwoRanks, MissingPeerFailsTheRendezvous) {
       EXPECT_EQ(e.field(), "rendezvous");
       EXPECT_NE(std::string(e.what()).find("rank " + std::to_string(rank) + " of 2"), std::string::npos) << e.what();
     }
-    EXPECT_LT(seconds_since(start), 1.0 + 3.0) << "rank " << rank;
+    // c10d's own backoff once took 4.7 s here; the listener probe keeps it to the timeout.
+    EXPECT_LT(seconds_since(start), 1.0 + 1.5) << "rank " << rank;
   }
 }
 

@@ -11,10 +11,16 @@
 #endif
 
 #include <dlfcn.h>
+#include <fcntl.h>
+#include <netdb.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <condition_variable>
+#include <cerrno>
 #include <cstring>
 #include <exception>
 #include <charconv>
@@ -555,6 +561,41 @@ bool is_loopback(const std::string& addr) {
   return addr == "localhost" || addr.rfind("127.", 0) == 0 || addr == "::1";
 }
 
+// Whether something accepts TCP connections at addr:port, trying each resolved address for at most
+// `wait`. Why it did not is written to `why`.
+bool accepts_connections(const std::string& addr, int port, std::chrono::milliseconds wait, std::string& why) {
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  addrinfo* found = nullptr;
+  const std::string service = std::to_string(port);
+  if (const int rc = getaddrinfo(addr.c_str(), service.c_str(), &hints, &found); rc != 0) {
+    why = detail::cat("cannot resolve ", addr, ": ", gai_strerror(rc));
+    return false;
+  }
+  bool connected = false;
+  why = "nothing accepts connections there";
+  for (const addrinfo* a = found; a != nullptr && !connected; a = a->ai_next) {
+    const int fd = socket(a->ai_family, a->ai_socktype | SOCK_NONBLOCK | SOCK_CLOEXEC, a->ai_protocol);
+    if (fd < 0) continue;
+    int rc = connect(fd, a->ai_addr, a->ai_addrlen);
+    if (rc != 0 && errno == EINPROGRESS) {
+      pollfd p{fd, POLLOUT, 0};
+      rc = poll(&p, 1, static_cast<int>(std::max<int64_t>(wait.count(), 1)));
+      int error = 0;
+      socklen_t len = sizeof error;
+      rc = (rc == 1 && getsockopt(fd, SOL_SOCKET, SO_ERROR, &error, &len) == 0 && error == 0) ? 0 : -1;
+      if (rc != 0 && error != 0) why = std::strerror(error);
+    } else if (rc != 0) {
+      why = std::strerror(errno);
+    }
+    connected = rc == 0;
+    close(fd);
+  }
+  freeaddrinfo(found);
+  return connected;
+}
+
 std::string describe(const std::exception& e) {
   if (const auto* c10_error = dynamic_cast<const c10::Error*>(&e)) return c10_error->what_without_backtrace();
   return e.what();
@@ -587,6 +628,19 @@ std::unique_ptr<Communicator::Backend> make_backend(const DistributedEnv& env, c
   while (!store) {
     const auto remaining =
         std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    // c10d 2.x's client backs off between refused connections by a random delay that can exceed the
+    // timeout (3.7 s seen against 1 s): wait for a listener here, against our deadline, and let c10d
+    // connect only to a server that is up.
+    if (env.rank != 0) {
+      std::string why;
+      if (!accepts_connections(env.master_addr, static_cast<int>(env.master_port),
+                               std::min(remaining, std::chrono::milliseconds(200)), why)) {
+        TRIG_CHECK(deadline - std::chrono::steady_clock::now() > std::chrono::milliseconds(50), "", "rendezvous",
+                   where, ": cannot reach the rendezvous at ", at_addr, " within ", timeout.count(), " ms: ", why);
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        continue;
+      }
+    }
     try {
       c10d::TCPStoreOptions opts;
       opts.port = static_cast<std::uint16_t>(env.master_port);

@@ -97,5 +97,26 @@ TEST(Predict, DepthPointsUndoTheGaugeAndMatchTheGroundTruth) {
   EXPECT_THROW(prediction_from_outputs(out, 0, g.H, g.W, frames, "depth"), trig::Error);
 }
 
+// A model without a depth or camera head is refused naming the config key, not with an undefined tensor.
+TEST(Predict, AMissingHeadIsNamed) {
+  const auto g = truth();
+  const auto frames = at::arange(g.T, at::kLong);
+  const auto expect_named = [&](model::ModelOutputs out, const std::string& key) {
+    try {
+      prediction_from_outputs(out, g.T, g.H, g.W, frames, "depth");
+      ADD_FAILURE() << "no error without " << key;
+    } catch (const trig::Error& e) {
+      EXPECT_EQ(e.field(), key) << e.what();
+    }
+  };
+  auto no_depth = outputs(g, at::eye(4, at::kDouble), 2.0);
+  no_depth.depth = at::Tensor();
+  no_depth.depth_conf = at::Tensor();
+  expect_named(no_depth, "model.dpt.depth");
+  auto no_camera = outputs(g, at::eye(4, at::kDouble), 2.0);
+  no_camera.pose_enc = at::Tensor();
+  expect_named(no_camera, "model.camera_head.enabled");
+}
+
 }  // namespace
 }  // namespace trig::infer

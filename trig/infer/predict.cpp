@@ -61,7 +61,11 @@ ClipPrediction prediction_from_outputs(const model::ModelOutputs& out, int64_t f
   TRIG_CHECK(points == "head" || points == "depth", "", "eval.points", "must be head or depth, got '", points, "'");
   const auto depth = out.metric ? out.metric_depth() : out.depth;
   const auto pose = out.metric ? out.metric_pose_enc() : out.pose_enc;
-  TRIG_CHECK(depth.defined() && pose.defined(), "", "model", "evaluation needs the camera and depth heads enabled");
+  TRIG_CHECK(pose.defined(), "", "model.camera_head.enabled",
+             "the model has no camera head; predictions, evaluation and streams need it");
+  TRIG_CHECK(depth.defined(), "", "model.dpt.depth",
+             "the model has no depth head; predictions, evaluation and streams need it (a pose-only model is "
+             "trained and validated, not run by trig_infer or trig_eval)");
   TRIG_CHECK(points == "depth" || out.world_points.defined(), "", "model",
              "eval.points: head needs the point head enabled (or set eval.points: depth)");
   TRIG_CHECK(frames >= 1 && depth.dim() >= 2, "", "frames", "expected >= 1 frames and outputs [1,S,...], got ", frames,

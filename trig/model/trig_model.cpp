@@ -76,9 +76,15 @@ AttentionKernel parse_attention_kernel(const std::string& name) {
   return AttentionKernel::kAuto;
 }
 
-at::Tensor ModelOutputs::metric_depth() const { return depth * scale.view({-1, 1, 1, 1, 1}); }
-at::Tensor ModelOutputs::metric_world_points() const { return world_points * scale.view({-1, 1, 1, 1, 1}); }
+// A head the model does not have gives an undefined tensor here too, for the caller to name.
+at::Tensor ModelOutputs::metric_depth() const {
+  return depth.defined() ? depth * scale.view({-1, 1, 1, 1, 1}) : at::Tensor();
+}
+at::Tensor ModelOutputs::metric_world_points() const {
+  return world_points.defined() ? world_points * scale.view({-1, 1, 1, 1, 1}) : at::Tensor();
+}
 at::Tensor ModelOutputs::metric_pose_enc() const {
+  if (!pose_enc.defined()) return {};
   auto out = pose_enc.clone();
   out.narrow(-1, 0, 3).mul_(scale.view({-1, 1, 1}));
   return out;

@@ -346,7 +346,9 @@ void expect_survivor_fails(int victim) {
   const std::string message = result.at("message");
   EXPECT_NE(message.find("all_reduce_mean"), std::string::npos) << message;
   EXPECT_NE(message.find("rank " + std::to_string(survivor) + " of 2"), std::string::npos) << message;
-  EXPECT_LT(std::stod(result.at("seconds")), 5.0 + 1.0) << message;  // timeout 5 s (+ slack)
+  const double seconds = std::stod(result.at("seconds"));
+  std::cout << "[ info ] rank " << survivor << " failed after " << seconds << " s: " << message << "\n";
+  EXPECT_LT(seconds, 5.0 + 1.0) << message;  // timeout 5 s (+ slack)
 }
 
 TEST(CommunicatorTwoRanks, KilledPeerFailsTheSurvivorNotHangs) { expect_survivor_fails(1); }

@@ -479,9 +479,27 @@ TEST(CommunicatorTwoRanks, MissingPeerFailsTheRendezvous) {
       EXPECT_EQ(e.field(), "rendezvous");
       EXPECT_NE(std::string(e.what()).find("rank " + std::to_string(rank) + " of 2"), std::string::npos) << e.what();
     }
-    // c10d's own backoff once took 4.7 s here; the listener probe keeps it to the timeout.
+    // c10d's own backoff once took 4.7 s in CI; the listener probe keeps it to the timeout.
     EXPECT_LT(seconds_since(start), 1.0 + 1.5) << "rank " << rank;
   }
+}
+
+// A master address that does not resolve fails the rendezvous at the timeout, naming the address.
+TEST(CommunicatorTwoRanks, UnresolvableMasterIsNamed) {
+  DistributedEnv env;
+  env.rank = 1;
+  env.world_size = 2;
+  env.master_addr = "no-such-host.invalid";  // RFC 6761: never resolves
+  env.master_port = test::free_port();
+  const auto start = Clock::now();
+  try {
+    Communicator::create(env, c10::Device(c10::kCPU), milliseconds(1000));
+    ADD_FAILURE() << "a communicator was created with an unresolvable master";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.field(), "rendezvous");
+    EXPECT_NE(std::string(e.what()).find("cannot resolve no-such-host.invalid"), std::string::npos) << e.what();
+  }
+  EXPECT_LT(seconds_since(start), 1.0 + 1.5);
 }
 
 // ---------------------------------------------------------------------------------------------------

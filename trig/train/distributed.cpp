@@ -11,7 +11,6 @@
 #endif
 
 #include <dlfcn.h>
-#include <fcntl.h>
 #include <netdb.h>
 #include <poll.h>
 #include <signal.h>
